@@ -1,0 +1,367 @@
+"""The rigid body model: 15 WIMU-carrying segments and their contact points.
+
+Orient tracks a fixed tree of 15 segments, one per WIMU of the body network
+(Young 2010, Section 1: "fifteen WIMUs, enough to reconstruct the major
+segments of the human body").  The WIMU id *is* the segment index in
+:data:`SEGMENTS`.  Mocap importers reduce richer source skeletons (29-joint
+CMU BVH, 31-joint ASF) onto this tree; the DeepMimic humanoid maps 1:1.
+
+Frames and units
+----------------
+* A segment's *local frame* is rigidly attached to it; its world orientation
+  ``q`` (w, x, y, z) rotates local vectors into the world (Z-up, metres).
+* ``offsets[s]`` is the origin (proximal joint) of segment ``s`` expressed in
+  its parent's local frame, metres.  The pelvis origin is the body root.
+* Contact points are fixed in a segment's local frame (``point_local``).
+* :meth:`BodyModel.fk` returns positions *relative to the pelvis origin, in
+  world axes* — the posture the paper's trackers consume (Section 4.2: "the
+  position of each joint relative to the root of the model").
+
+Contact candidates (Young 2010 Section 4.2: the anchor may be any point of the
+body) are every joint except the pelvis itself, every end site, and surface
+points where a body meets the floor: heel, ball and toe of each foot, knees,
+palms, elbows, shoulder tops, sacrum and back, head top.  Points that coincide
+with the pelvis origin are never candidates: their velocity relative to the
+pelvis is identically zero, so they would always "look stationary".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import quat as Q
+
+#: Segment names; index = WIMU id.
+SEGMENTS = (
+    "pelvis",
+    "chest",
+    "head",
+    "upperarm_l",
+    "forearm_l",
+    "hand_l",
+    "upperarm_r",
+    "forearm_r",
+    "hand_r",
+    "thigh_l",
+    "shank_l",
+    "foot_l",
+    "thigh_r",
+    "shank_r",
+    "foot_r",
+)
+N_SEGMENTS = len(SEGMENTS)
+SEGMENT_INDEX = {name: i for i, name in enumerate(SEGMENTS)}
+
+#: Parent segment index of each segment (-1 for the pelvis root).
+PARENTS = (-1, 0, 1, 1, 3, 4, 1, 6, 7, 0, 9, 10, 0, 12, 13)
+
+#: Leaf segments that carry an end site (distal tip): head top, finger tips,
+#: toe tips.
+LEAVES = ("head", "hand_l", "hand_r", "foot_l", "foot_r")
+
+#: Minimum distance (m) from the pelvis origin for a point to be a candidate.
+PELVIS_COINCIDENT_M = 0.02
+
+
+def segment_index(name: str) -> int:
+    """Index (= WIMU id) of a segment name."""
+    return SEGMENT_INDEX[name]
+
+
+@dataclass
+class BodyModel:
+    """A 15-segment rigid body with contact points.
+
+    Attributes
+    ----------
+    offsets: (15, 3) float
+        Segment origins in the parent's local frame, metres (row 0 is zero).
+    rest_quat: (15, 4) float
+        Segment world orientations in the model's rest pose (the pose the
+        armature is built in).  Identity for models whose local frames are
+        world-aligned at rest (BVH, DeepMimic, the built-in model).
+    point_names: list of str
+        Contact-candidate names, e.g. ``"heel_l"``, ``"joint:shank_l"``.
+    point_segment: (P,) int
+        Segment each point is fixed to.
+    point_local: (P, 3) float
+        Point positions in that segment's local frame, metres.
+    end_local: dict name -> (3,)
+        End site of each leaf segment in its local frame, metres.
+    name: str
+        Where the model came from ("builtin", "cmu:16", ...).
+    """
+
+    offsets: np.ndarray
+    rest_quat: np.ndarray
+    point_names: list
+    point_segment: np.ndarray
+    point_local: np.ndarray
+    end_local: dict = field(default_factory=dict)
+    name: str = "body"
+
+    def __post_init__(self):
+        self.offsets = np.asarray(self.offsets, dtype=float).reshape(N_SEGMENTS, 3)
+        self.rest_quat = Q.normalize(np.asarray(self.rest_quat, dtype=float).reshape(N_SEGMENTS, 4))
+        self.point_segment = np.asarray(self.point_segment, dtype=np.int64).reshape(-1)
+        self.point_local = np.asarray(self.point_local, dtype=float).reshape(-1, 3)
+        self.point_names = list(self.point_names)
+        self.end_local = {k: np.asarray(v, dtype=float).reshape(3) for k, v in self.end_local.items()}
+        if not (len(self.point_names) == len(self.point_segment) == len(self.point_local)):
+            raise ValueError("point_names, point_segment and point_local differ in length")
+
+    # ------------------------------------------------------------------ FK
+    @property
+    def n_points(self) -> int:
+        return len(self.point_names)
+
+    def joints(self, seg_quat):
+        """Segment origins relative to the pelvis origin, world axes.
+
+        ``seg_quat``: (N, 15, 4) or (15, 4) world orientations.
+        Returns (N, 15, 3) (or (15, 3)) metres.
+        """
+        q = np.asarray(seg_quat, dtype=float)
+        single = q.ndim == 2
+        if single:
+            q = q[None]
+        pos = self._joints_from_matrices(Q.to_matrix(q))
+        return pos[0] if single else pos
+
+    def _joints_from_matrices(self, R):
+        pos = np.zeros(R.shape[:2] + (3,))
+        for s in range(1, N_SEGMENTS):  # parents precede children
+            p = PARENTS[s]
+            pos[:, s] = pos[:, p] + R[:, p] @ self.offsets[s]
+        return pos
+
+    def fk(self, seg_quat):
+        """Every contact point relative to the pelvis origin, world axes.
+
+        ``seg_quat``: (N, 15, 4) world orientations → (N, P, 3) metres
+        (or (15, 4) → (P, 3)).  Vectorised over frames and points.
+        """
+        q = np.asarray(seg_quat, dtype=float)
+        single = q.ndim == 2
+        if single:
+            q = q[None]
+        R = Q.to_matrix(q)  # (N, 15, 3, 3)
+        j = self._joints_from_matrices(R)
+        # group points by segment: one (N, 3, 3) @ (3, k) product per segment
+        pts = np.empty((q.shape[0], self.n_points, 3))
+        for s in np.unique(self.point_segment):
+            idx = np.flatnonzero(self.point_segment == s)
+            pts[:, idx] = j[:, s, None, :] + np.einsum("nij,kj->nki", R[:, s], self.point_local[idx])
+        return pts[0] if single else pts
+
+    def rest_joints(self):
+        """Segment origins in the rest pose, relative to the pelvis (15, 3)."""
+        return self.joints(self.rest_quat)
+
+    def rest_points(self):
+        """Contact points in the rest pose, relative to the pelvis (P, 3)."""
+        return self.fk(self.rest_quat)
+
+    def rest_ends(self):
+        """End sites of the leaf segments in the rest pose {name: (3,)}."""
+        j = self.rest_joints()
+        return {
+            k: j[SEGMENT_INDEX[k]] + Q.rotate(self.rest_quat[SEGMENT_INDEX[k]], v)
+            for k, v in self.end_local.items()
+        }
+
+    def point_index(self, name: str) -> int:
+        return self.point_names.index(name)
+
+    def points_on(self, segment: str):
+        """Indices of the points fixed to a segment."""
+        return np.flatnonzero(self.point_segment == SEGMENT_INDEX[segment])
+
+    def height(self) -> float:
+        """Standing height estimate (m): head top to lowest foot point, rest."""
+        pts = self.rest_points()
+        return float(pts[:, 2].max() - pts[:, 2].min())
+
+    def leg_length(self) -> float:
+        """Hip-to-sole length (m) in the rest pose, mean of both legs."""
+        j = self.rest_joints()
+        pts = self.rest_points()
+        sole = pts[:, 2].min()
+        hips = j[[SEGMENT_INDEX["thigh_l"], SEGMENT_INDEX["thigh_r"]], 2]
+        return float(np.mean(hips) - sole)
+
+    # ------------------------------------------------------------ storage
+    def to_dict(self) -> dict:
+        """A JSON-ready description (lists of floats)."""
+        return {
+            "name": self.name,
+            "segments": list(SEGMENTS),
+            "parents": list(PARENTS),
+            "offsets": self.offsets.round(6).tolist(),
+            "rest_quat": self.rest_quat.round(9).tolist(),
+            "points": [
+                {"name": n, "segment": SEGMENTS[s], "local": p.round(6).tolist()}
+                for n, s, p in zip(self.point_names, self.point_segment, self.point_local)
+            ],
+            "ends": {k: v.round(6).tolist() for k, v in self.end_local.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BodyModel":
+        """Inverse of :meth:`to_dict`; raises ``KeyError``/``ValueError`` on
+        malformed input (callers turn these into ``OrientInputError``)."""
+        if list(d["segments"]) != list(SEGMENTS):
+            raise ValueError("segment list differs from the 15-segment model")
+        pts = d["points"]
+        return cls(
+            offsets=np.asarray(d["offsets"], dtype=float),
+            rest_quat=np.asarray(d["rest_quat"], dtype=float),
+            point_names=[p["name"] for p in pts],
+            point_segment=[SEGMENT_INDEX[p["segment"]] for p in pts],
+            point_local=np.asarray([p["local"] for p in pts], dtype=float).reshape(-1, 3),
+            end_local={k: np.asarray(v, dtype=float) for k, v in d.get("ends", {}).items()},
+            name=d.get("name", "body"),
+        )
+
+    # ------------------------------------------------------- construction
+    @classmethod
+    def from_rest(
+        cls,
+        joints_rest,
+        rest_quat=None,
+        ends_rest=None,
+        forward=(0.0, -1.0, 0.0),
+        extra_points=None,
+        name="body",
+    ) -> "BodyModel":
+        """Build a model from a rest pose given in world axes.
+
+        Parameters
+        ----------
+        joints_rest: (15, 3)
+            Segment origins in the rest pose (any common origin), metres.
+        rest_quat: (15, 4) or None
+            Segment world orientations in that pose (identity if None).
+        ends_rest: dict leaf-name -> (3,)
+            End sites (head top, finger tip, toe tip) in the rest pose.
+        forward: (3,)
+            The direction the body faces in the rest pose (horizontal).
+        extra_points: dict name -> (segment name, (3,) world rest position)
+            Extra or overriding surface points (e.g. DeepMimic foot-box
+            corners); a name already generated is replaced.
+
+        The standard surface points are generated from the rest geometry
+        (see :func:`standard_points`).
+        """
+        jr = np.asarray(joints_rest, dtype=float).reshape(N_SEGMENTS, 3)
+        jr = jr - jr[0]
+        rq = np.tile(Q.IDENTITY, (N_SEGMENTS, 1)) if rest_quat is None else Q.normalize(rest_quat)
+        offsets = np.zeros((N_SEGMENTS, 3))
+        for s in range(1, N_SEGMENTS):
+            p = PARENTS[s]
+            offsets[s] = Q.rotate_inv(rq[p], jr[s] - jr[p])
+        ends_rest = {k: np.asarray(v, dtype=float) - np.asarray(joints_rest, dtype=float)[0]
+                     for k, v in (ends_rest or {}).items()}
+        world_pts = standard_points(jr, ends_rest, forward)
+        for k, (seg, pos) in (extra_points or {}).items():
+            world_pts[k] = (seg, np.asarray(pos, dtype=float) - np.asarray(joints_rest, dtype=float)[0])
+        names, segs, local = [], [], []
+        for k, (seg, pos) in world_pts.items():
+            if np.linalg.norm(pos) < PELVIS_COINCIDENT_M:
+                continue  # coincides with the pelvis: never a candidate
+            s = SEGMENT_INDEX[seg]
+            names.append(k)
+            segs.append(s)
+            local.append(Q.rotate_inv(rq[s], pos - jr[s]))
+        end_local = {k: Q.rotate_inv(rq[SEGMENT_INDEX[k]], v - jr[SEGMENT_INDEX[k]])
+                     for k, v in ends_rest.items()}
+        return cls(offsets, rq, names, segs, local, end_local, name)
+
+    @classmethod
+    def builtin(cls, height=1.75) -> "BodyModel":
+        """Orient's own adult body in a T-pose, facing −Y (Blender's front
+        view), left side on +X, segment frames world-aligned at rest.
+
+        Proportions follow Winter's anthropometric segment lengths as
+        fractions of standing height H (Winter, *Biomechanics and Motor
+        Control of Human Movement*, 4th ed., Fig. 4.1).
+        """
+        H = float(height)
+        hip_z = 0.530 * H
+        j = np.zeros((N_SEGMENTS, 3))
+        j[0] = [0, 0, hip_z + 0.03 * H]          # pelvis origin (sacrum level)
+        j[1] = [0, 0, 0.720 * H]                 # chest (lower thorax)
+        j[2] = [0, 0, 0.870 * H]                 # head (base of skull / neck)
+        for side, sx in (("l", 1.0), ("r", -1.0)):
+            sh = np.array([sx * 0.129 * H, 0, 0.818 * H])
+            j[SEGMENT_INDEX[f"upperarm_{side}"]] = sh
+            j[SEGMENT_INDEX[f"forearm_{side}"]] = sh + [sx * 0.186 * H, 0, 0]
+            j[SEGMENT_INDEX[f"hand_{side}"]] = sh + [sx * (0.186 + 0.146) * H, 0, 0]
+            hip = np.array([sx * 0.055 * H, 0, hip_z])
+            j[SEGMENT_INDEX[f"thigh_{side}"]] = hip
+            j[SEGMENT_INDEX[f"shank_{side}"]] = [sx * 0.055 * H, 0, 0.285 * H]
+            j[SEGMENT_INDEX[f"foot_{side}"]] = [sx * 0.055 * H, 0, 0.039 * H]
+        ends = {"head": [0, 0, H]}
+        for side, sx in (("l", 1.0), ("r", -1.0)):
+            ends[f"hand_{side}"] = j[SEGMENT_INDEX[f"hand_{side}"]] + [sx * 0.108 * H, 0, 0]
+            ends[f"foot_{side}"] = [sx * 0.055 * H, -0.117 * H, 0.0]
+        return cls.from_rest(j, None, ends, forward=(0, -1, 0), name="builtin")
+
+
+def standard_points(joints_rest, ends_rest, forward):
+    """Standard contact candidates from a rest pose (world axes, pelvis at 0).
+
+    Returns ``{name: (segment name, (3,) rest position)}``.  Joints are
+    named ``joint:<segment>`` (the segment's proximal joint), end sites
+    ``end:<segment>``.  Surface offsets scale with the body's height and are
+    rough anthropometric values (foot: heel 25 % of the ankle–toe length
+    behind the ankle, ball at 70 %, sole at the toe tip's rest height; back
+    surface 10 % of height behind the spine, etc.).
+    """
+    jr = np.asarray(joints_rest, dtype=float)
+    fwd = np.asarray(forward, dtype=float).copy()
+    fwd[2] = 0.0
+    fwd /= np.linalg.norm(fwd)
+    up = np.array([0.0, 0.0, 1.0])
+    heights = [jr[:, 2].max()] + [np.asarray(v)[2] for v in ends_rest.values()]
+    lows = [jr[:, 2].min()] + [np.asarray(v)[2] for v in ends_rest.values()]
+    H = max(heights) - min(lows)
+    pts = {}
+    for s in range(1, N_SEGMENTS):
+        pts[f"joint:{SEGMENTS[s]}"] = (SEGMENTS[s], jr[s])
+    for k, v in ends_rest.items():
+        if not k.startswith("foot_"):  # the toe tip is the foot's end site
+            pts[f"end:{k}"] = (k, np.asarray(v, dtype=float))
+    for side in ("l", "r"):
+        foot = f"foot_{side}"
+        ankle = jr[SEGMENT_INDEX[foot]]
+        toe = np.asarray(ends_rest.get(foot, ankle + fwd * 0.15 * H / 1.75 - up * (ankle[2] - jr[:, 2].min())))
+        sole_z = toe[2]
+        L = float(np.dot(toe - ankle, fwd))
+        L = L if L > 0.03 else 0.15 * H / 1.75
+        base = ankle.copy()
+        base[2] = sole_z
+        pts[f"heel_{side}"] = (foot, base - 0.25 * L * fwd)
+        pts[f"ball_{side}"] = (foot, base + 0.70 * L * fwd)
+        pts[f"toe_{side}"] = (foot, toe if foot in ends_rest else base + L * fwd)
+        knee = jr[SEGMENT_INDEX[f"shank_{side}"]]
+        pts[f"knee_{side}"] = ("shank_" + side, knee + 0.03 * H * fwd)
+        elbow = jr[SEGMENT_INDEX[f"forearm_{side}"]]
+        pts[f"elbow_{side}"] = ("forearm_" + side, elbow - 0.02 * H * fwd)
+        wrist = jr[SEGMENT_INDEX[f"hand_{side}"]]
+        tip = np.asarray(ends_rest.get(f"hand_{side}", wrist))
+        pts[f"palm_{side}"] = ("hand_" + side, 0.5 * (wrist + tip))
+        shoulder = jr[SEGMENT_INDEX[f"upperarm_{side}"]]
+        pts[f"shoulder_{side}"] = ("upperarm_" + side, shoulder + 0.025 * H * up)
+    chest = jr[SEGMENT_INDEX["chest"]]
+    neck = jr[SEGMENT_INDEX["head"]]
+    pts["sacrum"] = ("pelvis", jr[0] - 0.06 * H * fwd)
+    pts["mid_back"] = ("chest", chest - 0.07 * H * fwd)
+    pts["upper_back"] = ("chest", chest + 0.6 * (neck - chest) - 0.07 * H * fwd)
+    if "head" in ends_rest:
+        top = np.asarray(ends_rest["head"], dtype=float)
+        pts["back_of_head"] = ("head", 0.5 * (neck + top) - 0.05 * H * fwd)
+        pts["forehead"] = ("head", 0.5 * (neck + top) + 0.06 * H * fwd + 0.03 * H * up)
+    return pts

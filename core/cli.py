@@ -1,0 +1,71 @@
+"""The ``orient`` command line (also ``python -m core``).
+
+Each subcommand lives in its own module under :mod:`core.commands`, exposing
+``add_parser(subparsers)`` (which registers the subcommand and sets
+``func``) and is listed in :data:`COMMANDS`.  A user's mistake
+(:class:`core.errors.OrientInputError`, a missing file, a bad option) prints
+one line ``orient: error: ...`` and exits with status 2; anything else is a
+bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import OrientInputError
+
+#: Subcommand modules in :mod:`core.commands`, in help order.
+COMMANDS = ("simulate", "info", "track", "evaluate", "serve", "capture", "live", "convert")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one clear line, exit 2 (argparse's own code)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="orient", description="Orient inertial motion capture: simulate, track, convert.")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"orient {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f".commands.{name}", __package__)
+        except ModuleNotFoundError as exc:
+            if exc.name and exc.name.endswith(f"commands.{name}"):
+                continue  # not built yet
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except OrientInputError as exc:
+        print(f"orient: error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"orient: error: {exc.filename or exc}: no such file", file=sys.stderr)
+        return 2
+    except IsADirectoryError as exc:
+        print(f"orient: error: {exc.filename}: is a directory, expected a file", file=sys.stderr)
+        return 2
+    except PermissionError as exc:
+        print(f"orient: error: {exc.filename or exc}: permission denied", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("orient: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

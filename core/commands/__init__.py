@@ -1,0 +1,1 @@
+"""Subcommands of the ``orient`` command line, one module each (see core.cli)."""

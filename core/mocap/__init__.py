@@ -1,0 +1,1 @@
+"""Mocap readers: files → :class:`core.clip.Clip` (truth motion)."""

@@ -1,0 +1,1 @@
+"""The WIMU network: base-station protocol, serial reader, frame assembly."""

@@ -1,0 +1,1 @@
+"""Sensor simulation: a truth clip → what the WIMU network would deliver."""

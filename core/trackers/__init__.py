@@ -1,0 +1,1 @@
+"""Position trackers: posture + pelvis acceleration → pelvis world path."""

@@ -1,0 +1,1 @@
+"""Orient Blender add-on (the thin bpy layer)."""

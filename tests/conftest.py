@@ -1,0 +1,25 @@
+"""Shared fixtures: where ../shared/data is, and skips when it is absent."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("ORIENT_SHARED_DATA", ROOT.parent / "shared" / "data"))
+
+
+def shared_path(*parts) -> Path:
+    """Path into ../shared/data, skipping the test with a clear reason when
+    the reference data is not there (a user's fresh clone has none)."""
+    p = SHARED_DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"reference data not available: {p} (needs ../shared/data beside the repo)")
+    return p
+
+
+@pytest.fixture
+def shared():
+    return shared_path
