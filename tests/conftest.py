@@ -23,3 +23,14 @@ def shared_path(*parts) -> Path:
 @pytest.fixture
 def shared():
     return shared_path
+
+
+#: Test modules that drive Blender (the bpy wheel): marked ``blender`` so CI
+#: can rerun exactly these against the 4.2 LTS wheel (`pytest -m blender`).
+BLENDER_MODULES = ("test_blender", "test_convert", "test_retarget", "test_export")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name.startswith(BLENDER_MODULES):
+            item.add_marker(pytest.mark.blender)

@@ -1,0 +1,94 @@
+"""Quaternion algebra and the body model against analytic truth."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from core import quat as Q
+from core.body import BodyModel, PARENTS, SEGMENTS, SEGMENT_INDEX
+
+
+def test_quat_matches_scipy_composition_and_rotation():
+    rng = np.random.default_rng(1)
+    a = Q.normalize(rng.normal(size=(50, 4)))
+    b = Q.normalize(rng.normal(size=(50, 4)))
+    v = rng.normal(size=(50, 3))
+    ra, rb = Q.to_scipy(a), Q.to_scipy(b)
+    np.testing.assert_allclose(Q.rotate(a, v), ra.apply(v), atol=1e-12)
+    ab = Q.mul(a, b)
+    np.testing.assert_allclose(Q.rotate(ab, v), (ra * rb).apply(v), atol=1e-12)
+    np.testing.assert_allclose(Q.to_matrix(a), ra.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(Q.angle_between(Q.from_matrix(ra.as_matrix()), a), 0, atol=1e-6)
+
+
+def test_rotvec_round_trip_and_known_rotation():
+    q = Q.from_axis_angle([0, 0, 1], np.pi / 2)
+    np.testing.assert_allclose(Q.rotate(q, [1, 0, 0]), [0, 1, 0], atol=1e-12)
+    r = np.array([[0.3, -0.2, 1.1], [1e-10, 0, 0], [0, 0, 0]])
+    np.testing.assert_allclose(Q.to_rotvec(Q.from_rotvec(r)), r, atol=1e-12)
+
+
+def test_make_continuous_removes_sign_flips():
+    q = Q.from_axis_angle([1, 0, 0], np.linspace(0, 6, 100))
+    q[::3] *= -1
+    c = Q.make_continuous(q)
+    assert np.all(np.sum(c[1:] * c[:-1], axis=-1) > 0)
+    np.testing.assert_allclose(Q.angle_between(c, q), 0, atol=1e-7)
+
+
+def test_slerp_halfway():
+    a = Q.IDENTITY
+    b = Q.from_axis_angle([0, 1, 0], 1.0)
+    np.testing.assert_allclose(Q.angle_between(Q.slerp(a, b, 0.5), Q.from_axis_angle([0, 1, 0], 0.5)), 0, atol=1e-9)
+
+
+def test_builtin_body_rest_geometry():
+    b = BodyModel.builtin(height=1.80)
+    assert b.height() == pytest.approx(1.80, abs=0.01)
+    pts = b.rest_points()
+    # heels, balls and toes lie on the sole (lowest level), toes ahead (−Y)
+    sole = pts[:, 2].min()
+    for s in ("l", "r"):
+        for k in ("heel", "ball", "toe"):
+            assert pts[b.point_index(f"{k}_{s}"), 2] == pytest.approx(sole, abs=1e-9)
+        assert pts[b.point_index(f"toe_{s}"), 1] < pts[b.point_index(f"heel_{s}"), 1]
+    # the left side is +X
+    assert pts[b.point_index("palm_l"), 0] > 0 > pts[b.point_index("palm_r"), 0]
+    # nothing coincides with the pelvis origin
+    assert np.all(np.linalg.norm(pts, axis=1) >= 0.02)
+    assert len(SEGMENTS) == 15 and PARENTS[0] == -1
+
+
+def test_fk_knee_bend_analytic():
+    """Bend the left knee 90°: the left ankle moves back by the shank length
+    and up to knee height; nothing on the right side moves."""
+    b = BodyModel.builtin()
+    q = np.tile(Q.IDENTITY, (15, 1))
+    rest = b.fk(q)
+    shank = SEGMENT_INDEX["shank_l"]
+    q[shank] = Q.from_axis_angle([1, 0, 0], np.pi / 2)  # foot swings backwards (+Y)
+    q[SEGMENT_INDEX["foot_l"]] = q[shank]
+    bent = b.fk(q)
+    knee = b.joints(q)[shank]
+    ankle = bent[b.point_index("joint:foot_l")]
+    L = np.linalg.norm(b.offsets[SEGMENT_INDEX["foot_l"]])
+    np.testing.assert_allclose(ankle, knee + [0, L, 0], atol=1e-12)
+    right = [i for i, s in enumerate(b.point_segment) if SEGMENTS[s].endswith("_r")]
+    np.testing.assert_allclose(bent[right], rest[right], atol=1e-12)
+
+
+def test_fk_whole_body_rotation_is_rigid():
+    b = BodyModel.builtin()
+    rng = np.random.default_rng(3)
+    q_body = Q.normalize(rng.normal(size=(20, 4)))
+    q = np.repeat(q_body[:, None], 15, axis=1)
+    pts = b.fk(q)
+    np.testing.assert_allclose(pts, Q.rotate(q_body[:, None], b.rest_points()[None]), atol=1e-12)
+
+
+def test_body_dict_round_trip():
+    b = BodyModel.builtin()
+    c = BodyModel.from_dict(b.to_dict())
+    q = Q.normalize(np.random.default_rng(0).normal(size=(5, 15, 4)))
+    np.testing.assert_allclose(c.fk(q), b.fk(q), atol=1e-5)
+    assert c.point_names == b.point_names
