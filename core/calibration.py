@@ -1,0 +1,190 @@
+"""Sensor-to-segment calibration: each WIMU's mounting offset from a known pose.
+
+A WIMU strapped to a limb does not sit square on it.  Its orientation in its
+segment's frame, the *mount* ``q_mount``, is found once per take from a
+still, known pose (T-pose or N-pose): while the performer holds the pose the
+segment orientations are known (``q_seg_expected``), the devices report
+``q_dev``, and since ``q_seg = q_dev ⊗ conj(q_mount)`` (the convention of
+:class:`core.take.Take`)::
+
+    q_mount = conj(q_seg_expected) ⊗ q_dev
+
+averaged over the still window (the chordal L2 mean of unit quaternions:
+the principal eigenvector of Σ q qᵀ, Markley et al., "Averaging
+Quaternions", J. Guidance Control Dyn. 30(4), 2007).  The result goes into
+``take.calibration["mount"]`` and every later ``take.segment_quat()``
+applies it.
+
+Frames: world Z-up; quaternions (w, x, y, z) rotating local → world; the
+performer's *heading* is a rotation about world Z of the body model's rest
+facing (−Y for the built-in body), radians, counter-clockwise seen from
+above.
+
+This module is pure numpy (no bpy); the Blender panel calls it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import quat as Q
+from .body import N_SEGMENTS, SEGMENT_INDEX, BodyModel
+from .errors import OrientInputError
+
+#: Poses a calibration can be captured in.
+POSES = ("T", "N")
+
+#: The three segments of each arm, proximal first.
+ARM_CHAINS = {
+    "l": ("upperarm_l", "forearm_l", "hand_l"),
+    "r": ("upperarm_r", "forearm_r", "hand_r"),
+}
+
+#: Default stillness limit: largest rotation (degrees) of any device away
+#: from its mean over the window.
+STILL_LIMIT_DEG = 4.0
+
+
+def average_quat(q, axis=0):
+    """Chordal mean of unit quaternions along ``axis`` (sign-invariant).
+
+    The principal eigenvector of ``Σ q qᵀ`` (Markley 2007, eq. 13); the
+    result has ``w >= 0``.  ``q`` (..., 4) → one quaternion per remaining
+    index.
+    """
+    q = Q.normalize(np.moveaxis(np.asarray(q, dtype=float), axis, 0))
+    M = np.einsum("n...i,n...j->...ij", q, q)
+    _, vecs = np.linalg.eigh(M)
+    return Q.positive_w(vecs[..., :, -1])
+
+
+def expected_segments(body: BodyModel, pose: str = "T", heading: float = 0.0):
+    """Segment world orientations (15, 4) of ``body`` held in ``pose``.
+
+    ``"T"``: the body model's rest pose (the built-in body and BVH bodies
+    rest in a T-pose).  ``"N"``: the rest pose with each arm chain (upper
+    arm, forearm, hand) rotated as a rigid unit, about its shoulder, so that
+    the upper arm points straight down (world −Z) — arms hanging at the
+    sides, palms as they were in the T-pose (facing down in T becomes facing
+    the thighs).  ``heading``: the performer's facing, radians about world
+    +Z relative to the model's rest facing.
+    """
+    pose = str(pose).upper()
+    if pose not in POSES:
+        raise OrientInputError("calibration", "pose", "one of " + ", ".join(POSES), pose)
+    q = np.array(body.rest_quat, dtype=float)
+    if pose == "N":
+        joints = body.rest_joints()
+        for chain in ARM_CHAINS.values():
+            s0, s1 = SEGMENT_INDEX[chain[0]], SEGMENT_INDEX[chain[1]]
+            arm = joints[s1] - joints[s0]
+            r = Q.from_two_vectors(arm, np.array([0.0, 0.0, -1.0]))
+            for name in chain:
+                s = SEGMENT_INDEX[name]
+                q[s] = Q.mul(r, q[s])
+    h = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), float(heading))
+    return Q.normalize(Q.mul(h[None], q))
+
+
+def heading_of(q_world):
+    """Heading (radians about world +Z) of orientations (..., 4): the yaw of
+    the local frame's rotation, from the swing–twist split about Z."""
+    q = Q.normalize(q_world)
+    w, z = q[..., 0], q[..., 3]
+    return 2.0 * np.arctan2(z, w)
+
+
+def still_spread(q_dev):
+    """Largest angle (radians) between any device sample and that device's
+    mean over the window; ``q_dev`` (M, 15, 4) → (15,)."""
+    mean = average_quat(q_dev, axis=0)
+    return Q.angle_between(q_dev, mean[None]).max(axis=0)
+
+
+def compute_mounts(
+    q_dev,
+    body: BodyModel,
+    pose: str = "T",
+    heading="pelvis",
+    valid=None,
+    still_limit_deg: float = STILL_LIMIT_DEG,
+    source: str = "calibration",
+):
+    """Mounting offsets from a still window of a known pose.
+
+    Parameters
+    ----------
+    q_dev: (M, 15, 4)
+        Device world orientations over the window (about one second).
+    body: the performer's body model.
+    pose: ``"T"`` or ``"N"`` (see :func:`expected_segments`).
+    heading: float radians, or ``"pelvis"``
+        The performer's facing.  ``"pelvis"`` takes the yaw of the pelvis
+        device as the facing (exact when the pelvis unit's mount has no yaw,
+        e.g. a unit worn square on the sacrum; any residual yaw of that
+        mount is then shared by every segment's calibration).
+    valid: (M, 15) bool or None
+        Samples actually received; held samples are ignored.
+    still_limit_deg:
+        Raise :class:`OrientInputError` if any device moved more than this.
+    source: name used in error messages (file or "live").
+
+    Returns
+    -------
+    dict: ``{"mount": (15, 4), "method": "T-pose"|"N-pose", "heading": rad,
+    "spread_deg": (15,) list}`` — ready for ``take.calibration``.
+    """
+    if str(pose).upper() not in POSES:
+        raise OrientInputError(source, "pose", "one of " + ", ".join(POSES), pose)
+    q = Q.normalize(np.asarray(q_dev, dtype=float))
+    if q.ndim != 3 or q.shape[1:] != (N_SEGMENTS, 4) or q.shape[0] < 1:
+        raise OrientInputError(source, None, f"device quaternions shaped (M, {N_SEGMENTS}, 4)", q.shape)
+    if valid is None:
+        valid = np.ones(q.shape[:2], dtype=bool)
+    valid = np.asarray(valid, dtype=bool).reshape(q.shape[:2])
+    missing = np.flatnonzero(~valid.any(axis=0))
+    if missing.size:
+        raise OrientInputError(source, f"device {int(missing[0])}", "at least one received sample in the calibration window", "none")
+    # weight held samples out: zeroed quaternions add nothing to Σ q qᵀ
+    qw = np.where(valid[..., None], q, 0.0)
+    M = np.einsum("nsi,nsj->sij", qw, qw)
+    _, vecs = np.linalg.eigh(M)
+    q_mean = Q.positive_w(vecs[:, :, -1])  # (15, 4)
+    ang = np.where(valid, Q.angle_between(q, q_mean[None]), 0.0).max(axis=0)
+    worst = int(np.argmax(ang))
+    if np.degrees(ang[worst]) > still_limit_deg:
+        raise OrientInputError(
+            source, f"device {worst}",
+            f"the performer held still (rotation under {still_limit_deg:g}° during the calibration window)",
+            f"{np.degrees(ang[worst]):.1f}°",
+        )
+    if isinstance(heading, str):
+        if heading != "pelvis":
+            raise OrientInputError(source, "heading", "a number of radians or 'pelvis'", heading)
+        h = float(heading_of(Q.mul(q_mean[SEGMENT_INDEX["pelvis"]], Q.conj(body.rest_quat[0]))))
+    else:
+        h = float(heading)
+    q_exp = expected_segments(body, pose, h)
+    mount = Q.positive_w(Q.normalize(Q.mul(Q.conj(q_exp), q_mean)))
+    return {
+        "mount": mount,
+        "method": f"{str(pose).upper()}-pose",
+        "heading": h,
+        "spread_deg": np.degrees(ang).round(3).tolist(),
+    }
+
+
+def calibrate_take(take, start: float = 0.0, duration: float = 1.0, pose: str = "T", heading="pelvis",
+                   still_limit_deg: float = STILL_LIMIT_DEG):
+    """Compute the mounts from ``take``'s frames in ``[start, start +
+    duration)`` seconds and store them in ``take.calibration`` (in place).
+    Returns the calibration dict."""
+    t = take.times
+    sel = (t >= start) & (t < start + duration)
+    src = str(take.header.get("path", take.header.get("name", "take")))
+    if not sel.any():
+        raise OrientInputError(src, f"time {start:g} s", f"frames in the calibration window of {duration:g} s", "none")
+    cal = compute_mounts(take.quat[sel], take.body, pose, heading, take.valid[sel], still_limit_deg, src)
+    cal["window_s"] = [float(start), float(start + duration)]
+    take.calibration.update(cal)
+    return take.calibration
