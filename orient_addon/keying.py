@@ -1,0 +1,328 @@
+"""Takes into Actions, fast: bulk keyframes from segment orientations.
+
+Maths (all quaternions (w, x, y, z), local → world; Blender's armature
+space = the armature object's local frame)
+------------------------------------------------------------------------
+For a mapped bone ``b`` carrying segment ``s``:
+
+* ``B_b``: the bone's rest orientation in armature space
+  (``bone.matrix_local``).
+* ``q_rest[s]``: the segment's world orientation that the armature's rest
+  pose stands for (``body.rest_quat`` for Orient's own armature; a
+  retargeter passes the foreign rig's rest, see :mod:`.retarget`).
+* ``D_s(t) = q_seg[s](t) ⊗ conj(q_rest[s])``: how far the segment has turned
+  from rest, in the world; expressed in armature space through the object's
+  rotation ``O``: ``D' = conj(O) ⊗ D ⊗ O``.
+* The posed bone must turn the same: its armature-space orientation is
+  ``P_b = D'_s ⊗ B_b``.  Blender composes
+  ``P_b = P_parent ⊗ conj(B_parent) ⊗ B_b ⊗ r_b`` (``r_b`` = the pose bone's
+  ``rotation_quaternion``), and an unkeyed bone between two mapped ones
+  inherits its mapped ancestor's ``D'`` — so, with ``a`` the nearest mapped
+  ancestor (``D'_a = 1`` if none)::
+
+      r_b = conj(B_b) ⊗ conj(D'_a) ⊗ D'_s ⊗ B_b
+
+* Root translation: the pelvis bone's head must sit at the tracked pelvis
+  origin ``p(t)`` (world, metres).  With ``h = O⁻¹ p`` in armature space and
+  the bone's rest head ``H``, its ``location`` is ``conj(B) (h − H)``
+  (ancestors of the pelvis bone, if any, are assumed unposed).
+
+Keys are written in bulk — ``keyframe_points.add(n)``, ``foreach_set('co')``,
+``foreach_set('interpolation')`` (LINEAR: the samples are the data; Bezier
+overshoots between mocap samples), ``fcurve.update()`` — into a slotted
+Action on Blender 4.4+ (slot assigned, so the keys show), or the legacy
+``action.fcurves`` on 4.2–4.3.  Every take gets its own Action, also stashed
+on a muted NLA track so takes live side by side.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .compat import Q, body as B, slotted_actions
+
+#: Group (Graph Editor folder) for the contact-probability channels.
+CONTACT_GROUP = "Orient contacts"
+#: Custom-property key prefix for contact probabilities on the armature object.
+CONTACT_PREFIX = "contact_"
+#: NLA track name Blender itself uses for stashed actions.
+STASH_TRACK = "[Action Stash]"
+
+
+def contact_key(point_name: str) -> str:
+    """Custom-property name carrying a contact point's probability."""
+    return CONTACT_PREFIX + point_name.replace(":", "_")
+
+
+# ------------------------------------------------------------------ solver
+class BoneSolver:
+    """Segment world orientations → pose-bone local rotations for one
+    armature object (see the module docstring for the maths).
+
+    ``bone_map``: {segment name: bone name}; segments missing from the
+    armature are skipped.  ``seg_rest``: (15, 4) segment world orientations
+    the rest pose stands for (default identity = Orient's own body).
+    """
+
+    def __init__(self, obj, bone_map: dict, seg_rest=None):
+        self.obj = obj
+        bones = obj.data.bones
+        self.seg_rest = (np.tile(Q.IDENTITY, (B.N_SEGMENTS, 1)) if seg_rest is None
+                         else Q.normalize(np.asarray(seg_rest, dtype=float)).reshape(B.N_SEGMENTS, 4))
+        pairs = [(B.SEGMENT_INDEX[s], b) for s, b in bone_map.items()
+                 if b and s in B.SEGMENT_INDEX and b in bones]
+        pairs.sort()
+        self.segments = np.array([p[0] for p in pairs], dtype=np.int64)
+        self.bone_names = [p[1] for p in pairs]
+        if not pairs:
+            raise ValueError("no segment of the bone map matches a bone of this armature")
+        idx = {b: k for k, b in enumerate(self.bone_names)}
+        self.rest_rot = np.empty((len(pairs), 4))
+        self.rest_head = np.empty((len(pairs), 3))
+        self.ancestor = np.full(len(pairs), -1, dtype=np.int64)
+        for k, name in enumerate(self.bone_names):
+            bone = bones[name]
+            q = bone.matrix_local.to_quaternion()
+            self.rest_rot[k] = (q.w, q.x, q.y, q.z)
+            self.rest_head[k] = tuple(bone.head_local)
+            p = bone.parent
+            while p is not None and p.name not in idx:
+                p = p.parent
+            if p is not None:
+                self.ancestor[k] = idx[p.name]
+        pel = B.SEGMENT_INDEX["pelvis"]
+        self.root = int(np.flatnonzero(self.segments == pel)[0]) if pel in self.segments else -1
+        self.update_object_transform()
+
+    @property
+    def root_bone(self):
+        return self.bone_names[self.root] if self.root >= 0 else None
+
+    def update_object_transform(self):
+        """Re-read the armature object's world transform (call if it moved)."""
+        mw = self.obj.matrix_world
+        q = mw.to_quaternion()
+        self.obj_rot = np.array([q.w, q.x, q.y, q.z])
+        self.obj_inv = np.array(mw.inverted())
+
+    def rotations(self, seg_quat):
+        """Pose-bone ``rotation_quaternion`` (N, K, 4) for segment world
+        orientations (N, 15, 4); sign-continuous over frames."""
+        q = np.asarray(seg_quat, dtype=float)
+        D = Q.mul(q[:, self.segments], Q.conj(self.seg_rest[self.segments])[None])
+        O = self.obj_rot
+        D = Q.mul(Q.mul(Q.conj(O), D), O)  # world delta → armature space
+        Da = np.where((self.ancestor >= 0)[None, :, None], D[:, np.maximum(self.ancestor, 0)], Q.IDENTITY)
+        Bq = self.rest_rot[None]
+        r = Q.mul(Q.mul(Q.conj(Bq), Q.conj(Da)), Q.mul(D, Bq))
+        return Q.make_continuous(Q.normalize(r), axis=0)
+
+    def root_location(self, pelvis_pos, root_scale: float = 1.0, root_offset=(0.0, 0.0, 0.0)):
+        """Pelvis bone ``location`` (N, 3) putting its head at
+        ``pelvis_pos * root_scale + root_offset`` (world, metres)."""
+        if self.root < 0:
+            return None
+        p = np.asarray(pelvis_pos, dtype=float) * float(root_scale) + np.asarray(root_offset, dtype=float)
+        h = p @ self.obj_inv[:3, :3].T + self.obj_inv[:3, 3]
+        return Q.rotate_inv(self.rest_rot[self.root], h - self.rest_head[self.root])
+
+    def apply_pose(self, seg_quat, pelvis_pos=None, root_scale: float = 1.0):
+        """Pose the armature now (no keys): one frame (15, 4) and (3,).
+        Main thread only.  Cost: two ``foreach_get``/``foreach_set`` calls
+        over the pose bones plus a few small numpy products."""
+        pbones = self.obj.pose.bones
+        n = len(pbones)
+        rot = np.empty(n * 4, dtype=np.float32)
+        pbones.foreach_get("rotation_quaternion", rot)
+        rot = rot.reshape(n, 4)
+        order = self._pose_order()
+        rot[order] = self.rotations(np.asarray(seg_quat, dtype=float)[None])[0]
+        pbones.foreach_set("rotation_quaternion", rot.ravel())
+        if pelvis_pos is not None and self.root >= 0:
+            pbones[self.root_bone].location = self.root_location(np.asarray(pelvis_pos, dtype=float)[None], root_scale)[0]
+
+    def _pose_order(self):
+        cache = getattr(self, "_order", None)
+        if cache is None:
+            names = [pb.name for pb in self.obj.pose.bones]
+            cache = self._order = np.array([names.index(b) for b in self.bone_names], dtype=np.int64)
+        return cache
+
+
+# ------------------------------------------------------------- take → arrays
+def resample(times, seg_quat, pelvis_pos, new_times, contact_prob=None):
+    """Resample a motion at ``new_times`` (s): slerp orientations, linear
+    positions and probabilities; times outside the take clamp to its ends.
+    Vectorised over frames and segments."""
+    t = np.asarray(times, dtype=float)
+    nt = np.clip(np.asarray(new_times, dtype=float), t[0], t[-1])
+    i = np.clip(np.searchsorted(t, nt, side="right") - 1, 0, len(t) - 1)
+    j = np.minimum(i + 1, len(t) - 1)
+    span = np.where(j > i, t[j] - t[i], 1.0)
+    f = np.where(j > i, (nt - t[i]) / span, 0.0)
+    q = Q.make_continuous(np.asarray(seg_quat, dtype=float), axis=0)
+    fq = np.broadcast_to(f[:, None], q[i].shape[:-1])
+    q_out = Q.slerp(q[i], q[j], fq)
+    p = np.asarray(pelvis_pos, dtype=float)
+    p_out = p[i] + f[:, None] * (p[j] - p[i])
+    c_out = None
+    if contact_prob is not None:
+        c = np.asarray(contact_prob, dtype=float)
+        c_out = c[i] + f[:, None] * (c[j] - c[i])
+    return q_out, p_out, c_out
+
+
+def motion_frames(take_times, fps: float, frame_start: float = 1.0, resample_to_scene: bool = True,
+                  take_rate: float | None = None):
+    """Frame numbers and the take time of each.
+
+    ``resample_to_scene``: keep the scene's ``fps`` and sample the take at
+    every scene frame (``t = (f - frame_start) / fps``); otherwise one frame
+    per take sample (the caller sets the scene to the take's rate)."""
+    t = np.asarray(take_times, dtype=float)
+    if resample_to_scene:
+        n = int(np.floor(t[-1] * fps + 1e-9)) + 1 if len(t) else 0
+        k = np.arange(n, dtype=float)
+        return frame_start + k, k / float(fps)
+    rate = float(take_rate) if take_rate else (len(t) - 1) / t[-1]
+    return frame_start + np.round(t * rate), t
+
+
+# ------------------------------------------------------------ action writing
+def _new_action(obj, name):
+    import bpy
+
+    act = bpy.data.actions.new(name)
+    slot = None
+    if slotted_actions():
+        slot = act.slots.new(id_type="OBJECT", name=obj.name)
+    return act, slot
+
+
+def _fcurve_factory(act, slot):
+    if slot is not None:
+        from bpy_extras import anim_utils
+
+        bag = anim_utils.action_ensure_channelbag_for_slot(act, slot)
+
+        def new(path, index, group):
+            return bag.fcurves.new(path, index=index, group_name=group)
+    else:
+        def new(path, index, group):  # Blender 4.2–4.3
+            return act.fcurves.new(path, index=index, action_group=group)
+    return new
+
+
+def write_channels(act, slot, frames, channels, progress=None):
+    """Bulk-key ``channels`` [(data_path, index, group, values (N,))] at
+    ``frames`` (N,) into ``act``.  ``progress(fraction)`` is called now and
+    then."""
+    frames = np.asarray(frames, dtype=np.float32)
+    n = len(frames)
+    new = _fcurve_factory(act, slot)
+    co = np.empty(2 * n, dtype=np.float32)
+    co[0::2] = frames
+    interp = np.full(n, 1, dtype=np.int32)  # LINEAR (enum value 1)
+    total = max(len(channels), 1)
+    for c, (path, index, group, values) in enumerate(channels):
+        fc = new(path, index, group)
+        kp = fc.keyframe_points
+        kp.add(n)
+        co[1::2] = values
+        kp.foreach_set("co", co)
+        kp.foreach_set("interpolation", interp)
+        fc.update()
+        if progress is not None and (c % 8 == 0 or c == total - 1):
+            progress((c + 1) / total)
+    return act
+
+
+def assign_action(obj, act, slot, stash: bool = True, frame_start: float = 1.0):
+    """Make ``act`` the object's active Action (slot assigned on 4.4+) and,
+    if ``stash``, also put it on its own muted NLA track named like
+    Blender's stash so every imported take stays reachable."""
+    ad = obj.animation_data or obj.animation_data_create()
+    ad.action = act
+    if slot is not None:
+        ad.action_slot = slot
+    if stash:
+        track = ad.nla_tracks.new()
+        track.name = STASH_TRACK
+        strip = track.strips.new(act.name, int(round(frame_start)), act)
+        if slot is not None and getattr(strip, "action_slot", None) != slot:
+            try:
+                strip.action_slot = slot
+            except (AttributeError, TypeError, RuntimeError):
+                pass
+        track.mute = True
+        track.lock = False
+    return ad
+
+
+def ensure_contact_props(obj, point_names):
+    """Float custom properties (0–1, shown in the Graph Editor) for each
+    contact point on the armature object; returns their keys."""
+    keys = []
+    for name in point_names:
+        key = contact_key(name)
+        if key not in obj.keys():
+            obj[key] = 0.0
+        try:
+            obj.id_properties_ui(key).update(min=0.0, max=1.0, soft_min=0.0, soft_max=1.0,
+                                             description=f"Orient contact probability of {name}")
+        except (TypeError, AttributeError):
+            pass
+        keys.append(key)
+    return keys
+
+
+def add_contact_markers(scene, frames, anchor, point_names, prefix="contact: "):
+    """Timeline markers where the tracker's anchor point changes (one per
+    change, named after the new anchor).  Returns the number added."""
+    a = np.asarray(anchor)
+    if a.size == 0:
+        return 0
+    change = np.flatnonzero(np.r_[True, a[1:] != a[:-1]])
+    for k in change:
+        idx = int(a[k])
+        label = point_names[idx] if 0 <= idx < len(point_names) else "none"
+        scene.timeline_markers.new(prefix + label, frame=int(round(float(frames[k]))))
+    return len(change)
+
+
+def key_motion(obj, frames, seg_quat, pelvis_pos, bone_map, name, *, seg_rest=None,
+               contact_prob=None, point_names=None, root_scale=1.0, root_offset=(0.0, 0.0, 0.0),
+               stash=True, progress=None):
+    """Key a motion into a new Action on armature ``obj``.
+
+    frames (N,) frame numbers; seg_quat (N, 15, 4) segment world
+    orientations; pelvis_pos (N, 3) world metres (or None: no root motion);
+    bone_map {segment: bone}; contact_prob (N, P) in [0, 1] with
+    point_names (P,) → custom properties; returns the Action.
+    """
+    solver = BoneSolver(obj, bone_map, seg_rest)
+    frames = np.asarray(frames, dtype=float)
+    rot = solver.rotations(seg_quat).astype(np.float32)
+    channels = []
+    for k, bone in enumerate(solver.bone_names):
+        path = f'pose.bones["{bone}"].rotation_quaternion'
+        for i in range(4):
+            channels.append((path, i, bone, rot[:, k, i]))
+    if pelvis_pos is not None and solver.root >= 0:
+        loc = solver.root_location(pelvis_pos, root_scale, root_offset).astype(np.float32)
+        path = f'pose.bones["{solver.root_bone}"].location'
+        for i in range(3):
+            channels.append((path, i, solver.root_bone, loc[:, i]))
+    if contact_prob is not None and point_names:
+        keys = ensure_contact_props(obj, point_names)
+        cp = np.asarray(contact_prob, dtype=np.float32)
+        for p, key in enumerate(keys):
+            channels.append((f'["{key}"]', 0, CONTACT_GROUP, cp[:, p]))
+    for pb_name in solver.bone_names:
+        obj.pose.bones[pb_name].rotation_mode = "QUATERNION"
+    act, slot = _new_action(obj, name)
+    write_channels(act, slot, frames, channels, progress)
+    act.use_frame_range = False
+    assign_action(obj, act, slot, stash=stash, frame_start=float(frames[0]) if len(frames) else 1.0)
+    act["orient_frames"] = int(len(frames))
+    return act
