@@ -1,0 +1,194 @@
+"""orient_addon.keying on the real bpy wheel: what Blender evaluates after
+keying must be the motion we keyed.
+
+Truth here is independent of the keying maths: Blender's own depsgraph
+evaluation of the pose (pose-bone world matrices after ``frame_set``) is
+compared with the segment orientations and pelvis path we fed in.
+"""
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy", reason="needs the bpy wheel (pip install bpy==5.0.1)")
+
+from core import quat as Q  # noqa: E402
+from core.body import N_SEGMENTS, SEGMENTS, SEGMENT_INDEX  # noqa: E402
+from orient_addon import armature, bonemap, keying  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture(autouse=True)
+def empty_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    yield
+
+
+def smooth_motion(n, seed=0):
+    rng = np.random.default_rng(seed)
+    rv = np.cumsum(rng.normal(size=(n, N_SEGMENTS, 3)) * 0.04, axis=0)
+    seg = Q.from_rotvec(rv)
+    pel = np.cumsum(rng.normal(size=(n, 3)) * 0.01, axis=0) + [0.3, -0.2, 1.0]
+    return seg, pel
+
+
+def world_delta(obj_eval, rest_obj, bone):
+    """The bone's world rotation away from its world rest, (w,x,y,z)."""
+    pb = obj_eval.pose.bones[bone]
+    posed = (obj_eval.matrix_world @ pb.matrix).to_quaternion()
+    rest = (rest_obj.matrix_world @ rest_obj.data.bones[bone].matrix_local).to_quaternion()
+    d = posed @ rest.inverted()
+    return np.array([d.w, d.x, d.y, d.z])
+
+
+def evaluate(obj, frame):
+    bpy.context.scene.frame_set(frame)
+    dg = bpy.context.evaluated_depsgraph_get()
+    return obj.evaluated_get(dg)
+
+
+def test_builtin_armature_follows_segments_and_path():
+    n = 300
+    seg, pel = smooth_motion(n)
+    ob = armature.create_body_armature(bpy.context)
+    ob.location = (1.0, 2.0, 0.5)
+    ob.rotation_euler = (0.0, 0.0, 0.7)  # a moved, turned armature object
+    bpy.context.view_layer.update()
+    frames = 1 + np.arange(n)
+    act = keying.key_motion(ob, frames, seg, pel, bonemap.PRESETS["BUILTIN"], "walk_01")
+    assert act.name == "walk_01"
+    ad = ob.animation_data
+    assert ad.action == act
+    if hasattr(act, "slots"):
+        assert ad.action_slot is not None and ad.action_slot == act.slots[0]
+        bag = act.layers[0].strips[0].channelbag(act.slots[0])
+        fcurves = bag.fcurves
+    else:
+        fcurves = act.fcurves
+    assert len(fcurves) == 15 * 4 + 3
+    assert all(len(fc.keyframe_points) == n for fc in fcurves)
+    assert tuple(act.frame_range) == (1.0, float(n))
+    worst_deg, worst_m = 0.0, 0.0
+    for f in (1, 2, 77, 150, 299, 300):
+        ev = evaluate(ob, f)
+        for s, name in enumerate(SEGMENTS):
+            d = world_delta(ev, ob, name)
+            worst_deg = max(worst_deg, float(np.degrees(Q.angle_between(d, seg[f - 1, s]))))
+        head = np.array(ev.matrix_world @ ev.pose.bones["pelvis"].head)
+        worst_m = max(worst_m, float(np.linalg.norm(head - pel[f - 1])))
+    assert worst_deg < 0.1
+    assert worst_m < 1e-4
+    # the root bone is the pelvis and the only root
+    roots = [b.name for b in ob.data.bones if b.parent is None]
+    assert roots == ["pelvis"]
+
+
+def build_foreign_rig(prefix="mixamorig:"):
+    """A Mixamo-named rig with odd bone rolls, extra unmapped bones (spine
+    between hips and chest, neck, toes) and bones pointing other ways."""
+    arm = bpy.data.armatures.new("Foreign")
+    ob = bpy.data.objects.new("Foreign", arm)
+    bpy.context.collection.objects.link(ob)
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    eb = arm.edit_bones
+    rng = np.random.default_rng(5)
+
+    def bone(name, head, tail, parent=None):
+        b = eb.new(prefix + name)
+        b.head, b.tail = head, tail
+        b.roll = float(rng.uniform(-np.pi, np.pi))
+        if parent:
+            b.parent = eb[prefix + parent]
+        return b
+
+    bone("Hips", (0, 0, 1.0), (0, 0.05, 1.1))
+    bone("Spine", (0, 0, 1.1), (0, 0, 1.2), "Hips")
+    bone("Spine1", (0, 0, 1.2), (0, 0, 1.35), "Spine")
+    bone("Neck", (0, 0, 1.45), (0, 0, 1.55), "Spine1")
+    bone("Head", (0, 0, 1.55), (0, -0.05, 1.75), "Neck")
+    for side, sx in (("Left", 1), ("Right", -1)):
+        bone(f"{side}Shoulder", (sx * 0.05, 0, 1.4), (sx * 0.15, 0, 1.4), "Spine1")
+        bone(f"{side}Arm", (sx * 0.15, 0, 1.4), (sx * 0.4, -0.1, 1.2), f"{side}Shoulder")  # A-pose-ish
+        bone(f"{side}ForeArm", (sx * 0.4, -0.1, 1.2), (sx * 0.6, -0.2, 1.0), f"{side}Arm")
+        bone(f"{side}Hand", (sx * 0.6, -0.2, 1.0), (sx * 0.65, -0.25, 0.95), f"{side}ForeArm")
+        bone(f"{side}UpLeg", (sx * 0.1, 0, 0.95), (sx * 0.1, 0, 0.5), "Hips")
+        bone(f"{side}Leg", (sx * 0.1, 0, 0.5), (sx * 0.1, 0.02, 0.08), f"{side}UpLeg")
+        bone(f"{side}Foot", (sx * 0.1, 0.02, 0.08), (sx * 0.1, -0.12, 0.02), f"{side}Leg")
+        bone(f"{side}ToeBase", (sx * 0.1, -0.12, 0.02), (sx * 0.1, -0.2, 0.02), f"{side}Foot")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return ob
+
+
+def test_foreign_rig_autodetect_and_unmapped_intermediates():
+    ob = build_foreign_rig()
+    pid, bmap, score = bonemap.detect([b.name for b in ob.data.bones])
+    assert pid == "MIXAMO" and score == 15
+    n = 120
+    seg, pel = smooth_motion(n, seed=3)
+    keying.key_motion(ob, 1 + np.arange(n), seg, pel, bmap, "foreign")
+    worst = 0.0
+    for f in (1, 60, 120):
+        ev = evaluate(ob, f)
+        for s_name, bone in bmap.items():
+            d = world_delta(ev, ob, bone)
+            worst = max(worst, float(np.degrees(Q.angle_between(d, seg[f - 1, SEGMENT_INDEX[s_name]]))))
+        # an unmapped bone (Spine) turns with its mapped ancestor (Hips)
+        d_spine = world_delta(ev, ob, "mixamorig:Spine")
+        assert np.degrees(Q.angle_between(d_spine, seg[f - 1, 0])) < 0.1
+        head = np.array(ev.matrix_world @ ev.pose.bones["mixamorig:Hips"].head)
+        assert np.linalg.norm(head - pel[f - 1]) < 1e-4
+    assert worst < 0.1
+
+
+def test_resample_to_scene_rate_analytic():
+    """A constant-rate spin sampled at 64 Hz keyed onto a 24 fps scene: at
+    scene frame f the pelvis must have turned ω·(f − 1)/24 exactly (linear
+    key interpolation is exact at keys, and keys sit on scene frames)."""
+    rate, dur, omega = 64.0, 2.0, 1.3  # rad/s about world Z
+    t = np.arange(int(dur * rate) + 1) / rate
+    seg = np.tile(Q.IDENTITY, (len(t), N_SEGMENTS, 1))
+    seg[:, 0] = Q.from_axis_angle([0, 0, 1], omega * t)
+    pel = np.stack([0.5 * t, np.zeros_like(t), np.full_like(t, 1.0)], axis=1)
+    frames, times = keying.motion_frames(t, 24.0, 1.0, resample_to_scene=True)
+    assert len(frames) == 49 and frames[-1] == 49
+    q, p, _ = keying.resample(t, seg, pel, times)
+    ob = armature.create_body_armature(bpy.context)
+    keying.key_motion(ob, frames, q, p, bonemap.PRESETS["BUILTIN"], "spin")
+    for f in (1, 13, 30, 49):
+        ev = evaluate(ob, f)
+        d = world_delta(ev, ob, "pelvis")
+        want = Q.from_axis_angle([0, 0, 1], omega * (f - 1) / 24.0)
+        assert np.degrees(Q.angle_between(d, want)) < 0.05
+        head = np.array(ev.matrix_world @ ev.pose.bones["pelvis"].head)
+        assert abs(head[0] - 0.5 * (f - 1) / 24.0) < 1e-5
+
+
+def test_contacts_as_custom_properties_and_markers():
+    n = 50
+    seg, pel = smooth_motion(n)
+    names = ["heel_l", "joint:shank_r"]
+    prob = np.stack([np.linspace(0, 1, n), np.linspace(1, 0, n)], axis=1)
+    ob = armature.create_body_armature(bpy.context)
+    keying.key_motion(ob, 1 + np.arange(n), seg, pel, bonemap.PRESETS["BUILTIN"], "c",
+                      contact_prob=prob, point_names=names)
+    ev = evaluate(ob, 26)
+    assert ev[keying.contact_key("heel_l")] == pytest.approx(prob[25, 0], abs=1e-6)
+    assert ev[keying.contact_key("joint:shank_r")] == pytest.approx(prob[25, 1], abs=1e-6)
+    anchor = np.r_[np.zeros(20, int), np.ones(30, int)]
+    added = keying.add_contact_markers(bpy.context.scene, 1 + np.arange(n), anchor, names)
+    assert added == 2
+    marks = sorted((m.frame, m.name) for m in bpy.context.scene.timeline_markers)
+    assert marks == [(1, "contact: heel_l"), (21, "contact: joint:shank_r")]
+
+
+def test_two_takes_side_by_side_in_nla():
+    seg, pel = smooth_motion(40)
+    ob = armature.create_body_armature(bpy.context)
+    a1 = keying.key_motion(ob, 1 + np.arange(40), seg, pel, bonemap.PRESETS["BUILTIN"], "take_a")
+    a2 = keying.key_motion(ob, 1 + np.arange(40), seg[::-1], pel[::-1], bonemap.PRESETS["BUILTIN"], "take_b")
+    assert ob.animation_data.action == a2
+    stashed = {s.action.name for t in ob.animation_data.nla_tracks for s in t.strips}
+    assert stashed == {"take_a", "take_b"}
+    assert all(t.mute for t in ob.animation_data.nla_tracks)
+    assert a1.users >= 1 and a2.users >= 1
