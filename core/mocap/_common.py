@@ -1,0 +1,412 @@
+"""Shared machinery of the mocap readers: reducing a source skeleton onto the
+15-segment body, joint-name matching, unit detection, T-pose detection.
+
+Every reader produces, per frame, the world position (Z-up, metres) and the
+world orientation (unit quaternion w, x, y, z, local → world) of every
+*source* joint, with source local frames that are world-aligned in the
+source's rest pose.  :func:`reduce_to_body` then
+
+* picks one source joint per canonical segment (:data:`core.body.SEGMENTS`):
+  the segment takes that joint's world orientation and its origin is that
+  joint's position;
+* fits the rigid segment offsets as the per-clip least-squares solution:
+  the offset of segment ``s`` in its parent ``p``'s frame is
+  ``mean_t R_p(t)ᵀ (x_s(t) − x_p(t))`` — the minimiser of
+  ``Σ_t |x_p + R_p o − x_s|²``.  Where the source has intermediate joints that
+  bend (CMU ``lowerback``, ``upperneck``, clavicles) this is the best rigid
+  15-segment approximation; chains that map 1:1 (thigh → shank → foot) come
+  out exact;
+* fits end sites (head top, finger tips, toe tips) and extra surface points
+  the same way, in the segment they are attached to;
+* builds the :class:`core.body.BodyModel` with :meth:`BodyModel.from_rest`
+  (rest = all segment frames world-aligned, the source's rest orientation)
+  and reports the residual of the 15-segment FK against the source joints in
+  ``clip.meta["fit_residual_m"]`` (RMS over frames, metres).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .. import quat as Q
+from ..body import BodyModel, N_SEGMENTS, PARENTS, SEGMENT_INDEX, SEGMENTS
+from ..clip import Clip
+from ..errors import OrientInputError
+
+#: Metres per CMU/Acclaim length unit for ``:units length 0.45``:
+#: 1 unit = (1/0.45) inch = 0.0254/0.45 m.
+CMU_UNIT_M = 0.0254 / 0.45
+
+# --------------------------------------------------------------------------
+# joint-name matching
+
+_PREFIX = re.compile(r"^(mixamorig\d*|bip\d*|character\d*|armature)")
+
+#: Words (after the side marker) that identify each limb role.
+_LIMB_WORDS = {
+    "upperarm": ("humerus", "arm", "upperarm", "uparm", "shoulderjoint"),
+    "forearm": ("radius", "forearm", "lowerarm", "elbow", "lowarm"),
+    "hand": ("hand", "wrist"),
+    "thigh": ("femur", "upleg", "thigh", "upperleg", "hip"),
+    "shank": ("tibia", "leg", "shin", "lowerleg", "calf", "knee", "lowleg"),
+    "foot": ("foot", "ankle"),
+    "toe": ("toes", "toe", "toebase", "ballfoot"),
+    "finger": ("fingers", "handindex1", "fingerbase", "handend", "handtip", "middle1", "index1"),
+}
+#: Preference order inside a role: the first word that matches any joint wins
+#: (CMU ``lhand`` before ``lwrist``, ``lfemur`` before ``lhipjoint``...).
+_HEAD_WORDS = ("head",)
+_NECK_WORDS = ("lowerneck", "neck", "neck1", "upperneck")
+
+
+def norm_name(name: str) -> str:
+    """Lower-case alphanumerics with rig prefixes removed
+    (``mixamorig:LeftArm`` → ``leftarm``, ``Bip01 L Thigh`` → ``lthigh``)."""
+    n = name.split(":")[-1].split("|")[-1]
+    n = re.sub(r"[^0-9a-z]", "", n.lower())
+    return _PREFIX.sub("", n)
+
+
+def _side_split(n: str):
+    """('l'|'r'|None, rest) of a normalised name."""
+    for side, words in (("l", ("left", "l")), ("r", ("right", "r"))):
+        for w in words:
+            if n.startswith(w) and len(n) > len(w):
+                return side, n[len(w):]
+        for w in words:
+            if n.endswith(w) and len(n) > len(w):
+                return side, n[: -len(w)]
+    return None, n
+
+
+def match_segments(names, parents, path=None, joint_map=None):
+    """Source joint index for each canonical segment, plus the finger-tip and
+    toe joints used for end sites.
+
+    ``names`` / ``parents`` describe the source tree (parent −1 for a root).
+    ``joint_map`` (segment name → source joint name) overrides the matching.
+    The pelvis is the lowest common ancestor of the two thighs (so a
+    ground-projection root above the hips is skipped); the chest is the
+    lowest common ancestor of both upper arms and the head (the joint the
+    neck and the shoulders branch from: CMU ``thorax``, cgspeed ``Spine1``,
+    Xsens ``T8``).
+
+    Returns ``(seg_joint (15,) int, extra {"toe_l": j or -1, "finger_l": ...})``.
+    Raises :class:`OrientInputError` when the skeleton is not recognisably
+    humanoid.
+    """
+    names = list(names)
+    parents = list(parents)
+    normed = [norm_name(n) for n in names]
+    split = [_side_split(n) for n in normed]
+
+    def find_limb(role, side):
+        for word in _LIMB_WORDS[role]:
+            for j, (s, rest) in enumerate(split):
+                if s == side and rest == word:
+                    return j
+        return -1
+
+    def ancestors(j):
+        out = []
+        while j >= 0:
+            out.append(j)
+            j = parents[j]
+        return out
+
+    def lca(*js):
+        sets = [ancestors(j) for j in js]
+        common = set(sets[0]).intersection(*map(set, sets[1:]))
+        for j in sets[0]:  # nearest first
+            if j in common:
+                return j
+        return -1
+
+    seg = {}
+    for side in ("l", "r"):
+        for role in ("upperarm", "forearm", "hand", "thigh", "shank", "foot"):
+            seg[f"{role}_{side}"] = find_limb(role, side)
+    # the thigh must be the joint the shank hangs from, not a zero-length
+    # hip joint above it (cgspeed LHipJoint → LeftUpLeg)
+    for side in ("l", "r"):
+        sh = seg[f"shank_{side}"]
+        if sh >= 0 and parents[sh] >= 0 and seg[f"thigh_{side}"] != parents[sh]:
+            if normed[parents[sh]] and _side_split(normed[parents[sh]])[0] == side:
+                seg[f"thigh_{side}"] = parents[sh]
+        fa = seg[f"forearm_{side}"]
+        if fa >= 0 and parents[fa] >= 0 and seg[f"upperarm_{side}"] != parents[fa]:
+            seg[f"upperarm_{side}"] = parents[fa]
+    head = -1
+    for w in _HEAD_WORDS:
+        if w in normed:
+            head = normed.index(w)
+            break
+    seg["head"] = head
+    if joint_map:
+        index = {n: i for i, n in enumerate(names)}
+        for k, v in joint_map.items():
+            if k not in SEGMENT_INDEX:
+                raise OrientInputError(path, "option joint_map", f"a segment name from {SEGMENTS}", k)
+            if v not in index:
+                raise OrientInputError(path, "option joint_map", f"a joint of the file for {k}", v)
+            seg[k] = index[v]
+    missing = [k for k in SEGMENTS[1:] if seg.get(k, -1) < 0 and k != "chest"]
+    if missing:
+        raise OrientInputError(
+            path, "HIERARCHY",
+            "a humanoid skeleton with joints for " + ", ".join(missing)
+            + " (or pass joint_map={segment: joint})",
+            ", ".join(names[:12]),
+        )
+    if "pelvis" not in (joint_map or {}):
+        seg["pelvis"] = lca(seg["thigh_l"], seg["thigh_r"])
+    if "chest" not in (joint_map or {}):
+        seg["chest"] = lca(seg["upperarm_l"], seg["upperarm_r"], seg["head"])
+    if seg["pelvis"] < 0 or seg["chest"] < 0 or seg["chest"] == seg["pelvis"]:
+        raise OrientInputError(path, "HIERARCHY", "legs and arms hanging from distinct hips and chest joints",
+                               ", ".join(names[:12]))
+    extra = {}
+    for side in ("l", "r"):
+        extra[f"toe_{side}"] = find_limb("toe", side)
+        extra[f"finger_{side}"] = find_limb("finger", side)
+    return np.array([seg[k] for k in SEGMENTS], dtype=np.int64), extra
+
+
+# --------------------------------------------------------------------------
+# units and T-pose
+
+def guess_scale(height_units: float) -> tuple[float, str]:
+    """Metres per file unit from the rest skeleton's height in file units.
+
+    A person is 1–2.3 m tall: heights of 0.8–3 → metres; 20–55 → CMU units
+    (0.05644 m, the cgspeed conversions); 55–100 → inches; 80–300 →
+    centimetres (MotionBuilder); 800–3000 → millimetres.  Returns
+    ``(scale, unit name)``; centimetres when nothing fits.
+    """
+    h = float(height_units)
+    if 0.8 <= h <= 3.0:
+        return 1.0, "m"
+    if 15.0 <= h < 45.0:
+        return CMU_UNIT_M, "cmu"
+    if 45.0 <= h < 100.0:
+        return 0.0254, "inch"
+    if 100.0 <= h <= 300.0:
+        return 0.01, "cm"
+    if 800.0 <= h <= 3000.0:
+        return 0.001, "mm"
+    return 0.01, "cm (guessed)"
+
+
+UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "in": 0.0254, "cmu": CMU_UNIT_M}
+
+
+def parse_scale(scale, path):
+    """``scale`` option → metres per unit (number, or a unit name)."""
+    if scale is None:
+        return None
+    if isinstance(scale, str):
+        key = scale.strip().lower()
+        if key in UNIT_SCALES:
+            return UNIT_SCALES[key]
+        try:
+            scale = float(key)
+        except ValueError:
+            raise OrientInputError(path, "option scale", "a number or one of " + ", ".join(UNIT_SCALES), scale)
+    scale = float(scale)
+    if not (scale > 0 and np.isfinite(scale)):
+        raise OrientInputError(path, "option scale", "a positive number of metres per unit", scale)
+    return scale
+
+
+def is_added_tpose(rot_channels) -> bool:
+    """Whether frame 0 is a T-pose a converter put in front of the take.
+
+    ``rot_channels``: (N, K) rotation channel values in degrees.  The cgspeed
+    CMU conversions start with a frame whose rotations are all whole
+    degrees (mostly zero) and far from frame 1; a genuine first frame of a
+    take is within a few degrees of the next one.
+    """
+    r = np.asarray(rot_channels, dtype=float)
+    if r.shape[0] < 3 or r.shape[1] == 0:
+        return False
+    f0 = r[0]
+    whole = np.all(np.abs(f0 - np.round(f0)) < 1e-6)
+    mostly_zero = np.mean(f0 == 0.0) > 0.5
+    jump0 = np.max(np.abs(r[1] - f0))
+    steps = np.max(np.abs(np.diff(r[1:], axis=0)), axis=1)
+    typical = np.percentile(steps, 99) if len(steps) else 0.0
+    return bool(whole and mostly_zero and jump0 > max(10.0, 3.0 * typical))
+
+
+# --------------------------------------------------------------------------
+# reduction onto the 15-segment body
+
+def fit_local(seg_q, seg_x, pts):
+    """Least-squares constant local offset of world trajectories ``pts``
+    (N, K, 3) in a moving frame (``seg_q`` (N, K, 4), origin ``seg_x``
+    (N, K, 3)): ``mean_t R(t)ᵀ (p(t) − x(t))`` → (K, 3)."""
+    return np.mean(Q.rotate_inv(seg_q, pts - seg_x), axis=0)
+
+
+def reduce_to_body(
+    times,
+    names,
+    parents,
+    pos,
+    quat,
+    seg_joint,
+    ends=None,
+    extra_points=None,
+    forward=None,
+    name="clip",
+    source="",
+    meta=None,
+    joint_names=None,
+    joint_pos=None,
+    contacts_ref=None,
+    loop=False,
+    path=None,
+):
+    """A :class:`Clip` on the 15-segment body from a source skeleton's world
+    motion.
+
+    Parameters
+    ----------
+    times: (N,) seconds from 0.
+    names, parents: the source tree.
+    pos: (N, J, 3) source joint world positions, Z-up metres.
+    quat: (N, J, 4) source joint world orientations (local frames
+        world-aligned in the rest pose).
+    seg_joint: (15,) source joint per canonical segment.
+    ends: {leaf segment: (N, 3) world trajectory} — head top, finger tips,
+        toe tips (fitted in that segment's frame).
+    extra_points: {point name: (segment, (N, 3) world trajectory or (3,)
+        position in the segment's local frame)}.
+    forward: rest facing direction; default ``left × up`` with ``left``
+        from the right to the left hip.
+    joint_names / joint_pos: the full source skeleton kept on the clip
+        (default ``names`` / ``pos``).
+    """
+    pos = np.asarray(pos, dtype=float)
+    quat = Q.normalize(np.asarray(quat, dtype=float))
+    n = pos.shape[0]
+    if n < 1:
+        raise OrientInputError(path, None, "at least one frame of motion", "0 frames")
+    sj = np.asarray(seg_joint, dtype=np.int64)
+    seg_x = pos[:, sj]  # (N, 15, 3)
+    seg_q = quat[:, sj]  # (N, 15, 4)
+    par = np.array([max(p, 0) for p in PARENTS])
+    offsets = fit_local(seg_q[:, par], seg_x[:, par], seg_x)
+    offsets[0] = 0.0
+    jr = np.zeros((N_SEGMENTS, 3))
+    for s in range(1, N_SEGMENTS):
+        jr[s] = jr[PARENTS[s]] + offsets[s]
+    ends_rest = {}
+    for leaf, traj in (ends or {}).items():
+        s = SEGMENT_INDEX[leaf]
+        local = fit_local(seg_q[:, s], seg_x[:, s], np.asarray(traj, dtype=float))
+        ends_rest[leaf] = jr[s] + local
+    extra_rest = {}
+    for pname, (segname, p) in (extra_points or {}).items():
+        s = SEGMENT_INDEX[segname]
+        p = np.asarray(p, dtype=float)
+        local = p if p.ndim == 1 else fit_local(seg_q[:, s], seg_x[:, s], p)
+        extra_rest[pname] = (segname, jr[s] + local)
+    if forward is None:
+        left = jr[SEGMENT_INDEX["thigh_l"]] - jr[SEGMENT_INDEX["thigh_r"]]
+        left[2] = 0.0
+        forward = np.cross(left, [0.0, 0.0, 1.0])
+        if np.linalg.norm(forward) < 1e-9:
+            forward = np.array([0.0, -1.0, 0.0])
+    forward = np.asarray(forward, dtype=float)
+    body = BodyModel.from_rest(jr, None, ends_rest, forward=forward, extra_points=extra_rest,
+                               name=name)
+    pelvis = seg_x[:, 0]
+    clip = Clip(
+        times=np.asarray(times, dtype=float),
+        pelvis_pos=pelvis,
+        seg_quat=seg_q,
+        body=body,
+        name=name,
+        source=source,
+        joint_names=list(joint_names if joint_names is not None else names),
+        joint_pos=np.asarray(joint_pos if joint_pos is not None else pos, dtype=float),
+        contacts_ref=contacts_ref,
+        loop=loop,
+        meta=dict(meta or {}),
+    )
+    # residual of the rigid 15-segment FK against the source joints
+    fkj = clip.joints_world()
+    err = np.linalg.norm(fkj - seg_x, axis=-1)  # (N, 15)
+    clip.meta["segment_joints"] = {SEGMENTS[s]: names[sj[s]] for s in range(N_SEGMENTS)}
+    clip.meta["fit_residual_m"] = {SEGMENTS[s]: float(np.sqrt(np.mean(err[:, s] ** 2)))
+                                   for s in range(N_SEGMENTS)}
+    if ends:
+        R = Q.to_matrix(clip.seg_quat)
+        res = {}
+        for leaf, traj in ends.items():
+            s = SEGMENT_INDEX[leaf]
+            pred = fkj[:, s] + np.einsum("nij,j->ni", R[:, s], body.end_local[leaf])
+            res["end:" + leaf] = float(np.sqrt(np.mean(np.sum((pred - traj) ** 2, -1))))
+        clip.meta["fit_residual_m"].update(res)
+    return clip
+
+
+def world_from_local(parents, local_q, trans):
+    """Forward kinematics of a source tree, vectorised over frames.
+
+    ``local_q`` (N, J, 4): joint rotations relative to the parent;
+    ``trans`` (N, J, 3) or (J, 3): joint origins in the parent's frame
+    (the root's in the world).  Parents must precede children.
+    Returns world positions (N, J, 3) and orientations (N, J, 4).
+    """
+    local_q = np.asarray(local_q, dtype=float)
+    n, J = local_q.shape[:2]
+    trans = np.broadcast_to(np.asarray(trans, dtype=float), (n, J, 3))
+    pos = np.empty((n, J, 3))
+    qw = np.empty((n, J, 4))
+    for j, p in enumerate(parents):
+        if p < 0:
+            qw[:, j] = local_q[:, j]
+            pos[:, j] = trans[:, j]
+        else:
+            qw[:, j] = Q.mul(qw[:, p], local_q[:, j])
+            pos[:, j] = pos[:, p] + Q.rotate(qw[:, p], trans[:, j])
+    return pos, qw
+
+
+def yup_to_zup(pos=None, quat=None):
+    """Map Y-up source positions (…, 3) and orientations (…, 4) to Z-up:
+    (x, y, z) → (x, −z, y); q → M q Mᵀ (local frames mapped with the world)."""
+    from ..clip import YUP_TO_ZUP, YUP_TO_ZUP_Q
+
+    out = []
+    if pos is not None:
+        out.append(np.asarray(pos, dtype=float) @ YUP_TO_ZUP.T)
+    if quat is not None:
+        qm = np.broadcast_to(YUP_TO_ZUP_Q, np.shape(quat))
+        out.append(Q.mul(Q.mul(qm, quat), Q.conj(qm)))
+    return out[0] if len(out) == 1 else tuple(out)
+
+
+def axis_quat(axis_letter, angle_rad):
+    """Quaternions for rotations about a principal axis ('X', 'Y', 'Z')."""
+    a = np.asarray(angle_rad, dtype=float)
+    q = np.zeros(a.shape + (4,))
+    q[..., 0] = np.cos(a / 2)
+    q[..., 1 + "XYZ".index(axis_letter.upper())] = np.sin(a / 2)
+    return q
+
+
+def euler_quat(order, angles_rad):
+    """Rotation applying the principal rotations in ``order`` (e.g. "XYZ":
+    X first, then Y, then Z, about fixed axes — R = Rz Ry Rx).
+    ``angles_rad`` (..., len(order))."""
+    angles_rad = np.asarray(angles_rad, dtype=float)
+    q = np.zeros(angles_rad.shape[:-1] + (4,))
+    q[..., 0] = 1.0
+    for k, ax in enumerate(order):
+        q = Q.mul(axis_quat(ax, angles_rad[..., k]), q)
+    return q
