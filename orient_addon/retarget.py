@@ -1,0 +1,396 @@
+"""Retargeting: Orient's 15-segment motion onto any armature.
+
+The target rig may differ from Orient's body model in rest pose (A-pose vs
+T-pose), bone rolls, bone count (spine chains, clavicles, fingers, a
+``root`` bone at the floor), names, proportions, and its object transform
+(e.g. Mixamo FBX imports at 0.01 scale with a 90° rotation).  The method
+transfers *world-space* segment rotations through the two rest poses:
+
+1. **Rest alignment.**  For every mapped bone ``b`` (segment ``s``), its
+   world rest rotation ``r_b`` is first turned about the vertical so that
+   the rig faces the way the source body faces (``Y_f``, found from the
+   hip line), then swung by the shortest rotation ``A_b`` that lays the bone
+   along the source segment's rest direction ``d_s`` (proximal joint →
+   child joint or end site).  The *aligned rest* ``a_b = A_b ⊗ Y_f* ⊗ r_b``
+   is the target bone as it would sit if the rig stood in the source's rest
+   pose; it keeps the rig's own roll (the shortest swing changes no twist),
+   which is what keeps limbs from twisting.
+2. **Motion.**  The source's world delta from its rest,
+   ``D_s(n) = q_s(n) ⊗ q_s0*``, is applied in the world:
+   ``q_b(n) = D_s(n) ⊗ a_b``  — i.e. target world rotation = source segment
+   world rotation ⊗ (rest offset ``q_s0* ⊗ a_b`` between the two rest
+   frames).  Bone directions therefore follow the source's segment
+   directions exactly, whatever the rigs' rests and rolls.
+3. **Unmapped bones** (extra spine links, clavicles, fingers, twist bones)
+   keep their rest relation to their parent (identity pose basis).
+4. **Root motion** is scaled by the ratio of leg lengths ``k = L_target /
+   L_source`` (hip height above the sole in each rest pose):
+   ``p_t(n) = o + k p_s(n) + D_pelvis(n) e`` where ``o`` is the rig object's
+   origin and ``e`` the (un-yawed) rest offset between the target's pelvis
+   bone head and the scaled source pelvis origin.  Feet then land where the
+   source's feet land, scaled by ``k``, when the rig's proportions match the
+   performer's; differences in proportion show up as foot offsets (no IK).
+5. **Pose basis.**  Blender composes ``M_b = M_p · (R_p⁻¹ R_b) · basis_b``,
+   so the keyed ``rotation_quaternion`` is
+   ``basis_b = r_b* ⊗ r_p ⊗ q_p(n)* ⊗ q_b(n)`` and the root bone's
+   ``location`` is ``R_b⁻¹ (head_arm(n) − rest_head_arm)`` in armature units.
+
+The maths is numpy only (:func:`retarget_arrays` on a :class:`RigRest`), so
+it is testable without Blender; :func:`rig_rest_from_object` reads a rest
+description from a Blender armature and :func:`apply_retarget` keys the
+result through :mod:`orient_addon.keying`.
+
+Frames and units: world Z-up, metres, seconds; quaternions (w, x, y, z)
+rotating local → world (see ``docs/architecture.md``).  Bone local frames are
+Blender's (Y along the bone, X/Z set by the roll).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .compat import Q, body as _body, OrientInputError
+from . import bonemap as _bonemap
+
+SEGMENTS = _body.SEGMENTS
+SEGMENT_INDEX = _body.SEGMENT_INDEX
+PARENTS = _body.PARENTS
+N_SEGMENTS = _body.N_SEGMENTS
+
+#: The child whose origin defines a segment's direction (chest → head; the
+#: leaves use their end site).
+DIRECTION_CHILD = {
+    "pelvis": "chest", "chest": "head",
+    "upperarm_l": "forearm_l", "forearm_l": "hand_l",
+    "upperarm_r": "forearm_r", "forearm_r": "hand_r",
+    "thigh_l": "shank_l", "shank_l": "foot_l",
+    "thigh_r": "shank_r", "shank_r": "foot_r",
+}
+
+
+@dataclass
+class RigRest:
+    """A target armature's rest pose, in world space (no bpy objects).
+
+    names (B,) bone names, parents precede children; parents (B,) int
+    (-1 = no parent); rest_rot (B, 4) world rest rotations (bone local →
+    world, object transform included, scale removed); head / tail (B, 3)
+    world rest positions, metres; connected (B,) bool (Blender ignores
+    ``location`` on connected bones); obj_matrix (4, 4) the armature
+    object's world matrix (armature space → world, may carry scale);
+    rest_arm (B, 4, 4) ``bone.matrix_local`` (armature space).
+    """
+
+    names: list
+    parents: np.ndarray
+    rest_rot: np.ndarray
+    head: np.ndarray
+    tail: np.ndarray
+    obj_matrix: np.ndarray
+    rest_arm: np.ndarray
+    connected: np.ndarray = None
+
+    def __post_init__(self):
+        self.names = list(self.names)
+        self.parents = np.asarray(self.parents, dtype=int)
+        self.rest_rot = Q.normalize(np.asarray(self.rest_rot, dtype=float))
+        self.head = np.asarray(self.head, dtype=float)
+        self.tail = np.asarray(self.tail, dtype=float)
+        self.obj_matrix = np.asarray(self.obj_matrix, dtype=float)
+        self.rest_arm = np.asarray(self.rest_arm, dtype=float)
+        if self.connected is None:
+            self.connected = np.zeros(len(self.names), bool)
+        self.connected = np.asarray(self.connected, dtype=bool)
+        self.index = {n: i for i, n in enumerate(self.names)}
+
+    @classmethod
+    def from_armature_space(cls, names, parents, matrix_local, length, obj_matrix=None, connected=None):
+        """Build from Blender-style data: ``matrix_local`` (B, 4, 4) bone rest
+        matrices in armature space, ``length`` (B,) bone lengths (armature
+        units), ``obj_matrix`` (4, 4) the object's world matrix."""
+        M = np.asarray(matrix_local, dtype=float)
+        O = np.eye(4) if obj_matrix is None else np.asarray(obj_matrix, dtype=float)
+        R_obj, _ = _polar(O[:3, :3])
+        rest_rot = Q.from_matrix(R_obj[None] @ M[:, :3, :3])
+        head = (O[:3, :3] @ M[:, :3, 3].T).T + O[:3, 3]
+        tail_arm = M[:, :3, 3] + M[:, :3, 1] * np.asarray(length, dtype=float)[:, None]
+        tail = (O[:3, :3] @ tail_arm.T).T + O[:3, 3]
+        return cls(names, parents, rest_rot, head, tail, O, M, connected)
+
+
+@dataclass
+class RetargetResult:
+    """Pose-basis keys for the target rig.
+
+    bone_quat: {bone name: (N, 4)} ``rotation_quaternion`` per frame (every
+    bone whose basis is not the identity on all frames, i.e. mapped bones);
+    root_bone: the bone that carries root motion; root_loc: (N, 3) its
+    ``location`` keys (bone-local armature units); world_quat (N, B, 4) and
+    root_world (N, 3) the world-space targets (for checks); scale: the
+    leg-length ratio ``k``; mapping: {segment: bone}.
+    """
+
+    bone_quat: dict
+    root_bone: str
+    root_loc: np.ndarray
+    world_quat: np.ndarray
+    root_world: np.ndarray
+    scale: float
+    mapping: dict
+    info: dict = field(default_factory=dict)
+
+
+def _polar(m):
+    """Rotation and scale factors of a 3×3 matrix (columns normalised)."""
+    s = np.linalg.norm(m, axis=0)
+    s = np.where(s > 0, s, 1.0)
+    R = m / s
+    u, _, vt = np.linalg.svd(R)
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        u[:, -1] *= -1
+        R = u @ vt
+    return R, s
+
+
+def source_rest_directions(body):
+    """Unit rest directions (15, 3) of every segment in world axes
+    (proximal joint → :data:`DIRECTION_CHILD` origin, or the end site for
+    head/hands/feet); NaN rows where a segment has no direction."""
+    j = body.rest_joints()
+    ends = body.rest_ends()
+    d = np.full((N_SEGMENTS, 3), np.nan)
+    for s, name in enumerate(SEGMENTS):
+        if name in DIRECTION_CHILD:
+            v = j[SEGMENT_INDEX[DIRECTION_CHILD[name]]] - j[s]
+        elif name in ends:
+            v = ends[name] - j[s]
+        else:
+            continue
+        n = np.linalg.norm(v)
+        if n > 1e-6:
+            d[s] = v / n
+    return d
+
+
+def _yaw_to(v_from, v_to):
+    """Rotation about world Z taking the horizontal part of ``v_from`` onto
+    that of ``v_to``."""
+    a = np.arctan2(v_to[1], v_to[0]) - np.arctan2(v_from[1], v_from[0])
+    return Q.from_axis_angle([0.0, 0.0, 1.0], a)
+
+
+def target_direction(rig: RigRest, b: int, segment: str, mapping: dict):
+    """The rig's rest vector (world) that stands for a segment's direction:
+    from bone ``b``'s head to the head of the bone mapped to the segment's
+    :data:`DIRECTION_CHILD` (e.g. hips → spine bone carrying the chest), or,
+    for leaves (head, hands, feet), to the farthest tail of ``b``'s
+    sub-tree (toe tip, finger tip, head top).  Using these rather than the
+    bone's own axis keeps intermediate bones (toe, extra spine links) where
+    they belong."""
+    child = DIRECTION_CHILD.get(segment)
+    if child and mapping.get(child) in rig.index:
+        return rig.head[rig.index[mapping[child]]] - rig.head[b]
+    sub = [b] + [c for c in range(len(rig.names)) if _is_descendant(rig, c, b)]
+    d = rig.tail[sub] - rig.head[b]
+    return d[np.argmax(np.linalg.norm(d, axis=1))]
+
+
+def rig_leg_length(rig: RigRest, mapping: dict) -> float:
+    """Hip height above the lowest point of the feet in the rig's rest pose
+    (world metres), mean of both legs; the hips are the thigh bones' heads."""
+    hips = [rig.head[rig.index[mapping[k]], 2] for k in ("thigh_l", "thigh_r") if k in mapping]
+    if not hips:
+        raise OrientInputError("--rig", None, "a bone map with thigh_l/thigh_r bones", sorted(mapping))
+    feet = [k for k in ("foot_l", "foot_r", "shank_l", "shank_r") if k in mapping]
+    low = []
+    for k in feet:
+        i = rig.index[mapping[k]]
+        kids = [c for c in range(len(rig.names)) if _is_descendant(rig, c, i)]
+        pts = np.concatenate([rig.head[[i] + kids], rig.tail[[i] + kids]])
+        low.append(pts[:, 2].min())
+    sole = min(low) if low else rig.obj_matrix[2, 3]
+    return float(np.mean(hips) - sole)
+
+
+def _is_descendant(rig, c, i):
+    p = rig.parents[c]
+    while p >= 0:
+        if p == i:
+            return True
+        p = rig.parents[p]
+    return False
+
+
+def retarget_arrays(body, seg_quat, pelvis_pos, rig: RigRest, mapping: dict, scale=None, root_segment="pelvis"):
+    """Retarget a motion onto a rig (see the module docstring for the maths).
+
+    Parameters
+    ----------
+    body: core.body.BodyModel, the source performer (rest pose, proportions).
+    seg_quat: (N, 15, 4) source segment world rotations.
+    pelvis_pos: (N, 3) source pelvis origin in the world, metres.
+    rig: the target's rest description.
+    mapping: {segment: bone name} (see :mod:`orient_addon.bonemap`).
+    scale: root-motion scale; default the leg-length ratio.
+
+    Returns a :class:`RetargetResult`.  Vectorised over frames; the loop
+    runs over the rig's bones only.
+    """
+    seg_quat = Q.normalize(np.asarray(seg_quat, dtype=float))
+    pelvis_pos = np.asarray(pelvis_pos, dtype=float)
+    n = len(seg_quat)
+    mapping = {s: b for s, b in mapping.items() if b and b in rig.index}
+    if root_segment not in mapping:
+        raise OrientInputError("--rig", None, f"a bone for the {root_segment} segment in the bone map",
+                               ", ".join(sorted(mapping)) or "no mapped bones")
+    bone_seg = {rig.index[b]: SEGMENT_INDEX[s] for s, b in mapping.items()}
+
+    # 1. rest alignment -------------------------------------------------
+    src_dir = source_rest_directions(body)
+    src_rest = body.rest_quat
+    jr = body.rest_joints()
+    if "thigh_l" in mapping and "thigh_r" in mapping:
+        lr_src = jr[SEGMENT_INDEX["thigh_l"]] - jr[SEGMENT_INDEX["thigh_r"]]
+        lr_tgt = rig.head[rig.index[mapping["thigh_l"]]] - rig.head[rig.index[mapping["thigh_r"]]]
+        yaw = _yaw_to(lr_tgt, lr_src)          # takes the rig's facing onto the source's
+    else:
+        yaw = Q.IDENTITY.copy()
+    B = len(rig.names)
+    aligned = Q.mul(yaw[None], rig.rest_rot)    # un-yawed rig rest (B, 4)
+    for b, s in bone_seg.items():
+        t_dir = Q.rotate(yaw, target_direction(rig, b, SEGMENTS[s], mapping))
+        if np.isfinite(src_dir[s, 0]) and np.linalg.norm(t_dir) > 1e-9:
+            aligned[b] = Q.mul(Q.from_two_vectors(t_dir, src_dir[s]), aligned[b])
+
+    # 2-3. world rotations per bone, parents first -------------------------
+    delta = Q.mul(seg_quat, Q.conj(src_rest)[None])          # (N, 15, 4) D_s(n)
+    world = np.empty((n, B, 4))
+    for b in range(B):
+        p = rig.parents[b]
+        if b in bone_seg:
+            world[:, b] = Q.mul(delta[:, bone_seg[b]], aligned[b][None])
+        elif p >= 0:
+            rel = Q.mul(Q.conj(rig.rest_rot[p]), rig.rest_rot[b])
+            world[:, b] = Q.mul(world[:, p], rel[None])
+        else:
+            world[:, b] = rig.rest_rot[b]
+    # (the facing correction lives in ``aligned`` only: the rig follows the
+    # source's world heading and path, whichever way it was built facing)
+
+    # 5. pose basis ------------------------------------------------------
+    bone_quat = {}
+    for b in bone_seg:
+        p = rig.parents[b]
+        if p >= 0:
+            q = Q.mul(Q.mul(Q.conj(rig.rest_rot[b]), rig.rest_rot[p])[None], Q.mul(Q.conj(world[:, p]), world[:, b]))
+        else:
+            q = Q.mul(Q.conj(rig.rest_rot[b])[None], world[:, b])
+        bone_quat[rig.names[b]] = Q.make_continuous(Q.positive_w(Q.normalize(q)), axis=0)
+
+    # 4. root motion ---------------------------------------------------------
+    L_src = body.leg_length()
+    k = float(scale) if scale is not None else rig_leg_length(rig, mapping) / L_src
+    root_b = rig.index[mapping[root_segment]]
+    origin = rig.obj_matrix[:3, 3]
+    # source rest pelvis origin above the floor: the sole is the lowest rest point
+    sole = body.rest_points()[:, 2].min()
+    p_src0 = np.array([0.0, 0.0, -sole])          # pelvis origin relative to the floor point under it
+    head0 = Q.rotate(yaw, rig.head[root_b] - origin)
+    e = head0 - k * p_src0
+    d_root = delta[:, SEGMENT_INDEX[root_segment]]
+    root_world = origin + k * pelvis_pos + Q.rotate(d_root, e)
+    # armature-space head → bone-local location (ancestors stay at rest)
+    Oinv = np.linalg.inv(rig.obj_matrix)
+    head_arm = (Oinv[:3, :3] @ root_world.T).T + Oinv[:3, 3]
+    M = rig.rest_arm[root_b]
+    root_loc = (M[:3, :3].T @ (head_arm - M[:3, 3]).T).T
+    if rig.connected[root_b]:
+        root_loc[:] = 0.0
+    return RetargetResult(bone_quat, rig.names[root_b], root_loc, world, root_world, k, dict(mapping),
+                          {"leg_length_source": L_src, "yaw": yaw, "aligned": aligned})
+
+
+def effective_seg_rest(result: RetargetResult, rig: RigRest, body):
+    """The segment rest orientations (15, 4) that make
+    :func:`orient_addon.keying.key_motion` reproduce this retarget:
+    ``X_s = r_b ⊗ a_b* ⊗ q_s0`` (so that ``q_s ⊗ X_s* ⊗ r_b = D_s ⊗ a_b``).
+    Unmapped segments keep the body's rest."""
+    out = np.array(body.rest_quat, dtype=float, copy=True)
+    for s, bname in result.mapping.items():
+        b = rig.index[bname]
+        a_b = result.info["aligned"][b]
+        out[SEGMENT_INDEX[s]] = Q.mul(Q.mul(rig.rest_rot[b], Q.conj(a_b)), body.rest_quat[SEGMENT_INDEX[s]])
+    return Q.normalize(out)
+
+
+# ------------------------------------------------------------------ bpy side
+def rig_rest_from_object(obj) -> RigRest:
+    """Read an armature object's rest pose (bone order = parents first)."""
+    bones = list(obj.data.bones)
+    order = []
+    seen = set()
+
+    def visit(b):
+        order.append(b)
+        seen.add(b.name)
+        for c in b.children:
+            visit(c)
+
+    for b in bones:
+        if b.parent is None:
+            visit(b)
+    index = {b.name: i for i, b in enumerate(order)}
+    names = [b.name for b in order]
+    parents = [index[b.parent.name] if b.parent is not None else -1 for b in order]
+    ml = np.array([np.array(b.matrix_local) for b in order])
+    length = np.array([b.length for b in order])
+    connected = np.array([bool(b.use_connect) for b in order])
+    return RigRest.from_armature_space(names, parents, ml, length, np.array(obj.matrix_world), connected)
+
+
+def resolve_mapping(obj, preset=None) -> dict:
+    """{segment: bone} for an armature: a preset name from
+    :data:`orient_addon.bonemap.PRESETS` (case-insensitive) or, with None,
+    the best auto-detected preset.  Raises OrientInputError if fewer than
+    the pelvis and both legs are found."""
+    names = [b.name for b in obj.data.bones]
+    if preset is None or str(preset).upper() == "AUTO":
+        pid, mapping, score = _bonemap.detect(names)
+    else:
+        pid = str(preset).upper()
+        if pid not in _bonemap.PRESETS:
+            raise OrientInputError("--rig", None, "a bone-map preset (" + ", ".join(
+                p.lower() for p in _bonemap.PRESETS) + ")", preset)
+        mapping = _bonemap.resolve(_bonemap.PRESETS[pid], names)
+    needed = ("pelvis", "thigh_l", "thigh_r")
+    missing = [s for s in needed if s not in mapping]
+    if missing:
+        raise OrientInputError(f"armature {obj.name!r}", None,
+                               f"bones for {', '.join(missing)} (bone map {pid.lower()})",
+                               ", ".join(names[:8]) + (" ..." if len(names) > 8 else ""))
+    return mapping
+
+
+def apply_retarget(obj, body, frames, seg_quat, pelvis_pos, name, mapping=None, preset=None, scale=None,
+                   contact_prob=None, point_names=None, stash=True):
+    """Retarget a motion onto armature ``obj`` and key it into a new Action
+    (through :func:`orient_addon.keying.key_motion`, bulk keys, slotted on
+    4.4+).  Returns ``(action, RetargetResult)``.
+
+    frames (N,) frame numbers; seg_quat (N, 15, 4) source segment world
+    rotations; pelvis_pos (N, 3) source pelvis world path, metres.
+    """
+    from . import keying
+
+    if mapping is None:
+        mapping = resolve_mapping(obj, preset)
+    rig = rig_rest_from_object(obj)
+    res = retarget_arrays(body, seg_quat, pelvis_pos, rig, mapping, scale=scale)
+    seg_rest = effective_seg_rest(res, rig, body)
+    act = keying.key_motion(obj, frames, seg_quat, res.root_world, res.mapping, name, seg_rest=seg_rest,
+                            contact_prob=contact_prob, point_names=point_names, stash=stash)
+    act["orient_retarget_scale"] = float(res.scale)
+    return act, res
