@@ -1,0 +1,143 @@
+"""``orient simulate MOCAP -o TAKE``: a mocap file → a simulated take with truth.
+
+The mocap file is read by :func:`core.mocap.load_mocap` (format from its
+content or extension; ``--character`` for DeepMimic; ``--duration`` tiles a
+looped clip), the WIMU network is simulated by :func:`core.sim.simulate`
+with the chosen noise preset, and the take (with its truth) is written by
+:func:`core.takefile.write_take` to exactly the path given (via a temporary
+file in the same folder and an atomic rename, so a failed run never leaves
+a half-written take).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+from ..errors import OrientInputError
+
+NOISE_CHOICES = ("ideal", "orient3", "consumer")
+DEFAULT_NOISE = "consumer"
+
+
+def _probability(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1), found {text!r}") from None
+    if not (0.0 <= v < 1.0):
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1), found {text!r}")
+    return v
+
+
+def _positive(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}") from None
+    if not (v > 0.0 and v < 1e7):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
+    return v
+
+
+def _seed(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, found {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, found {text!r}")
+    return v
+
+
+def _rate(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a frame rate in Hz, found {text!r}") from None
+    if not (1.0 <= v <= 1000.0):
+        raise argparse.ArgumentTypeError(f"expected a frame rate between 1 and 1000 Hz, found {text!r}")
+    return v
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "simulate",
+        help="simulate the WIMU network from a mocap file into a take (with truth)",
+        description="Simulate the 15-WIMU network wearing the motion of MOCAP (BVH, ASF/AMC, DeepMimic JSON, "
+        "MVNX) and write a take with the truth stored alongside.",
+    )
+    p.add_argument("mocap", metavar="MOCAP", help="mocap file (.bvh, .amc beside its .asf, DeepMimic .txt/.json, .mvnx)")
+    p.add_argument("-o", "--output", metavar="TAKE", required=True, help="take file to write (exactly this path)")
+    p.add_argument("--character", metavar="FILE", help="DeepMimic character file (for DeepMimic motions)")
+    p.add_argument("--noise", choices=NOISE_CHOICES, default=DEFAULT_NOISE,
+                   help=f"sensor error preset (default {DEFAULT_NOISE}; ideal = no error)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed of the error model (default 0)")
+    p.add_argument("--duration", type=_positive, metavar="S",
+                   help="seconds to simulate (a looped clip is tiled to this length)")
+    p.add_argument("--loss", type=_probability, default=0.0, metavar="P",
+                   help="random packet loss probability per device sample, 0 <= P < 1 (default 0)")
+    p.add_argument("--raw", action="store_true", help="also store the raw 9-axis samples")
+    p.add_argument("--rate", type=_rate, default=64.0, help="network frame rate, Hz (default 64)")
+    p.set_defaults(func=run)
+    return p
+
+
+def _load_mocap(path, character=None, duration=None):
+    from ..mocap import load_mocap
+
+    return load_mocap(path, character=character, duration=duration)
+
+
+def _simulate(clip, **kw):
+    from ..sim import simulate
+
+    return simulate(clip, **kw)
+
+
+def check_output_path(out):
+    """The folder must exist and the path must not be a folder."""
+    out = os.fspath(out)
+    if os.path.isdir(out):
+        raise OrientInputError(out, "option -o", "a file path for the take", "a directory")
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(parent):
+        raise OrientInputError(out, "option -o", "a path in an existing folder", f"no folder {parent}")
+    return out
+
+
+def run(args) -> int:
+    from ..takefile import write_take
+
+    src = args.mocap
+    if not os.path.exists(src):
+        raise OrientInputError(src, None, "an existing mocap file", "no such file")
+    if os.path.isdir(src):
+        raise OrientInputError(src, None, "a mocap file", "a directory")
+    if args.character is not None and not os.path.isfile(args.character):
+        raise OrientInputError(args.character, "option --character", "an existing DeepMimic character file",
+                               "no such file")
+    out = check_output_path(args.output)
+    clip = _load_mocap(src, character=args.character, duration=args.duration)
+    take = _simulate(clip, noise=args.noise, seed=args.seed, rate=args.rate, loss=args.loss, raw=args.raw,
+                     duration=args.duration)
+    take.header.setdefault("source", os.path.abspath(src))
+    take.header.setdefault("noise", args.noise)
+    take.header.setdefault("seed", args.seed)
+    take.header.setdefault("loss", args.loss)
+    take.header.setdefault("simulated", True)
+    fd, tmp = tempfile.mkstemp(prefix=".orient-", suffix=".tmp", dir=os.path.dirname(os.path.abspath(out)))
+    os.close(fd)
+    try:
+        write_take(tmp, take)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    print(f"wrote {out}: {take.n_frames} frames at {take.rate:g} Hz ({take.duration:.2f} s), noise {args.noise}, "
+          f"seed {args.seed}, loss {args.loss:g}, truth {'yes' if take.truth is not None else 'no'}"
+          f"{', raw' if take.raw is not None else ''}", file=sys.stdout)
+    return 0
