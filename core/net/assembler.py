@@ -1,0 +1,399 @@
+"""Packets → complete 64 Hz body frames.
+
+The :class:`FrameAssembler` turns decoded packets (:class:`core.net.codec.
+Packets`, in arrival order) into body frames, one per TDMA frame:
+
+* the frame clock is the TDMA frame counter, unwrapped from 16 bits
+  (never host arrival time); the first frame seen keeps its counter value
+  as its index;
+* a frame is emitted as soon as it is complete: every device the base
+  station reported for it (its FRAME_END mask) has arrived, or, without a
+  FRAME_END, every *expected* device (seen within the last
+  ``expect_frames`` frames);
+* an incomplete frame is emitted (its missing devices flagged invalid and
+  their last value held) once a packet more than ``window`` frames newer
+  arrives — so packets reordered by up to ``window`` frames are still put
+  in place, and a missing or late device never blocks the frame;
+* frames are emitted in order and without gaps: a TDMA frame of which
+  nothing arrived is emitted with every device invalid;
+* duplicates (same device, same frame) are dropped, late packets (for a
+  frame already emitted) are dropped and counted, a device that comes back
+  is picked up at once;
+* device values are checked (:func:`core.net.codec.fixed_to_quat`,
+  :func:`~core.net.codec.fixed_to_acc`): zero, "no value", non-unit
+  quaternions, saturated or missing accelerations and "not converged"
+  flags make that sample invalid (held), never an exception;
+* a counter discontinuity (the base station restarted, or more than
+  ``max_gap`` frames of silence) confirmed by ``confirm`` consecutive
+  packets re-bases the clock; a lone packet far off the clock (a corrupted
+  packet that passed its CRC) is dropped as an outlier.
+
+The per-packet work is a small state machine (inherently sequential, like
+a recursive filter); decoding and value checks are vectorised per batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..body import N_SEGMENTS, SEGMENT_INDEX
+from .codec import Packets, fixed_to_acc, fixed_to_quat
+from .protocol import FRAME_MOD, FRAME_RATE, GYR_SCALE, MAG_SCALE, ACC_SCALE, Flag, PacketType
+
+PELVIS = SEGMENT_INDEX["pelvis"]
+_T_QUAT = int(PacketType.QUAT)
+_T_QACC = int(PacketType.QUAT_ACC)
+_T_RAW = int(PacketType.RAW9)
+_T_STATUS = int(PacketType.STATUS)
+_T_END = int(PacketType.FRAME_END)
+
+
+@dataclass
+class FrameBlock:
+    """k consecutive assembled frames.
+
+    frame_index (k,) int64 unwrapped TDMA counter; quat (k, 15, 4) device
+    quaternions (world frame, as decoded, not renormalised; invalid ones
+    hold the last valid value, identity before any); valid (k, 15) bool;
+    acc (k, 3) pelvis specific force, sensor frame, m/s² (held when
+    invalid); acc_valid (k,); contact_bits (k, 15) int8 (1/0, -1 unknown);
+    done_time (k,) host ``time.perf_counter()`` of the bytes that completed
+    each frame (for latency measurement only — never the frame clock);
+    raw: list of (frame, device, gyr rad/s (3,), acc m/s² (3,), mag µT (3,))
+    raw 9-axis samples received in these frames.
+    """
+
+    frame_index: np.ndarray
+    quat: np.ndarray
+    valid: np.ndarray
+    acc: np.ndarray
+    acc_valid: np.ndarray
+    contact_bits: np.ndarray
+    done_time: np.ndarray
+    raw: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.frame_index)
+
+    @classmethod
+    def empty(cls, n_dev=N_SEGMENTS):
+        return cls(
+            np.zeros(0, np.int64), np.zeros((0, n_dev, 4)), np.zeros((0, n_dev), bool), np.zeros((0, 3)),
+            np.zeros(0, bool), np.zeros((0, n_dev), np.int8), np.zeros(0),
+        )
+
+    @classmethod
+    def concat(cls, blocks):
+        blocks = [b for b in blocks if len(b)]
+        if not blocks:
+            return cls.empty()
+        return cls(
+            *(np.concatenate([getattr(b, f) for b in blocks]) for f in ("frame_index", "quat", "valid", "acc", "acc_valid", "contact_bits", "done_time")),
+            raw=[r for b in blocks for r in b.raw],
+        )
+
+
+@dataclass
+class DeviceStats:
+    """Per-device counters (cumulative since the assembler started)."""
+
+    packets: int = 0  # data packets accepted into a frame
+    bad_values: int = 0  # zero / NaN / non-unit quaternion, not converged
+    duplicates: int = 0
+    late: int = 0  # arrived after its frame was emitted
+    seq_gaps: int = 0  # packets the device sent that never arrived (sequence numbers)
+    frames_valid: int = 0
+    frames_total: int = 0  # frames since the device was first seen
+    last_frame: int | None = None
+    status: dict | None = None  # last STATUS: battery_mv, link_quality, rssi_dbm, errors
+
+    @property
+    def loss(self) -> float:
+        """Fraction of frames since first seen without a valid sample."""
+        return 1.0 - self.frames_valid / self.frames_total if self.frames_total else 0.0
+
+
+class _Slot:
+    __slots__ = ("quat", "arrived", "valid", "acc", "acc_ok", "contact", "mask")
+
+    def __init__(self, n):
+        self.quat = np.zeros((n, 4))
+        self.arrived = np.zeros(n, bool)
+        self.valid = np.zeros(n, bool)
+        self.acc = None
+        self.acc_ok = False
+        self.contact = np.full(n, -1, np.int8)
+        self.mask = None
+
+
+class FrameAssembler:
+    """Streaming frame assembly (see the module docstring).
+
+    Parameters: n_devices (15), window (reorder tolerance, frames),
+    expect_frames (a device is expected while seen this recently, frames),
+    max_gap (a forward jump larger than this is a discontinuity, frames),
+    confirm (consecutive off-clock packets that confirm a discontinuity),
+    rate (Hz, for the rate statistics), stats_window (frames over which
+    :meth:`recent` computes per-device rate and loss), raw_filter (optional
+    factory ``f(device) -> object with .step(gyr, acc, mag) -> q`` to fuse
+    raw-mode devices on the host, e.g. :class:`core.orientation_filter.
+    OrientationFilter`).
+    """
+
+    def __init__(self, n_devices=N_SEGMENTS, window=2, expect_frames=64, max_gap=640, confirm=4, rate=FRAME_RATE, stats_window=128, raw_filter=None):
+        self.n = n_devices
+        self.window = int(window)
+        self.expect_frames = int(expect_frames)
+        self.max_gap = int(max_gap)
+        self.confirm = int(confirm)
+        self.rate = float(rate)
+        self.raw_filter = raw_filter
+        self._raw_filters = {}
+        self.pending: dict[int, _Slot] = {}
+        self.next_emit: int | None = None
+        self.frontier: int | None = None
+        self._ref16 = 0
+        self._ref_abs = 0
+        self._offcount = 0
+        self._off_abs = None
+        self.hold_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n_devices, 1))
+        self.hold_acc = np.zeros(3)
+        self.last_seen = np.full(n_devices, -(10**12), dtype=np.int64)
+        self.first_seen = np.full(n_devices, -1, dtype=np.int64)
+        self.dev = [DeviceStats() for _ in range(n_devices)]
+        self._last_seq = [None] * n_devices
+        self.outliers = 0
+        self.discontinuities = 0
+        self.frames_emitted = 0
+        self._recent = np.zeros((int(stats_window), n_devices), bool)
+        self._recent_n = 0
+        self._out: list = []
+        self._out_raw: list = []
+        self._now = 0.0
+        self._bits = np.arange(n_devices)
+
+    # ----------------------------------------------------------- public
+    def feed(self, pk: Packets, now: float = 0.0) -> FrameBlock:
+        """Process a batch of packets (arrival order); returns the frames
+        completed by it (possibly none).  ``now``: host time of arrival,
+        only recorded in ``done_time``."""
+        self._now = now
+        if len(pk):
+            self._process(pk)
+        self._emit_ready()
+        return self._take_out()
+
+    def flush(self, now: float = 0.0) -> FrameBlock:
+        """Emit every pending frame (end of stream, or the stream went idle:
+        missing devices are flagged, nothing more will come for them)."""
+        self._now = now
+        self._flush_pending()
+        return self._take_out()
+
+    def _flush_pending(self):
+        if self.frontier is not None:
+            while self.next_emit <= self.frontier:
+                self._emit_one()
+
+    def recent(self):
+        """Per-device (rate Hz (n,), loss fraction (n,), seen (n,) bool) over
+        the last ``stats_window`` frames (loss of devices never seen: 0)."""
+        k = min(self._recent_n, len(self._recent))
+        seen = self.first_seen >= 0
+        if k == 0:
+            return np.zeros(self.n), np.zeros(self.n), seen
+        frac = self._recent[:k].mean(axis=0)
+        return frac * self.rate, np.where(seen, 1.0 - frac, 0.0), seen
+
+    # --------------------------------------------------------- internals
+    def _unwrap(self, f16):
+        d = (f16 - self._ref16) % FRAME_MOD
+        if d >= FRAME_MOD // 2:
+            d -= FRAME_MOD
+        return self._ref_abs + d
+
+    def _process(self, pk: Packets):
+        types = pk.type.tolist()
+        devs = pk.dev.tolist()
+        f16s = pk.frame16.tolist()
+        seqs = pk.seq.tolist()
+        flags = pk.flags.tolist()
+        v = pk.values
+        q, qok = fixed_to_quat(v[:, 0:4])
+        a, aok = fixed_to_acc(v[:, 4:7])
+        qok = qok.tolist()
+        aok = aok.tolist()
+        for i, t in enumerate(types):
+            if t not in (_T_QUAT, _T_QACC, _T_RAW, _T_STATUS, _T_END):
+                continue
+            dev = devs[i]
+            if t != _T_END and dev >= self.n:
+                continue
+            fa = self._clock(f16s[i])
+            if fa is None:
+                continue
+            if t == _T_STATUS:
+                self._status(dev, v[i])
+                continue
+            if fa < self.next_emit:
+                if t != _T_END:
+                    self.dev[dev].late += 1
+                    self._seq(dev, seqs[i])
+                continue
+            slot = self.pending.get(fa)
+            if slot is None:
+                slot = self.pending[fa] = _Slot(self.n)
+            if t == _T_END:
+                slot.mask = int(v[i, 0])
+            else:
+                st = self.dev[dev]
+                if slot.arrived[dev]:
+                    st.duplicates += 1
+                    continue
+                self._seq(dev, seqs[i])
+                slot.arrived[dev] = True
+                if self.first_seen[dev] < 0:
+                    self.first_seen[dev] = fa
+                if fa > self.last_seen[dev]:
+                    self.last_seen[dev] = fa
+                fl = flags[i]
+                if fl & Flag.HAS_CONTACT:
+                    slot.contact[dev] = 1 if fl & Flag.CONTACT else 0
+                if t == _T_RAW:
+                    good, quat = self._raw(dev, fa, v[i])
+                else:
+                    good = qok[i] and not (fl & Flag.NOT_CONVERGED)
+                    quat = q[i]
+                if good:
+                    slot.quat[dev] = quat
+                    slot.valid[dev] = True
+                    st.packets += 1
+                else:
+                    st.bad_values += 1
+                if t == _T_QACC and dev == PELVIS:
+                    slot.acc = a[i]
+                    slot.acc_ok = aok[i] and not (fl & Flag.ACC_SATURATED)
+            if fa > self.frontier:
+                self.frontier = fa
+
+    def _clock(self, f16):
+        """Unwrapped frame of a packet, or None if it is an outlier."""
+        if self.next_emit is None:
+            self._ref16 = f16
+            self._ref_abs = f16
+            self.next_emit = self.frontier = f16
+            return f16
+        fa = self._unwrap(f16)
+        far_ahead = fa > self.frontier + self.max_gap
+        far_behind = fa < self.next_emit - self.max_gap
+        if not (far_ahead or far_behind):
+            self._offcount = 0
+            if fa > self._ref_abs:
+                self._ref16, self._ref_abs = f16, fa
+            return fa
+        # off the clock: an outlier unless confirmed by consecutive packets
+        # that agree with each other (within the reorder window)
+        if self._offcount and self._off_abs is not None and abs(fa - self._off_abs) <= self.window + 1:
+            self._offcount += 1
+        else:
+            self._offcount = 1
+        self._off_abs = fa
+        if self._offcount < self.confirm:
+            self.outliers += 1
+            return None
+        # confirmed discontinuity: flush what we have and re-base
+        self.outliers -= self.confirm - 1  # those were not outliers after all
+        self.discontinuities += 1
+        self._flush_pending()
+        new_abs = fa if far_ahead else self.next_emit
+        self._ref16, self._ref_abs = f16, new_abs
+        self.next_emit = self.frontier = new_abs
+        self._offcount = 0
+        return new_abs
+
+    def _seq(self, dev, seq):
+        last = self._last_seq[dev]
+        if last is not None:
+            gap = (seq - last - 1) % 256
+            if gap < 128:
+                self.dev[dev].seq_gaps += gap
+                self._last_seq[dev] = seq
+        else:
+            self._last_seq[dev] = seq
+
+    def _status(self, dev, v):
+        self.dev[dev].status = {"battery_mv": int(v[0]), "link_quality": int(v[1]), "rssi_dbm": int(v[2]), "errors": int(v[3])}
+
+    def _raw(self, dev, fa, v):
+        gyr = v[0:3] * GYR_SCALE
+        acc, aok = fixed_to_acc(v[3:6])
+        mag, mok = fixed_to_acc(v[6:9], MAG_SCALE)
+        gok = not (np.abs(v[0:3]) >= 32767).any()
+        self._out_raw.append((fa, dev, gyr, acc, mag))
+        if self.raw_filter is None or not (aok and mok and gok):
+            return False, None
+        f = self._raw_filters.get(dev)
+        if f is None:
+            f = self._raw_filters[dev] = self.raw_filter(dev)
+        q = np.asarray(f.step(gyr, acc, mag), dtype=float)
+        return bool(np.isfinite(q).all() and abs(np.linalg.norm(q) - 1) < 0.02), q
+
+    def _complete(self, f, slot):
+        if slot.mask is not None:
+            need = ((slot.mask >> self._bits) & 1).astype(bool)
+        else:
+            need = self.last_seen >= f - self.expect_frames
+        return bool(np.all(slot.arrived | ~need))
+
+    def _emit_ready(self):
+        if self.next_emit is None:
+            return
+        while self.next_emit <= self.frontier:
+            f = self.next_emit
+            slot = self.pending.get(f)
+            if self.frontier > f + self.window or (slot is not None and self._complete(f, slot)):
+                self._emit_one()
+            else:
+                break
+
+    def _emit_one(self):
+        f = self.next_emit
+        slot = self.pending.pop(f, None)
+        if slot is None:
+            slot = _Slot(self.n)
+        v = slot.valid
+        self.hold_quat[v] = slot.quat[v]
+        acc_ok = slot.acc is not None and slot.acc_ok
+        if acc_ok:
+            self.hold_acc = np.array(slot.acc, dtype=float)
+        seen = self.first_seen >= 0
+        for d in np.flatnonzero(seen):
+            self.dev[d].frames_total += 1
+        for d in np.flatnonzero(v):
+            self.dev[d].frames_valid += 1
+        self._recent[self._recent_n % len(self._recent)] = v
+        self._recent_n += 1
+        contact = np.where(v, slot.contact, -1).astype(np.int8)
+        self._out.append((f, self.hold_quat.copy(), v.copy(), self.hold_acc.copy(), acc_ok, contact))
+        self.next_emit = f + 1
+        self.frames_emitted += 1
+
+    def _take_out(self) -> FrameBlock:
+        out, self._out = self._out, []
+        raw, self._out_raw = self._out_raw, []
+        if not out:
+            b = FrameBlock.empty(self.n)
+            b.raw = raw
+            return b
+        return FrameBlock(
+            frame_index=np.array([o[0] for o in out], np.int64),
+            quat=np.stack([o[1] for o in out]),
+            valid=np.stack([o[2] for o in out]),
+            acc=np.stack([o[3] for o in out]),
+            acc_valid=np.array([o[4] for o in out], bool),
+            contact_bits=np.stack([o[5] for o in out]),
+            done_time=np.full(len(out), self._now),
+            raw=raw,
+        )

@@ -1,0 +1,369 @@
+"""A simulated base station: a Take's frames → the base-station byte stream.
+
+:class:`Schedule` turns one pass over a take into the exact packets a base
+station would forward (``docs/protocol.md``), with the radio's and the
+serial line's faults injected deterministically from a seed:
+
+* radio loss (``loss``: independent per packet; ``scenario`` bursts): the
+  packet never reaches the base, so it is absent and the FRAME_END mask
+  says so;
+* duplicates (``dup``: a radio retransmission forwarded twice);
+* jitter (``jitter_ms``: each packet's departure delayed uniformly in
+  [0, jitter]; packets overtake each other, i.e. reordering);
+* serial corruption (``corrupt``: one byte of the packet's wire bytes,
+  delimiter included, XOR-ed with a random non-zero value; hitting the
+  delimiter also damages the following packet).
+
+Each schedule records the truth of what it did: ``dropped`` (radio),
+``damaged`` (no intact copy reached the host) and ``delivered`` (at least
+one intact copy of the device's sample was sent to the host), each
+(n_frames, 15) bool, so a test can check a capture against exactly what
+was lost.  :class:`BaseStation` paces schedules onto a file descriptor (a
+pseudo-terminal master) in real time or ``speed`` × faster and answers the
+host's commands.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..body import N_SEGMENTS, SEGMENT_INDEX
+from .codec import StreamDecoder, acc_to_fixed, encode_device_list, encode_packet, encode_packets, quat_to_fixed
+from .protocol import BASE_ID, FRAME_MOD, AckResult, Capability, Flag, Mode, PacketType
+
+PELVIS = SEGMENT_INDEX["pelvis"]
+
+#: Named burst-loss scenarios (issue 8 §2): (device or None for all, start s, duration s).
+SCENARIOS = {
+    "none": [],
+    "one-silent": [(SEGMENT_INDEX["foot_l"], 1.0, 2.0)],
+    "all-silent": [(None, 1.0, 0.5)],
+    "vanish": [(SEGMENT_INDEX["hand_r"], 0.5, 3.0)],
+}
+
+
+def parse_scenario(spec: str):
+    """``NAME`` from :data:`SCENARIOS`, or ``DEV:START:DUR[,...]`` with DEV a
+    segment name, id or ``all``.  Returns a list of bursts."""
+    if spec in SCENARIOS:
+        return list(SCENARIOS[spec])
+    out = []
+    for part in spec.split(","):
+        bits = part.split(":")
+        if len(bits) != 3:
+            raise ValueError(f"burst {part!r}: expected DEVICE:START_S:DURATION_S or one of {', '.join(SCENARIOS)}")
+        d, s0, dur = bits
+        dev = None if d == "all" else (SEGMENT_INDEX[d] if d in SEGMENT_INDEX else int(d))
+        out.append((dev, float(s0), float(dur)))
+    return out
+
+
+def loss_mask(n_frames, rate, loss=0.0, bursts=(), seed=0, n_dev=N_SEGMENTS, t0=0.0):
+    """Radio loss (n_frames, n_dev) bool: independent loss with probability
+    ``loss`` per packet plus the bursts (device or None, start s, dur s),
+    times from ``t0`` s (the pass's start on the TDMA clock)."""
+    rng = np.random.default_rng([int(x) & 0xFFFFFFFF for x in np.atleast_1d(seed)] + [1])
+    m = rng.random((n_frames, n_dev)) < loss if loss > 0 else np.zeros((n_frames, n_dev), bool)
+    t = t0 + np.arange(n_frames) / rate
+    for dev, start, dur in bursts:
+        rows = (t >= start) & (t < start + dur)
+        if dev is None:
+            m[rows] = True
+        else:
+            m[rows, dev] = True
+    return m
+
+
+@dataclass
+class Schedule:
+    """One pass's packets in wire order: ``data[offsets[i]:offsets[i+1]]`` is
+    packet i, sent at ``send_time[i]`` seconds of TDMA time from the pass's
+    start.  ``frame`` (n_frames,) the pass's TDMA counters (unwrapped);
+    ``dropped``, ``damaged``, ``delivered`` (n_frames, 15) bool."""
+
+    data: bytes
+    offsets: np.ndarray
+    send_time: np.ndarray
+    frame: np.ndarray
+    dropped: np.ndarray
+    damaged: np.ndarray
+    delivered: np.ndarray
+    n_packets: int
+
+
+def _seq_counters(send, n_dev):
+    """Per-device sequence number of each sent sample (N, D): the count of
+    earlier transmissions (lost ones included) mod 256."""
+    return (np.cumsum(send, axis=0) - 1) % 256
+
+
+def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, status=True, seq0=None, t0=0.0):
+    """Encode one pass over ``take`` into a :class:`Schedule`.
+
+    start_frame: TDMA counter (unwrapped) of the pass's first frame;
+    seq0 (15,): sequence numbers to continue from (previous pass).
+    Devices whose sample is invalid in the take are not transmitted at all
+    (the take itself recorded them as lost).  Vectorised over frames.
+    """
+    n = take.n_frames
+    rate = float(take.rate)
+    D = N_SEGMENTS
+    rng = np.random.default_rng([seed, 2, int(start_frame) & 0xFFFFFFFF])
+    frames = start_frame + (take.frame_index - take.frame_index[0])
+    # a take whose frame_index has gaps: those TDMA frames carry nothing
+    span = int(frames[-1] - frames[0]) + 1 if n else 0
+    all_frames = start_frame + np.arange(span)
+    row_of = frames - start_frame
+    tx = np.zeros((span, D), bool)
+    tx[row_of] = take.valid
+    dropped = loss_mask(span, rate, loss, bursts, seed=(seed, int(start_frame)), t0=t0) & tx
+    recv = tx & ~dropped
+    seq = _seq_counters(tx, D)
+    if seq0 is not None:
+        seq = (seq + np.asarray(seq0)[None, :]) % 256
+    # ---- data packets, (frame row, device) for every received sample
+    fr, dv = np.nonzero(recv)
+    src = np.full(span, -1)
+    src[row_of] = np.arange(n)
+    srow = src[fr]
+    qfix = quat_to_fixed(take.quat[srow, dv]).astype(np.int64)
+    types = np.where(dv == PELVIS, int(PacketType.QUAT_ACC), int(PacketType.QUAT))
+    values = np.zeros((len(fr), 9), np.int64)
+    values[:, 0:4] = qfix
+    pel = dv == PELVIS
+    accfix = acc_to_fixed(take.acc[srow[pel]]).astype(np.int64)
+    accfix[~take.acc_valid[srow[pel]]] = -32768
+    values[pel, 4:7] = accfix
+    flags = np.zeros(len(fr), np.int64)
+    if take.contact_bits is not None:
+        cb = np.asarray(take.contact_bits)[srow, dv]
+        flags |= np.where(cb >= 0, Flag.HAS_CONTACT, 0)
+        flags |= np.where(cb == 1, Flag.CONTACT, 0)
+    slot = (dv + 1) / (D + 2)  # slot position within the frame, fraction of the period
+    t_data = (fr + slot) / rate
+    pk = [dict(types=types, dev=dv, frame=all_frames[fr], seq=seq[fr, dv], flags=flags, values=values, t=t_data, row=fr)]
+    # ---- duplicates
+    if dup > 0 and len(fr):
+        d = rng.random(len(fr)) < dup
+        pk.append({k: v[d] for k, v in pk[0].items()})
+        pk[-1]["t"] = pk[-1]["t"] + 0.25 / (rate * (D + 2))
+    # ---- frame ends: mask of received devices
+    mask = (recv.astype(np.int64) << np.arange(D)[None, :]).sum(axis=1)
+    ev = np.zeros((span, 9), np.int64)
+    ev[:, 0] = mask
+    pk.append(dict(types=np.full(span, int(PacketType.FRAME_END)), dev=np.full(span, BASE_ID), frame=all_frames, seq=np.arange(span) % 256,
+                   flags=np.zeros(span, np.int64), values=ev, t=(np.arange(span) + (D + 1) / (D + 2)) / rate, row=np.full(span, -1)))
+    # ---- status: one shared slot per frame, round robin over present devices
+    if status and span:
+        present = np.flatnonzero(tx.any(axis=0))
+        if len(present):
+            who = present[(all_frames % len(present)).astype(np.int64)]
+            ok = recv[np.arange(span), who]
+            sv = np.zeros((span, 9), np.int64)
+            tsec = all_frames / rate
+            sv[:, 0] = np.clip(4150 - tsec * 0.2, 3300, 4200).astype(np.int64)  # battery mV, slow discharge
+            sv[:, 1] = 255 - (rng.random(span) * 40).astype(np.int64)  # link quality
+            sv[:, 2] = -40 - (rng.random(span) * 30).astype(np.int64)  # rssi dBm
+            sel = np.flatnonzero(ok)
+            pk.append(dict(types=np.full(len(sel), int(PacketType.STATUS)), dev=who[sel], frame=all_frames[sel], seq=seq[sel, who[sel]],
+                           flags=np.zeros(len(sel), np.int64), values=sv[sel], t=(sel + 0.5 / (D + 2)) / rate, row=np.full(len(sel), -1)))
+    cat = {k: np.concatenate([p[k] for p in pk]) for k in pk[0]}
+    if jitter_ms > 0:
+        cat["t"] = cat["t"] + rng.random(len(cat["t"])) * jitter_ms / 1000.0
+    order = np.argsort(cat["t"], kind="stable")
+    cat = {k: v[order] for k, v in cat.items()}
+    data, offsets = encode_packets(cat["types"], cat["dev"], cat["frame"] % FRAME_MOD, cat["seq"], cat["flags"], cat["values"])
+    # ---- serial corruption
+    npk = len(order)
+    damaged_pk = np.zeros(npk, bool)
+    if corrupt > 0 and npk:
+        hit = np.flatnonzero(rng.random(npk) < corrupt)
+        if len(hit):
+            buf = np.frombuffer(data, np.uint8).copy()
+            lens = np.diff(offsets)[hit]
+            pos = offsets[hit] + (rng.random(len(hit)) * lens).astype(np.int64)
+            buf[pos] ^= rng.integers(1, 256, len(hit)).astype(np.uint8)
+            data = buf.tobytes()
+            damaged_pk[hit] = True
+            delim = pos == offsets[hit + 1] - 1
+            nxt = hit[delim] + 1
+            damaged_pk[nxt[nxt < npk]] = True
+    # ---- truth of delivery per (frame, device)
+    is_data = cat["row"] >= 0
+    intact = is_data & ~damaged_pk
+    delivered = np.zeros((span, D), bool)
+    delivered[cat["row"][intact], cat["dev"][intact]] = True
+    damaged = recv & ~delivered
+    return Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk), seq[-1] + 1 if span else seq0
+
+
+class BaseStation:
+    """Paces a take's schedules onto ``fd`` (a pty master) and answers the
+    host's commands (START, STOP, SET_RATE, LIST, IDENTIFY).
+
+    speed: multiple of real time (0 or inf: as fast as the line takes it);
+    autostart: stream without waiting for START; loop: repeat the take with
+    the TDMA counter running on; log: optional path of an ``.npz`` drop log
+    (frame, dropped, damaged, delivered; written after every pass).
+    """
+
+    def __init__(self, take, fd, speed=1.0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, loop=False,
+                 autostart=False, log=None, out=sys.stderr, write_timeout=2.0):
+        self.take = take
+        self.fd = fd
+        self.speed = float(speed) if speed and np.isfinite(speed) else 0.0
+        self.opts = dict(loss=loss, corrupt=corrupt, dup=dup, jitter_ms=jitter_ms, bursts=bursts, seed=seed)
+        self.loop = loop
+        self.streaming = autostart
+        self.log = log
+        self.out = out
+        self.write_timeout = write_timeout
+        self.rate = float(take.rate)
+        self.decoder = StreamDecoder()
+        self.stop_requested = False
+        self.passes = 0
+        self.bytes_written = 0
+        self.overruns = 0
+        self._logs = []
+        self._seq = None
+        self._ack_seq = 0
+        self.present = [int(d) for d in np.flatnonzero(take.valid.any(axis=0))]
+
+    # ----------------------------------------------------------- commands
+    def _reply(self, data):
+        self._write(data)
+
+    def poll_commands(self, timeout=0.0):
+        """Read and act on pending host commands (non-blocking by default)."""
+        try:
+            r, _, _ = select.select([self.fd], [], [], timeout)
+        except (OSError, ValueError):
+            return
+        if not r:
+            return
+        try:
+            data = os.read(self.fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return  # EIO: no client has the slave open
+        pk = self.decoder.feed(data)
+        for i in range(len(pk)):
+            t = int(pk.type[i])
+            dev = int(pk.dev[i])
+            res = AckResult.OK
+            if t == PacketType.START:
+                self.streaming = True
+            elif t == PacketType.STOP:
+                self.streaming = False
+            elif t == PacketType.SET_RATE:
+                r = int(pk.values[i, 0])
+                if r not in (16, 32, 64):
+                    res = AckResult.BAD_ARGUMENT
+                else:
+                    self.rate = float(r)  # pacing only: the take's samples are sent as they are
+            elif t == PacketType.LIST:
+                caps = 0
+                entries = [(d, Mode.QUAT_ACC if d == PELVIS else Mode.QUAT, caps | (Capability.HAS_CONTACT if self._has_contact(d) else 0)) for d in self.present]
+                self._reply(encode_device_list(entries, seq=self._ack_seq))
+                self._ack_seq += 1
+                continue
+            elif t == PacketType.IDENTIFY:
+                if dev not in self.present:
+                    res = AckResult.NO_SUCH_DEVICE
+                else:
+                    print(f"identify: device {dev} blinks its LED", file=self.out, flush=True)
+            else:
+                res = AckResult.UNKNOWN_COMMAND
+            self._reply(encode_packet(PacketType.ACK, BASE_ID, 0, self._ack_seq, 0, [t, int(res)]))
+            self._ack_seq += 1
+
+    def _has_contact(self, d):
+        cb = self.take.contact_bits
+        return cb is not None and bool((np.asarray(cb)[:, d] >= 0).any())
+
+    # -------------------------------------------------------------- output
+    def _write(self, data):
+        view = memoryview(data)
+        deadline = time.monotonic() + self.write_timeout
+        while view:
+            try:
+                k = os.write(self.fd, view)
+                view = view[k:]
+                self.bytes_written += k
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    self.overruns += 1
+                    return False
+                select.select([], [self.fd], [], 0.05)
+            except OSError:
+                return False
+        return True
+
+    def run(self):
+        """Stream until the take ends (unless looping) or :attr:`stop_requested`."""
+        frame0 = int(self.take.frame_index[0]) if self.take.n_frames else 0
+        start_frame = frame0
+        while not self.stop_requested:
+            sched, self._seq = build_schedule(self.take, start_frame=start_frame, seq0=self._seq, t0=(start_frame - frame0) / self.take.rate, **self.opts)
+            self._play(sched)
+            if self.stop_requested:
+                break
+            self._logs.append(sched)
+            self._write_log()
+            self.passes += 1
+            start_frame = int(sched.frame[-1]) + 1
+            if not self.loop:
+                break
+
+    def _play(self, sched):
+        i = 0
+        n = sched.n_packets
+        off = sched.offsets
+        t_pass = None
+        paused_at = None
+        while i < n and not self.stop_requested:
+            if not self.streaming:
+                if t_pass is not None and paused_at is None:
+                    paused_at = time.perf_counter()
+                self.poll_commands(0.05)
+                continue
+            now = time.perf_counter()
+            if t_pass is None:
+                t_pass = now
+            if paused_at is not None:
+                t_pass += now - paused_at
+                paused_at = None
+            if self.speed > 0:
+                tt = (now - t_pass) * self.speed * (self.take.rate / self.rate)
+                j = int(np.searchsorted(sched.send_time, tt, side="right"))
+                if j <= i:
+                    wait = (sched.send_time[i] - tt) / (self.speed * self.take.rate / self.rate)
+                    self.poll_commands(max(0.0, min(wait, 0.05)))
+                    continue
+            else:
+                j = min(n, i + 64)
+            if not self._write(sched.data[off[i] : off[j]]):
+                self.streaming = False  # nobody is reading: pause as if stopped
+                print("serve: the host stopped reading; paused until START", file=self.out, flush=True)
+            i = j
+            self.poll_commands(0.0)
+
+    def _write_log(self):
+        if not self.log:
+            return
+        tmp = f"{self.log}.tmp.npz"
+        np.savez(
+            tmp,
+            frame=np.concatenate([s.frame for s in self._logs]),
+            dropped=np.concatenate([s.dropped for s in self._logs]),
+            damaged=np.concatenate([s.damaged for s in self._logs]),
+            delivered=np.concatenate([s.delivered for s in self._logs]),
+        )
+        os.replace(tmp, self.log)
