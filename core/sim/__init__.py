@@ -1,1 +1,19 @@
-"""Sensor simulation: a truth clip → what the WIMU network would deliver."""
+"""Sensor simulation: a truth clip → what the WIMU network would deliver.
+
+* :mod:`.trajectory` — C² splines of the clip with analytic derivatives;
+* :mod:`.imu` — sensor error models and per-device random streams;
+* :mod:`.presets` — ``NoisePreset`` and :data:`PRESETS` (ideal, orient3,
+  consumer) with their sources;
+* :mod:`.mounting` — where each WIMU sits on its segment;
+* :mod:`.contacts` — truth ground-contact labels;
+* :mod:`.simulate` — ``simulate(clip, noise, seed, rate, loss, raw,
+  duration) → Take``.
+"""
+
+from .contacts import truth_contacts
+from .presets import PRESETS, MagneticField, NoisePreset, SensorSpec, get_preset
+from .simulate import simulate
+from .trajectory import Trajectory
+
+__all__ = ["simulate", "truth_contacts", "PRESETS", "NoisePreset", "SensorSpec", "MagneticField",
+           "get_preset", "Trajectory"]
