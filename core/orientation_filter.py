@@ -1,0 +1,593 @@
+"""The device orientation filter: what each WIMU runs on board.
+
+Gyroscope integration fused with an accelerometer / magnetometer vector
+observation — the complementary approach the paper takes for its Orient-3
+devices (Young 2010, Section 3, after Bachmann [3]) — in a modern, explicit
+complementary form in the spirit of Mahony and of VQF (Laidig & Seel 2023):
+
+1. **Gyro strapdown** into an *almost inertial* frame ``I``:
+   ``q_I ← q_I ⊗ exp(½ (ω − b̂) Δt)`` (exact axis-angle step).
+2. **Inclination correction** from the accelerometer.  The specific force is
+   rotated into ``I`` and low-pass filtered there (second-order Butterworth,
+   time constant ``tau_acc``).  In ``I`` the linear acceleration of a body
+   that does not travel far averages out while gravity stays put, so the
+   filtered vector is a clean "up" even during motion — the guard against
+   linear acceleration.  In addition, samples whose norm deviates from g by
+   more than ``acc_gate`` m/s² are not fed to the low-pass (gating).  A tilt
+   quaternion ``q_acc`` (rotation about a horizontal axis) is updated every
+   sample so that ``q_acc ⊗ lp(a_I)`` points along world +Z.
+3. **Heading correction** from the magnetometer that cannot tilt the
+   inclination: the field is rotated into the tilt-corrected frame and only
+   the angle of its *horizontal projection*, ``δ = atan2(m_y, m_x)``, is used;
+   the heading offset ``δ̂`` follows it with a first-order filter of time
+   constant ``tau_mag`` and the output is ``Rz(−δ̂) ⊗ q_acc ⊗ q_I``.  A
+   magnetic-disturbance guard rejects samples whose field norm or dip angle
+   departs from slowly learned references (``mag_norm_tol``, ``mag_dip_tol``);
+   after ``mag_new_time`` s of continuous rejection with a steady field the
+   references are re-learned (the device has moved into a new, homogeneous
+   field).
+4. **Gyro-bias estimation**: at rest (low-passed gyro below ``rest_gyr`` and
+   accelerometer steady within ``rest_acc`` for ``rest_time`` s) the bias
+   follows the low-passed gyro with time constant ``tau_bias_rest``; during
+   motion it is nudged slowly (``tau_bias_motion``) by the corrections the
+   accelerometer and magnetometer had to apply (a Mahony-style integral term,
+   expressed in the sensor frame).  The estimate is clipped to ``bias_max``.
+
+Frames and units
+----------------
+* Inputs, all in the **sensor frame**: ``gyr`` rad/s, ``acc`` m/s² specific
+  force (≈ +9.81 along the sensor's *up* axis at rest), ``mag`` any unit
+  (µT on the WIMUs); only its direction and relative norm are used.
+* Output ``q`` (w, x, y, z) rotates sensor-frame vectors into the **world**:
+  Z up (opposite gravity), **X along the horizontal projection of the local
+  magnetic field (magnetic north)**, Y = Z × X (magnetic west), right-handed.
+  To express it in another Z-up world pass ``heading_offset`` (rad, a
+  rotation about world Z applied on the left: e.g. ``+π/2`` gives ENU with
+  magnetic north on +Y, ``+π/2 + declination`` gives true-north ENU) and/or
+  ``world_alignment`` (any quaternion, applied on the left after the heading
+  offset).  ``q0`` is given in that output world.
+
+Robustness: a non-finite gyro sample is skipped (orientation held); a
+non-finite or (near-)zero accelerometer or magnetometer sample skips its
+correction.  Every step sets :attr:`OrientationFilter.flags` (bit mask per
+device, see ``FLAG_*``); no input makes the output NaN.
+
+Streaming (:meth:`OrientationFilter.step`) and batch (:func:`run_filter`)
+run the very same per-sample code on the same array shapes, so they give
+bit-identical results.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import quat as Q
+
+#: Bits of :attr:`OrientationFilter.flags`.
+FLAG_GYR_INVALID = 1   #: gyro sample non-finite: orientation held
+FLAG_ACC_INVALID = 2   #: accelerometer sample non-finite or ~zero: no inclination update
+FLAG_ACC_GATED = 4     #: |‖a‖ − g| > acc_gate: sample not used (linear acceleration)
+FLAG_MAG_INVALID = 8   #: magnetometer sample non-finite or ~zero: no heading update
+FLAG_MAG_DISTURBED = 16  #: field norm / dip off the references: no heading update
+FLAG_UNINITIALISED = 32  #: no valid accelerometer sample yet: output is q0 / identity
+FLAG_REST = 64         #: rest detected: gyro bias being estimated
+
+#: Default parameters (units in the name's docstring in :class:`OrientationFilter`).
+DEFAULTS = dict(
+    tau_acc=3.0,
+    tau_mag=15.0,
+    gravity=9.80665,
+    acc_gate=5.0,
+    mag_norm_tol=0.1,
+    mag_dip_tol=math.radians(10.0),
+    tau_mag_ref=20.0,
+    mag_new_time=20.0,
+    rest_gyr=math.radians(2.0),
+    rest_acc=0.5,
+    rest_time=1.5,
+    tau_rest_lp=0.5,
+    tau_bias_rest=3.0,
+    tau_bias_motion=400.0,
+    bias_max=math.radians(2.0),
+    bias_from_mag=0.0,
+    heading_offset=0.0,
+    world_alignment=None,
+    bias0=None,
+)
+
+
+def _butter2(tau, dt):
+    """Second-order Butterworth low-pass coefficients (b, a) for a filter
+    whose step response has time constant ~``tau`` s (cut-off
+    fc = √2 / (2π τ), as in VQF), sampled every ``dt`` s."""
+    fc = math.sqrt(2.0) / (2.0 * math.pi * tau)
+    C = math.tan(math.pi * fc * dt)
+    D = C * C + math.sqrt(2.0) * C + 1.0
+    b0 = C * C / D
+    b = (b0, 2.0 * b0, b0)
+    a = (2.0 * (C * C - 1.0) / D, (1.0 - math.sqrt(2.0) * C + C * C) / D)
+    return b, a
+
+
+def _k(tau, dt):
+    """First-order low-pass gain for time constant ``tau`` s."""
+    if tau is None or tau <= 0:
+        return 1.0
+    return 1.0 - math.exp(-dt / tau)
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _qnorm(q):
+    w, x, y, z = q
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def _rot(q, v):
+    """Rotate vector components ``v`` by quaternion components ``q``."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+def _rot_inv(q, v):
+    w, x, y, z = q
+    return _rot((w, -x, -y, -z), v)
+
+
+def _init_from_acc_mag(acc, mag, mag_ok):
+    """Sensor→world quaternions (D, 4) from accelerometer and magnetometer
+    samples (D, 3): world Z along the specific force (up), world X along the
+    horizontal part of the field.  Where ``mag_ok`` is False (or the field is
+    parallel to gravity) heading is arbitrary but finite (tilt only)."""
+    z = acc / np.linalg.norm(acc, axis=-1, keepdims=True)
+    m = np.where(mag_ok[:, None], mag, 0.0)
+    x = m - np.sum(m * z, axis=-1, keepdims=True) * z
+    nx = np.linalg.norm(x, axis=-1, keepdims=True)
+    bad = (nx[:, 0] < 1e-9 * np.maximum(np.linalg.norm(m, axis=-1), 1e-300)) | ~mag_ok
+    # tilt-only fallback: the shortest rotation taking z onto world Z
+    tilt = Q.from_two_vectors(z, np.broadcast_to([0.0, 0.0, 1.0], z.shape))
+    x = x / np.where(nx > 0, nx, 1.0)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=-2)  # rows: world axes in sensor coordinates
+    q_full = Q.from_matrix(np.where(bad[:, None, None], np.eye(3), R))
+    return np.where(bad[:, None], tilt, q_full)
+
+
+class OrientationFilter:
+    """Streaming device orientation filter for one or several devices.
+
+    Parameters (all optional keywords; defaults in :data:`DEFAULTS`)
+    ----------------------------------------------------------------
+    rate : float
+        Sample rate, Hz.
+    tau_acc : s
+        Time constant of the accelerometer low-pass in the almost-inertial
+        frame (3 s: tuned on BROAD trial 10, same as VQF's default).
+    tau_mag : s
+        Time constant of the heading correction (9 s).
+    gravity : m/s²
+        Expected specific-force norm at rest.
+    acc_gate : m/s²
+        Samples with |‖a‖ − gravity| above this are not fed to the low-pass.
+    mag_norm_tol : 1
+        Relative field-norm deviation from the reference that counts as a
+        magnetic disturbance (0.1 = 10 %).
+    mag_dip_tol : rad
+        Dip-angle deviation from the reference that counts as a disturbance.
+    tau_mag_ref : s
+        Time constant with which the norm/dip references follow accepted samples.
+    mag_new_time : s
+        After this long of continuous rejection the references are re-learned
+        from the current field.
+    rest_gyr : rad/s, rest_acc : m/s², rest_time : s, tau_rest_lp : s
+        Rest detection: low-passed (``tau_rest_lp``) gyro norm below
+        ``rest_gyr`` and ‖a − lp(a)‖ below ``rest_acc`` for ``rest_time``.
+    tau_bias_rest : s
+        Time constant of the bias estimate at rest.
+    tau_bias_motion : s
+        Time constant of the correction-driven bias update during motion
+        (``None``/0 disables it).
+    bias_max : rad/s
+        Clip of each bias component.
+    heading_offset : rad
+        Rotation about world Z applied to the output (see module docstring).
+    world_alignment : (4,) quaternion or None
+        Extra world rotation applied on the left after ``heading_offset``.
+    bias0 : (3,) or (D, 3) rad/s
+        Initial gyro-bias estimate (e.g. from a still power-up calibration).
+
+    Attributes
+    ----------
+    flags : (D,) uint8 — bit mask of ``FLAG_*`` for the last step.
+    bias : (D, 3) rad/s — current gyro-bias estimate.
+    """
+
+    def __init__(self, rate, **params):
+        unknown = set(params) - set(DEFAULTS)
+        if unknown:
+            raise TypeError(f"unknown OrientationFilter parameter(s): {sorted(unknown)}")
+        rate = float(rate)
+        if not (rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
+        self.rate = rate
+        self.dt = 1.0 / rate
+        self.params = dict(DEFAULTS, **params)
+        p = self.params
+        dt = self.dt
+        self._b, self._a = _butter2(p["tau_acc"], dt)
+        self._k_mag = _k(p["tau_mag"], dt)
+        self._k_ref = _k(p["tau_mag_ref"], dt)
+        self._k_rlp = _k(p["tau_rest_lp"], dt)
+        self._k_brest = _k(p["tau_bias_rest"], dt)
+        tbm = p["tau_bias_motion"]
+        self._k_bmot = (1.0 / tbm) if tbm else 0.0
+        self._bias_mag_w = float(p["bias_from_mag"])
+        align = Q.from_axis_angle([0.0, 0.0, 1.0], float(p["heading_offset"]))
+        if p["world_alignment"] is not None:
+            wa = Q.normalize(np.asarray(p["world_alignment"], float).reshape(4))
+            align = Q.mul(wa, align)
+        self._align = align
+        self._align_t = tuple(float(c) for c in align)
+        self._align_identity = bool(np.allclose(align, Q.IDENTITY, atol=0, rtol=0))
+        self._q0 = None
+        self._D = None
+        self.flags = None
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q0=None):
+        """Forget the state.  ``q0`` (4,) or (D, 4): initial sensor→world
+        orientation in the output world; ``None`` initialises from the first
+        valid accelerometer/magnetometer sample."""
+        self._q0 = None if q0 is None else np.asarray(q0, float)
+        self._D = None
+        self.flags = None
+
+    def _allocate(self, D):
+        p = self.params
+        self._D = D
+        z = np.zeros(D)
+        self._qI = (np.ones(D), z.copy(), z.copy(), z.copy())
+        self._qa = (np.ones(D), z.copy(), z.copy(), z.copy())
+        self._delta = z.copy()
+        self._head_init = np.zeros(D, bool)
+        self._init = np.zeros(D, bool)
+        b0 = np.zeros((D, 3)) if p["bias0"] is None else np.broadcast_to(
+            np.asarray(p["bias0"], float), (D, 3)).copy()
+        self._bias = [b0[:, 0].copy(), b0[:, 1].copy(), b0[:, 2].copy()]
+        # accelerometer low-pass (in I), transposed direct form II states
+        self._z1 = [z.copy(), z.copy(), z.copy()]
+        self._z2 = [z.copy(), z.copy(), z.copy()]
+        self._lp = [z.copy(), z.copy(), z.copy()]
+        self._lp_ok = np.zeros(D, bool)
+        # rest detection low-passes (sensor frame) and timer
+        self._glp = [z.copy(), z.copy(), z.copy()]
+        self._alp = [z.copy(), z.copy(), z.copy()]
+        self._rlp_init = np.zeros(D, bool)
+        self._rest_t = z.copy()
+        # magnetic references
+        self._mnorm = z.copy()
+        self._mdip = z.copy()
+        self._mref_init = np.zeros(D, bool)
+        self._mrej_t = z.copy()
+        self._mcand_norm = z.copy()
+        self._mcand_dip = z.copy()
+        if self._q0 is not None:
+            q0 = Q.normalize(np.broadcast_to(self._q0, (D, 4)))
+            qi = Q.mul(Q.conj(self._align), q0)
+            self._qI = tuple(qi[:, i].copy() for i in range(4))
+            self._init[:] = True
+            self._head_init[:] = True
+        self.flags = np.zeros(D, np.uint8)
+
+    @property
+    def bias(self):
+        """Current gyro-bias estimate (D, 3), rad/s."""
+        if self._D is None:
+            return None
+        return np.stack(self._bias, axis=-1)
+
+    # ------------------------------------------------------------------- step
+    def step(self, gyr, acc, mag):
+        """One sample: ``gyr`` rad/s, ``acc`` m/s², ``mag`` (any unit), each
+        (3,) for one device or (D, 3) for D devices, sensor frame.  Returns the
+        sensor→world quaternion (4,) or (D, 4) after this sample."""
+        gyr = np.asarray(gyr, float)
+        acc = np.asarray(acc, float)
+        mag = np.asarray(mag, float)
+        single = gyr.ndim == 1
+        g2 = gyr.reshape(-1, 3)
+        a2 = acc.reshape(-1, 3)
+        m2 = mag.reshape(-1, 3)
+        if not (g2.shape == a2.shape == m2.shape):
+            raise ValueError(f"gyr, acc, mag shapes differ: {gyr.shape}, {acc.shape}, {mag.shape}")
+        if self._D is None:
+            self._allocate(g2.shape[0])
+        elif g2.shape[0] != self._D:
+            raise ValueError(f"filter holds {self._D} devices, got samples for {g2.shape[0]}")
+        out = np.empty((self._D, 4))
+        self._step(g2, a2, m2, out)
+        return out[0] if single else out
+
+    def _step(self, g, a, m, out):
+        """The per-sample update on (D, 3) inputs; writes (D, 4) into out."""
+        p = self.params
+        dt = self.dt
+        D = self._D
+        flags = np.zeros(D, np.uint8)
+
+        gx, gy, gz = g[:, 0], g[:, 1], g[:, 2]
+        ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+        mx, my, mz = m[:, 0], m[:, 1], m[:, 2]
+
+        # ---- input validity ------------------------------------------------
+        gv = np.isfinite(gx + gy + gz)
+        an = np.sqrt(ax * ax + ay * ay + az * az)
+        av = np.isfinite(an) & (an > 1e-3 * p["gravity"])
+        mn = np.sqrt(mx * mx + my * my + mz * mz)
+        mv = np.isfinite(mn) & (mn > 1e-12)
+        if not gv.all():
+            flags |= np.where(gv, 0, FLAG_GYR_INVALID).astype(np.uint8)
+            gx, gy, gz = (np.where(gv, c, 0.0) for c in (gx, gy, gz))
+        if not av.all():
+            flags |= np.where(av, 0, FLAG_ACC_INVALID).astype(np.uint8)
+            ax, ay, az = (np.where(av, c, 0.0) for c in (ax, ay, az))
+            an = np.where(av, an, 0.0)
+        if not mv.all():
+            flags |= np.where(mv, 0, FLAG_MAG_INVALID).astype(np.uint8)
+            mx, my, mz = (np.where(mv, c, 0.0) for c in (mx, my, mz))
+            mn = np.where(mv, mn, 1.0)
+
+        # ---- initialisation from the first valid acc (+ mag) sample -------
+        if not self._init.all():
+            new = ~self._init & av
+            if new.any():
+                idx = np.nonzero(new)[0]
+                q = _init_from_acc_mag(np.stack([ax, ay, az], -1)[idx],
+                                       np.stack([mx, my, mz], -1)[idx], mv[idx])
+                for i in range(4):
+                    self._qI[i][idx] = q[:, i]
+                self._init[idx] = True
+                self._head_init[idx] = mv[idx]
+            waiting = ~self._init
+            if waiting.any():
+                flags |= np.where(waiting, FLAG_UNINITIALISED, 0).astype(np.uint8)
+        else:
+            waiting = None
+
+        # ---- rest detection and bias at rest --------------------------------
+        glp, alp = self._glp, self._alp
+        if not self._rlp_init.all():
+            first = ~self._rlp_init & gv & av
+            for c, v in zip(glp, (gx, gy, gz)):
+                c[first] = v[first]
+            for c, v in zip(alp, (ax, ay, az)):
+                c[first] = v[first]
+            self._rlp_init |= first
+        k = self._k_rlp
+        use = gv & av
+        ok_all = bool(use.all())
+        for c, v in zip(glp, (gx, gy, gz)):
+            c += (k * (v - c)) if ok_all else np.where(use, k * (v - c), 0.0)
+        for c, v in zip(alp, (ax, ay, az)):
+            c += (k * (v - c)) if ok_all else np.where(use, k * (v - c), 0.0)
+        gl2 = glp[0] * glp[0] + glp[1] * glp[1] + glp[2] * glp[2]
+        dax, day, daz = ax - alp[0], ay - alp[1], az - alp[2]
+        da2 = dax * dax + day * day + daz * daz
+        still = use & (gl2 < p["rest_gyr"] ** 2) & (da2 < p["rest_acc"] ** 2)
+        self._rest_t = np.where(still, self._rest_t + dt, 0.0)
+        rest = self._rest_t >= p["rest_time"]
+        b = self._bias
+        any_rest = bool(rest.any())
+        if any_rest:
+            flags |= np.where(rest, FLAG_REST, 0).astype(np.uint8)
+            kb = self._k_brest
+            for i in range(3):
+                b[i] += np.where(rest, kb * (glp[i] - b[i]), 0.0)
+
+        # ---- gyro strapdown into I ------------------------------------------
+        wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        if not gv.all():
+            wx, wy, wz = (np.where(gv, c, 0.0) for c in (wx, wy, wz))
+        ang = np.sqrt(wx * wx + wy * wy + wz * wz) * dt
+        half = 0.5 * ang
+        small = ang < 1e-8
+        s = np.where(small, 0.5 * dt, np.sin(half) / np.where(small, 1.0, ang) * dt)
+        dq = (np.cos(half), wx * s, wy * s, wz * s)
+        qI = _qnorm(_qmul(self._qI, dq))
+        if waiting is not None and waiting.any():
+            qI = tuple(np.where(waiting, o, n) for o, n in zip(self._qI, qI))
+        self._qI = qI
+
+        # ---- inclination: low-pass of the specific force in I ---------------
+        aI = _rot(qI, (ax, ay, az))
+        gate = av & (np.abs(an - p["gravity"]) <= p["acc_gate"])
+        if not gate.all():
+            flags |= np.where(av & ~gate, FLAG_ACC_GATED, 0).astype(np.uint8)
+        (b0, b1, b2), (a1, a2) = self._b, self._a
+        z1, z2, lp = self._z1, self._z2, self._lp
+        fresh = None
+        lp_ok = self._lp_ok
+        if not lp_ok.all():
+            fresh = gate & ~lp_ok
+            if fresh.any():
+                # steady-state start: the filter output equals the first sample
+                for i, v in enumerate(aI):
+                    lp[i][fresh] = v[fresh]
+                    z2[i][fresh] = (b2 - a2) * v[fresh]
+                    z1[i][fresh] = (b1 + b2 - a1 - a2) * v[fresh]
+                lp_ok |= fresh
+        gate_all = bool(gate.all())
+        for i, x in enumerate(aI):
+            y = b0 * x + z1[i]
+            n1 = b1 * x - a1 * y + z2[i]
+            n2 = b2 * x - a2 * y
+            if gate_all and fresh is None:
+                lp[i], z1[i], z2[i] = y, n1, n2
+            else:
+                upd = gate if fresh is None else gate & ~fresh
+                lp[i] = np.where(upd, y, lp[i])
+                z1[i] = np.where(upd, n1, z1[i])
+                z2[i] = np.where(upd, n2, z2[i])
+        qa = self._qa
+        ex, ey, ez = _rot(qa, lp)
+        en = np.sqrt(ex * ex + ey * ey + ez * ez)
+        en = np.where(en > 0, en, 1.0)
+        ex, ey, ez = ex / en, ey / en, ez / en
+        # shortest rotation taking e onto +Z: axis e × Z = (ey, −ex, 0)
+        cw = 1.0 + ez
+        flip = cw < 1e-9  # e points straight down: rotate π about X
+        cx = np.where(flip, 1.0, ey)
+        cy = np.where(flip, 0.0, -ex)
+        cw = np.where(flip, 0.0, cw)
+        cn = np.sqrt(cw * cw + cx * cx + cy * cy)
+        cw, cx, cy = cw / cn, cx / cn, cy / cn
+        qw, qx, qy, qz = qa
+        qa = _qnorm((cw * qw - cx * qx - cy * qy,
+                     cw * qx + cx * qw - cy * qz,
+                     cw * qy + cx * qz + cy * qw,
+                     cw * qz + cx * qy - cy * qx))
+        self._qa = qa
+        q6 = _qmul(qa, qI)
+
+        # ---- heading from the magnetometer's horizontal projection ----------
+        hx, hy, hz = _rot(q6, (mx, my, mz))
+        hh = np.sqrt(hx * hx + hy * hy)
+        dip = np.arctan2(hz, hh)
+        dmeas = np.arctan2(hy, hx)
+        muse = mv & (hh > 1e-9 * mn)
+        if waiting is not None:
+            muse &= self._init
+        # references
+        if not self._mref_init.all():
+            f = muse & ~self._mref_init
+            self._mnorm[f] = mn[f]
+            self._mdip[f] = dip[f]
+            self._mcand_norm[f] = mn[f]
+            self._mcand_dip[f] = dip[f]
+            self._mref_init |= f
+        ok = muse & (np.abs(mn - self._mnorm) <= p["mag_norm_tol"] * self._mnorm) \
+            & (np.abs(dip - self._mdip) <= p["mag_dip_tol"])
+        dist = muse & ~ok
+        kr = self._k_ref
+        self._mnorm = np.where(ok, self._mnorm + kr * (mn - self._mnorm), self._mnorm)
+        self._mdip = np.where(ok, self._mdip + kr * (dip - self._mdip), self._mdip)
+        if dist.any():
+            flags |= np.where(dist, FLAG_MAG_DISTURBED, 0).astype(np.uint8)
+            # candidate references for a new homogeneous field
+            steady = dist & (np.abs(mn - self._mcand_norm) <= p["mag_norm_tol"] * self._mcand_norm) \
+                & (np.abs(dip - self._mcand_dip) <= p["mag_dip_tol"])
+            self._mrej_t = np.where(steady, self._mrej_t + dt, 0.0)
+            self._mcand_norm = np.where(dist, self._mcand_norm + kr * (mn - self._mcand_norm),
+                                        self._mcand_norm)
+            self._mcand_dip = np.where(dist, self._mcand_dip + kr * (dip - self._mcand_dip),
+                                       self._mcand_dip)
+            self._mcand_norm = np.where(steady, self._mcand_norm, mn)
+            self._mcand_dip = np.where(steady, self._mcand_dip, dip)
+            renew = self._mrej_t >= p["mag_new_time"]
+            if renew.any():
+                self._mnorm = np.where(renew, self._mcand_norm, self._mnorm)
+                self._mdip = np.where(renew, self._mcand_dip, self._mdip)
+                self._mrej_t = np.where(renew, 0.0, self._mrej_t)
+        else:
+            self._mrej_t = np.zeros(D)
+        err = np.mod(dmeas - self._delta + math.pi, 2.0 * math.pi) - math.pi
+        if not self._head_init.all():
+            h = muse & ~self._head_init
+            self._delta = np.where(h, dmeas, self._delta)
+            err = np.where(h, 0.0, err)
+            self._head_init |= h
+        dd = np.where(ok, self._k_mag * err, 0.0)
+        self._delta = self._delta + dd
+
+        # ---- gyro bias during motion: the corrections' integral -------------
+        if self._k_bmot:
+            moving = ~rest & gate & gv
+            # correction rotation vector (world): tilt 2·(cx, cy, 0), heading −dd
+            c_s = _rot_inv(q6, (2.0 * cx, 2.0 * cy, -self._bias_mag_w * dd))
+            kb = self._k_bmot
+            bmax = p["bias_max"]
+            for i in range(3):
+                upd = b[i] - kb * c_s[i]
+                b[i] = np.clip(np.where(moving, upd, b[i]), -bmax, bmax)
+        elif any_rest:
+            bmax = p["bias_max"]
+            for i in range(3):
+                b[i] = np.clip(b[i], -bmax, bmax)
+
+        # ---- output -----------------------------------------------------------
+        hc = np.cos(0.5 * self._delta)
+        hs = -np.sin(0.5 * self._delta)
+        w6, x6, y6, z6 = q6
+        qo = (hc * w6 - hs * z6, hc * x6 - hs * y6, hc * y6 + hs * x6, hc * z6 + hs * w6)
+        if not self._align_identity:
+            qo = _qmul(self._align_t, qo)
+        if waiting is not None and waiting.any() and self._q0 is None:
+            qo = tuple(np.where(waiting, o, n) for o, n in zip((1.0, 0.0, 0.0, 0.0), qo))
+        for i in range(4):
+            out[:, i] = qo[i]
+        self.flags = flags
+
+
+def run_filter(gyr, acc, mag, rate, q0=None, return_flags=False, **params):
+    """Run :class:`OrientationFilter` over a whole recording.
+
+    Parameters
+    ----------
+    gyr, acc, mag : (M, 3) or (M, D, 3)
+        rad/s, m/s² (specific force), any unit (µT); sensor frame.
+    rate : float
+        Sample rate, Hz.
+    q0 : (4,) or (D, 4), optional
+        Initial orientation (output world); default: from the first valid
+        accelerometer/magnetometer sample.
+    return_flags : bool
+        Also return the per-sample flags (M,) or (M, D) uint8.
+    **params
+        Filter parameters (see :class:`OrientationFilter`).
+
+    Returns
+    -------
+    q : (M, 4) or (M, D, 4) sensor→world quaternions (w, x, y, z), and the
+    flags if asked.  The time loop runs the same per-sample code as
+    :meth:`OrientationFilter.step`, vectorised across the D devices.
+    """
+    gyr = np.asarray(gyr, float)
+    acc = np.asarray(acc, float)
+    mag = np.asarray(mag, float)
+    if gyr.shape != acc.shape or gyr.shape != mag.shape:
+        raise ValueError(f"gyr, acc, mag shapes differ: {gyr.shape}, {acc.shape}, {mag.shape}")
+    if gyr.ndim not in (2, 3) or gyr.shape[-1] != 3:
+        raise ValueError(f"expected (M, 3) or (M, D, 3) samples, got {gyr.shape}")
+    single = gyr.ndim == 2
+    if single:
+        gyr, acc, mag = gyr[:, None], acc[:, None], mag[:, None]
+    M, D = gyr.shape[:2]
+    f = OrientationFilter(rate, **params)
+    f.reset(q0)
+    out = np.empty((M, D, 4))
+    flags = np.empty((M, D), np.uint8)
+    if M:
+        f._allocate(D)
+    step = f._step
+    for t in range(M):
+        step(gyr[t], acc[t], mag[t], out[t])
+        flags[t] = f.flags
+    if single:
+        out, flags = out[:, 0], flags[:, 0]
+    return (out, flags) if return_flags else out
