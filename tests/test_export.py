@@ -1,0 +1,196 @@
+"""FBX / BVH export round trips through Blender's own importers (issue 7 §2).
+
+A body armature is keyed (blender-addon's keying) with a smooth analytic
+motion, exported with every FBX preset and as BVH, then read back with
+``bpy.ops.import_scene.fbx`` / ``bpy.ops.import_anim.bvh`` into a fresh
+scene.  The pelvis world path and every bone's world rotation must match
+Blender's evaluation of the source Action within 1 mm and 0.5°.  Each FBX
+file is also parsed (Blender's own FBX parser, no bpy) to check what an
+engine reads: unit scale, axes, the root node's scale, bone data units.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core import quat as Q
+from core.body import BodyModel, SEGMENTS
+
+bpy = pytest.importorskip("bpy")
+
+from orient_addon import armature, bonemap, export, keying  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+N = 48
+FPS = 30
+SAMPLE = [1, 9, 20, 33, 48]
+
+
+def _motion(body):
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_retarget import source_motion
+
+    return source_motion(body, n=N, seed=7)
+
+
+def _sample(obj, names, frames):
+    """World (pose) matrices (F, B, 4, 4) of ``names`` on ``frames``, and
+    the world rest matrices (B, 4, 4)."""
+    sc = bpy.context.scene
+    out = np.empty((len(frames), len(names), 4, 4))
+    for k, f in enumerate(frames):
+        sc.frame_set(int(f))
+        mw = obj.matrix_world
+        for i, n in enumerate(names):
+            out[k, i] = np.array(mw @ obj.pose.bones[n].matrix)
+    rest = np.array([np.array(obj.matrix_world @ obj.data.bones[n].matrix_local) for n in names])
+    return out, rest
+
+
+def _rot(m):
+    m = m[..., :3, :3] / np.linalg.norm(m[..., :3, :3], axis=-2, keepdims=True)
+    return Q.from_matrix(m)
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ctx = bpy.context
+    body = BodyModel.builtin(1.8)
+    seg, pel = _motion(body)
+    obj = armature.create_body_armature(ctx, body)
+    frames = np.arange(1, N + 1, dtype=float)
+    keying.key_motion(obj, frames, seg, pel, bonemap.PRESETS["BUILTIN"], "roundtrip")
+    sc = ctx.scene
+    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+    mats, rest = _sample(obj, SEGMENTS, SAMPLE)
+    heads_before = np.array([tuple(b.head_local) for b in obj.data.bones])
+    files = {p: export.export_fbx(ctx, obj, str(out / f"take_{p}.fbx"), p) for p in export.PRESETS}
+    files["bvh"] = export.export_bvh(ctx, obj, str(out / "take.bvh"))
+    heads_after = np.array([tuple(b.head_local) for b in obj.data.bones])
+    mats_after, _ = _sample(obj, SEGMENTS, SAMPLE)
+    return dict(mats=mats, rest=rest, files=files, heads=(heads_before, heads_after),
+                mats_after=mats_after, scale=sc.unit_settings.scale_length, height=1.8)
+
+
+def _import_fbx(path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.fbx(filepath=path, anim_offset=0.0, ignore_leaf_bones=False)
+    arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert len(arms) == 1
+    return arms[0]
+
+
+@pytest.mark.parametrize("preset", list(export.PRESETS))
+def test_fbx_round_trip(source, preset):
+    obj = _import_fbx(source["files"][preset])
+    assert sorted(b.name for b in obj.data.bones) == sorted(SEGMENTS)       # no leaf bones added
+    mats, _ = _sample(obj, SEGMENTS, SAMPLE)
+    pel = SEGMENTS.index("pelvis")
+    dp = np.linalg.norm(mats[:, pel, :3, 3] - source["mats"][:, pel, :3, 3], axis=1)
+    assert dp.max() < 1e-3, dp                                               # pelvis path within 1 mm
+    ang = np.degrees(Q.angle_between(_rot(mats), _rot(source["mats"])))
+    assert ang.max() < 0.5, ang.max()                                       # every bone within 0.5°
+    # every joint position too (catches a wrong unit scale on the bones)
+    dj = np.linalg.norm(mats[..., :3, 3] - source["mats"][..., :3, 3], axis=-1)
+    assert dj.max() < 1e-3
+
+
+def test_bvh_round_trip(source):
+    """Blender's BVH exporter → Blender's BVH importer (default axes: the file
+    is Y-up).  BVH carries no bone rolls, so rotations are compared as world
+    rotations *from each bone's rest* (what BVH channels mean)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    text = Path(source["files"]["bvh"]).read_text()
+    assert "Frame Time: 0.033333" in text and f"Frames: {N}" in text
+    bpy.ops.import_anim.bvh(filepath=source["files"]["bvh"], frame_start=1, use_fps_scale=False,
+                            rotate_mode="NATIVE")
+    obj = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+    mats, rest = _sample(obj, SEGMENTS, SAMPLE)
+    pel = SEGMENTS.index("pelvis")
+    dp = np.linalg.norm(mats[:, pel, :3, 3] - source["mats"][:, pel, :3, 3], axis=1)
+    assert dp.max() < 1e-3, dp
+    d_src = Q.mul(_rot(source["mats"]), Q.conj(_rot(source["rest"]))[None])
+    d_imp = Q.mul(_rot(mats), Q.conj(_rot(rest))[None])
+    ang = np.degrees(Q.angle_between(d_src, d_imp))
+    assert ang.max() < 0.5, ang.max()
+    dj = np.linalg.norm(mats[..., :3, 3] - source["mats"][..., :3, 3], axis=-1)
+    assert dj.max() < 1e-3
+
+
+def _parse_fbx(path):
+    """Blender's binary FBX parser, loaded by file path so that the
+    ``io_scene_fbx`` add-on registered in bpy is left alone."""
+    d = Path(bpy.utils.system_resource("SCRIPTS")) / "addons_core" / "io_scene_fbx"
+    name = "_orient_fbx_parse"
+    if name not in sys.modules:
+        pkg = types.ModuleType(name)
+        pkg.__path__ = [str(d)]
+        sys.modules[name] = pkg
+        spec = importlib.util.spec_from_file_location(f"{name}.parse_fbx", d / "parse_fbx.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[f"{name}.parse_fbx"] = mod
+        spec.loader.exec_module(mod)
+    root, _ = sys.modules[f"{name}.parse_fbx"].parse(path)
+
+    def find(e, n):
+        return [c for c in e.elems if c.id == n]
+
+    gs = {p.props[0].decode(): p.props[-1] for p in find(find(find(root, b"GlobalSettings")[0], b"Properties70")[0], b"P")}
+    models = {}
+    for m in find(find(root, b"Objects")[0], b"Model"):
+        props = {p.props[0].decode(): p.props[4:] for e in find(m, b"Properties70") for p in find(e, b"P")}
+        models[m.props[1].split(b"\x00")[0].decode()] = (m.props[2].decode(), props)
+    return gs, models
+
+
+@pytest.mark.parametrize("preset", list(export.PRESETS))
+def test_fbx_file_is_what_the_engine_expects(source, preset):
+    """Parsed from the file: unit scale, axis system, a root node with unit
+    scale (no 100 / 0.01 on the root for the engine presets), bone data in
+    the declared unit (pelvis rest height in cm = 100 × metres for cm files),
+    and no leaf bones."""
+    gs, models = _parse_fbx(source["files"][preset])
+    exp = export.EXPECTED_FILE[preset]
+    assert gs["UnitScaleFactor"] == pytest.approx(exp["unit"], rel=1e-6)
+    assert (gs["UpAxis"], gs["UpAxisSign"]) == exp["up"]
+    assert (gs["FrontAxis"], gs["FrontAxisSign"]) == exp["front"]
+    nulls = [n for n, (kind, _) in models.items() if kind == "Null"]
+    assert len(nulls) == 1
+    root = nulls[0]
+    if export.PRESETS[preset]["_root_name"]:
+        assert root == export.PRESETS[preset]["_root_name"]
+    scale = models[root][1].get("Lcl Scaling", [1.0, 1.0, 1.0])
+    assert np.allclose(scale, exp["root_scale"], rtol=1e-5)
+    if preset == "unreal":                       # already in UE's axes: no root rotation
+        assert np.allclose(models[root][1].get("Lcl Rotation", [0, 0, 0]), 0.0, atol=1e-4)
+    limbs = [n for n, (kind, _) in models.items() if kind == "LimbNode"]
+    assert sorted(limbs) == sorted(SEGMENTS)
+    # the chest's rest offset from the pelvis is 0.16 × height: cm or m in the file
+    chest_off = np.linalg.norm(models["chest"][1]["Lcl Translation"])
+    metres = chest_off * exp["root_scale"] * exp["unit"] / 100.0     # file units → cm → m
+    assert metres == pytest.approx(0.16 * source["height"], rel=1e-3)
+
+
+def test_centimetre_export_restores_the_scene(source):
+    before, after = source["heads"]
+    assert np.allclose(before, after, atol=1e-6)
+    assert source["scale"] == pytest.approx(1.0)
+    assert np.allclose(source["mats"], source["mats_after"], atol=1e-5)
+
+
+def test_unknown_preset_is_a_user_error():
+    from core.errors import OrientInputError
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = armature.create_body_armature(bpy.context)
+    with pytest.raises(OrientInputError, match="--preset"):
+        export.export_fbx(bpy.context, obj, "/nonexistent/x.fbx", "godot")
