@@ -140,6 +140,7 @@ class BoneSolver:
         pbones.foreach_set("rotation_quaternion", rot.ravel())
         if pelvis_pos is not None and self.root >= 0:
             pbones[self.root_bone].location = self.root_location(np.asarray(pelvis_pos, dtype=float)[None], root_scale)[0]
+        self.obj.update_tag()  # foreach_set sends no update: tag the pose for re-evaluation
 
     def _pose_order(self):
         cache = getattr(self, "_order", None)

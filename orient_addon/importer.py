@@ -1,0 +1,124 @@
+"""Take → tracker → Action: the synchronous path behind ``orient.import_take``
+(and Bake).  Usable headless: no UI, no timers.
+
+Steps: :func:`core.takefile.read_take` (its stored calibration
+``take.calibration["mount"]`` is applied by ``take.segment_quat()``;
+optionally a fresh T/N-pose calibration from the take's first seconds),
+:func:`core.trackers.track_take` for the pelvis path, then
+:func:`.keying.key_motion` onto the target armature (created from the take's
+body model when there is none), at the scene's rate (resampled) or at the
+take's rate (the scene's rate is set to it).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import armature, bonemap, keying
+from .compat import OrientInputError, core_module
+
+
+@dataclass
+class ImportResult:
+    obj: object
+    action: object
+    n_frames: int
+    frame_start: int
+    frame_end: int
+    tracker: str
+    frames: np.ndarray = field(repr=False, default=None)
+    pelvis_pos: np.ndarray = field(repr=False, default=None)
+    info: dict = field(default_factory=dict)
+
+
+def take_name(path) -> str:
+    return os.path.splitext(os.path.basename(os.fspath(path)))[0] or "take"
+
+
+def target_bone_map(obj) -> dict:
+    """The armature's bone map: its edited map if it has one, else
+    auto-detected (stored on the object so the user can edit it)."""
+    from . import props
+
+    group = obj.orient_map
+    m = props.get_map(group) if len(group.items) else {}
+    if not m:
+        _, m, _ = bonemap.detect([b.name for b in obj.data.bones])
+        props.set_map(group, m)
+    return m
+
+
+def import_take(context, filepath, tracker=None, tracker_params=None, frame_rate_mode="KEEP",
+                target=None, key_contacts=True, contact_markers=False, calibrate=None,
+                calib_seconds=1.0, name=None, progress=None, take=None):
+    """Import one take onto ``target`` (None: create Orient's armature).
+
+    ``calibrate``: None (use the take's stored calibration) or "T"/"N" to
+    recompute the mounts from the first ``calib_seconds`` of the take.
+    ``progress(fraction)`` in [0, 1].  Raises OrientInputError for bad
+    files or options; returns an :class:`ImportResult`.
+    """
+    scene = context.scene
+    step = progress or (lambda f: None)
+    takefile = core_module("takefile")
+    trackers = core_module("trackers")
+    if take is None:
+        try:
+            take = takefile.read_take(filepath)
+        except FileNotFoundError:
+            raise OrientInputError(filepath, None, "an existing take file", "no such file") from None
+        except IsADirectoryError:
+            raise OrientInputError(filepath, None, "a take file", "a directory") from None
+        except PermissionError:
+            raise OrientInputError(filepath, None, "a readable file", "permission denied") from None
+    if take.n_frames < 2:
+        raise OrientInputError(filepath, None, "a take with at least 2 frames", take.n_frames)
+    step(0.05)
+    if calibrate:
+        core_module("calibration").calibrate_take(take, 0.0, calib_seconds, calibrate)
+    tracker = tracker or trackers.DEFAULT_TRACKER
+    params = dict(tracker_params or {})
+    res = trackers.track_take(take, tracker=tracker, **params)
+    step(0.45)
+    seg = take.segment_quat()
+    prob = res.contact_prob if key_contacts else None
+    if frame_rate_mode == "TAKE":
+        fps = float(take.rate)
+        scene.render.fps = int(round(fps))
+        scene.render.fps_base = round(fps) / fps if fps > 0 else 1.0
+        frames, times = keying.motion_frames(take.times, fps, scene.frame_start, resample_to_scene=False,
+                                             take_rate=take.rate)
+        q, p, c = seg, res.pos, prob
+    else:
+        fps = scene.render.fps / scene.render.fps_base
+        frames, times = keying.motion_frames(take.times, fps, scene.frame_start, resample_to_scene=True)
+        q, p, c = keying.resample(take.times, seg, res.pos, times, prob)
+    obj = target
+    if obj is None:
+        obj = armature.create_body_armature(context, take.body, name=f"Orient {take_name(filepath)}")
+        from . import props
+
+        props.set_map(obj.orient_map, bonemap.PRESETS["BUILTIN"])
+    bmap = target_bone_map(obj)
+    own_body = armature.body_of(obj)
+    seg_rest = own_body.rest_quat if own_body is not None else take.body.rest_quat
+    step(0.5)
+    act = keying.key_motion(
+        obj, frames, q, p, bmap, name or take_name(filepath), seg_rest=seg_rest,
+        contact_prob=c, point_names=list(take.body.point_names) if c is not None else None,
+        progress=lambda f: step(0.5 + 0.5 * f))
+    act["orient_take"] = os.fspath(filepath)
+    act["orient_tracker"] = str(tracker)
+    if contact_markers and res.anchor is not None:
+        anchor = res.anchor
+        if frame_rate_mode != "TAKE":
+            idx = np.clip(np.searchsorted(take.times, times, side="right") - 1, 0, take.n_frames - 1)
+            anchor = res.anchor[idx]
+        keying.add_contact_markers(scene, frames, anchor, list(take.body.point_names))
+    scene.frame_end = int(frames[-1])
+    step(1.0)
+    return ImportResult(obj, act, len(frames), int(frames[0]), int(frames[-1]), str(tracker),
+                        frames=frames, pelvis_pos=p, info=dict(res.info) if res.info else {})

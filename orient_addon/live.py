@@ -1,0 +1,387 @@
+"""Live preview: reader thread → queue → ``bpy.app.timers`` on the main thread.
+
+Threads and what they touch
+---------------------------
+* The **reader thread** (:meth:`LiveSession._run`) pulls frames from a
+  *source* (the base station on a serial port through :mod:`core.net`, or a
+  take replayed in real time), and does everything that needs no Blender:
+  writes the frame to disk when recording (:class:`core.takefile.TakeWriter`,
+  crash-safe, never only in memory), collects calibration samples, applies
+  the mounting calibration, runs the position tracker's ``step``, keeps the
+  per-device statistics, and puts ``(frame_index, segment quats, pelvis
+  position)`` on a bounded queue.  It never touches ``bpy``.
+* The **timer** (:meth:`LiveSession.tick`, main thread) drains the queue,
+  keeps only the newest frame and poses the armature (one ``foreach_get`` /
+  ``foreach_set`` over the pose bones): the viewport shows the latest pose,
+  never a backlog.
+
+Under ``blender -b`` timers do not run; tests call :meth:`tick` directly.
+
+A *source* is any object with ``read(timeout) -> list[LiveFrame]`` (empty on
+timeout; raises ``EOFError`` when it ends), ``close()`` and optionally
+``status() -> dict`` (battery etc.).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .compat import Q, body as B, core_module
+
+GRAVITY = np.array([0.0, 0.0, -9.80665])
+PELVIS = 0
+
+
+@dataclass
+class LiveFrame:
+    """One network frame: frame_index (TDMA counter, int); quat (15, 4)
+    device orientations, world; valid (15,) bool; acc (3,) pelvis specific
+    force, sensor frame, m/s²; acc_valid bool; contact_bits (15,) int8 or
+    None."""
+
+    frame_index: int
+    quat: np.ndarray
+    valid: np.ndarray
+    acc: np.ndarray
+    acc_valid: bool = True
+    contact_bits: np.ndarray | None = None
+
+
+class TakeReplaySource:
+    """Replays a :class:`core.take.Take` as live frames, paced at its rate
+    (``realtime=False``: as fast as asked, for tests and benchmarks)."""
+
+    def __init__(self, take, realtime=True, loop=False):
+        self.take = take
+        self.realtime = realtime
+        self.loop = loop
+        self.k = 0
+        self.t0 = None
+        self.closed = False
+
+    def read(self, timeout=0.1):
+        if self.closed:
+            raise EOFError("source closed")
+        tk = self.take
+        if self.k >= tk.n_frames:
+            if not self.loop:
+                raise EOFError("end of take")
+            self.k = 0
+            self.t0 = None
+        if self.realtime:
+            now = time.monotonic()
+            if self.t0 is None:
+                self.t0 = now - self.k / tk.rate
+            due = int((now - self.t0) * tk.rate) + 1
+            if due <= self.k:
+                time.sleep(min(timeout, (self.k - due + 1) / tk.rate))
+                return []
+            stop = min(due, tk.n_frames)
+        else:
+            stop = min(self.k + 1, tk.n_frames)
+        out = [LiveFrame(int(tk.frame_index[i]), tk.quat[i], tk.valid[i], tk.acc[i], bool(tk.acc_valid[i]),
+                         None if tk.contact_bits is None else tk.contact_bits[i])
+               for i in range(self.k, stop)]
+        self.k = stop
+        return out
+
+    def status(self):
+        return {}
+
+    def close(self):
+        self.closed = True
+
+
+class DeviceStats:
+    """Per-device received rate (Hz) and loss over a sliding window of
+    frames, from the frames' ``valid`` flags (reader thread)."""
+
+    def __init__(self, rate, window_s=2.0):
+        self.rate = float(rate)
+        self.n = max(int(window_s * rate), 1)
+        self.ring = np.zeros((self.n, B.N_SEGMENTS), dtype=bool)
+        self.seen = np.zeros((self.n,), dtype=bool)
+        self.k = 0
+        self.frames = 0
+
+    def add(self, valid):
+        i = self.k % self.n
+        self.ring[i] = valid
+        self.seen[i] = True
+        self.k += 1
+        self.frames += 1
+
+    def snapshot(self):
+        m = max(int(self.seen.sum()), 1)
+        got = self.ring[self.seen].sum(axis=0) if self.seen.any() else np.zeros(B.N_SEGMENTS)
+        frac = got / m
+        return {
+            "live": int((self.ring[(self.k - 1) % self.n] if self.k else np.zeros(B.N_SEGMENTS, bool)).sum()),
+            "rate_hz": (frac * self.rate).round(1).tolist(),
+            "loss": (1.0 - frac).round(3).tolist(),
+            "frames": self.frames,
+        }
+
+
+class LiveSession:
+    """A running live preview onto one armature.
+
+    Parameters
+    ----------
+    source: frame source (see module docstring).
+    body: the performer's :class:`core.body.BodyModel`.
+    rate: frame rate, Hz.
+    solver: :class:`.keying.BoneSolver` for the target armature (main
+        thread use only).
+    tracker: registry name for live root motion, or None (posture only).
+    tracker_params: its parameters.
+    calibration: ``{"mount": (15, 4), ...}`` or None (identity mounts).
+    """
+
+    TIMER_INTERVAL = 1.0 / 60.0
+
+    def __init__(self, source, body, rate, solver=None, tracker="contact", tracker_params=None,
+                 calibration=None, start_pos=(0.0, 0.0, 0.0), queue_size=256):
+        self.source = source
+        self.body = body
+        self.rate = float(rate)
+        self.solver = solver
+        self.queue = queue.Queue(maxsize=queue_size)
+        self.calibration = dict(calibration or {})
+        self.calibration.setdefault("mount", np.tile(Q.IDENTITY, (B.N_SEGMENTS, 1)))
+        self._mount_conj = Q.conj(np.asarray(self.calibration["mount"], dtype=float))
+        self.tracker_name = tracker
+        self.tracker_params = dict(tracker_params or {})
+        self.start_pos = np.asarray(start_pos, dtype=float)
+        self.tracker = self._make_tracker()
+        self.stats = DeviceStats(rate)
+        self.status = {"state": "idle"}
+        self.error = None
+        self.writer = None
+        self.record_path = None
+        self._wlock = threading.Lock()
+        self._calib = None  # (pose, n_needed, list of quats, list of valid)
+        self.calib_result = None
+        self._stop = threading.Event()
+        self._thread = None
+        self._timer_registered = False
+        self.last_frame_index = None
+        self.applied = 0
+        self.dropped = 0
+        self.tick_times = []
+
+    # ------------------------------------------------------------- control
+    def _make_tracker(self):
+        if not self.tracker_name:
+            return None
+        trackers = core_module("trackers")
+        return trackers.make_tracker(self.tracker_name, self.body, self.rate, start_pos=self.start_pos,
+                                     **self.tracker_params)
+
+    def start(self, timers=True):
+        """Start the reader thread (and, in the UI, the timer)."""
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="orient-live-reader", daemon=True)
+        self._thread.start()
+        self.status = {"state": "running"}
+        if timers:
+            import bpy
+
+            bpy.app.timers.register(self._timer, first_interval=0.0)
+            self._timer_registered = True
+
+    def stop(self):
+        """Stop reading, close the recording and the source."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.stop_recording()
+        try:
+            self.source.close()
+        except OSError:
+            pass
+        if self._timer_registered:
+            import bpy
+
+            if bpy.app.timers.is_registered(self._timer):
+                bpy.app.timers.unregister(self._timer)
+            self._timer_registered = False
+        self.status = dict(self.status, state="stopped")
+
+    @property
+    def running(self):
+        return self._thread is not None and self._thread.is_alive()
+
+    def start_recording(self, path, header=None):
+        """Write every frame from now on to ``path`` (crash-safe take file,
+        flushed at least every second by the writer)."""
+        takefile = core_module("takefile")
+        hdr = {"source": "live", "recorded_with": "orient_mocap"}
+        hdr.update(header or {})
+        w = takefile.TakeWriter(path, self.body, self.rate, calibration=self.calibration, header=hdr)
+        with self._wlock:
+            self.writer = w
+            self.record_path = path
+
+    def stop_recording(self):
+        with self._wlock:
+            w, self.writer = self.writer, None
+        if w is not None:
+            w.close()
+        return self.record_path
+
+    def start_calibration(self, pose="T", seconds=1.0):
+        """Collect ``seconds`` of frames, then compute the mounts
+        (:func:`core.calibration.compute_mounts`) in the reader thread; the
+        result (or the user error) appears in :attr:`calib_result`."""
+        self.calib_result = None
+        self._calib = (pose, max(int(round(seconds * self.rate)), 2), [], [])
+
+    # ---------------------------------------------------- reader thread side
+    def _run(self):
+        try:
+            while not self._stop.is_set():
+                try:
+                    frames = self.source.read(0.05)
+                except EOFError:
+                    self.status = dict(self.status, state="ended")
+                    break
+                for fr in frames:
+                    self.process(fr)
+        except Exception as exc:  # reported in the panel; the thread ends
+            self.error = exc
+            self.status = dict(self.status, state="error", message=str(exc))
+        finally:
+            with self._wlock:
+                if self.writer is not None:
+                    self.writer.flush()
+
+    def process(self, fr: LiveFrame):
+        """Everything per frame that needs no Blender (reader thread)."""
+        with self._wlock:
+            if self.writer is not None:
+                self.writer.append([fr.frame_index], np.asarray(fr.quat)[None], np.asarray(fr.valid)[None],
+                                   np.asarray(fr.acc)[None], [fr.acc_valid],
+                                   None if fr.contact_bits is None else np.asarray(fr.contact_bits)[None])
+        if self._calib is not None:
+            self._collect_calibration(fr)
+        q_dev = Q.normalize(np.asarray(fr.quat, dtype=float))
+        seg = Q.mul(q_dev, self._mount_conj)
+        pos = None
+        prob = None
+        if self.tracker is not None:
+            posture = self.body.fk(seg)
+            acc_w = Q.rotate(q_dev[PELVIS], np.asarray(fr.acc, dtype=float)) + GRAVITY
+            ok = bool(fr.acc_valid) and bool(np.all(fr.valid))
+            r = self.tracker.step(posture, acc_w, 1.0 / self.rate, valid=ok)
+            pos, prob = r.pos, r.contact_prob
+        self.stats.add(np.asarray(fr.valid, dtype=bool))
+        if self.stats.frames % 16 == 1:
+            snap = self.stats.snapshot()
+            snap.update(self.source.status() if hasattr(self.source, "status") else {})
+            self.status = dict(self.status, **snap)
+        item = (fr.frame_index, seg, pos, prob)
+        try:
+            self.queue.put_nowait(item)
+        except queue.Full:  # the UI is behind: drop the oldest, keep the newest
+            try:
+                self.queue.get_nowait()
+                self.dropped += 1
+            except queue.Empty:
+                pass
+            self.queue.put_nowait(item)
+
+    def _collect_calibration(self, fr):
+        pose, need, qs, vs = self._calib
+        qs.append(np.asarray(fr.quat, dtype=float))
+        vs.append(np.asarray(fr.valid, dtype=bool))
+        if len(qs) < need:
+            return
+        self._calib = None
+        cal_mod = core_module("calibration")
+        errors = core_module("errors")
+        try:
+            cal = cal_mod.compute_mounts(np.stack(qs), self.body, pose, valid=np.stack(vs), source="live")
+        except errors.OrientInputError as exc:
+            self.calib_result = exc
+            return
+        self.calibration = cal
+        self._mount_conj = Q.conj(cal["mount"])
+        self.tracker = self._make_tracker()  # restart the path from the start position
+        self.calib_result = cal
+
+    # ------------------------------------------------------- main-thread side
+    def tick(self):
+        """Apply the newest queued frame to the armature (main thread).
+        Returns the number of frames drained."""
+        t0 = time.perf_counter()
+        last = None
+        n = 0
+        while True:
+            try:
+                last = self.queue.get_nowait()
+                n += 1
+            except queue.Empty:
+                break
+        if last is not None and self.solver is not None:
+            fi, seg, pos, _prob = last
+            self.solver.apply_pose(seg, pos)
+            self.last_frame_index = fi
+            self.applied += 1
+        self.tick_times.append(time.perf_counter() - t0)
+        if len(self.tick_times) > 4096:
+            del self.tick_times[:2048]
+        return n
+
+    def _timer(self):
+        if self._stop.is_set():
+            self._timer_registered = False
+            return None
+        if last_obj_invalid(self.solver):
+            self._stop.set()
+            self._timer_registered = False
+            return None
+        if self.tick():
+            _redraw_viewports()
+        return self.TIMER_INTERVAL
+
+
+def _redraw_viewports():
+    import bpy
+
+    wm = bpy.context.window_manager
+    for win in getattr(wm, "windows", ()):
+        for area in win.screen.areas:
+            if area.type in {"VIEW_3D", "PROPERTIES"}:
+                area.tag_redraw()
+
+
+def last_obj_invalid(solver):
+    """True if the target armature was deleted (its RNA is gone)."""
+    if solver is None:
+        return False
+    try:
+        solver.obj.name
+    except ReferenceError:
+        return True
+    return False
+
+
+# the one session of the UI (module level: survives panel redraws)
+SESSION: LiveSession | None = None
+
+
+def current():
+    return SESSION
+
+
+def set_current(session):
+    global SESSION
+    if SESSION is not None and SESSION is not session:
+        SESSION.stop()
+    SESSION = session

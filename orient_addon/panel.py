@@ -1,0 +1,184 @@
+"""View3D › Sidebar › Orient.
+
+``draw`` only reads properties and a status dict the live session keeps up
+to date; nothing in ``draw``/``poll`` scans ports, reads files or imports
+heavy modules (a heavy N-panel slows the whole viewport).
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.types import Panel, UIList
+
+from . import live
+
+
+class ORIENT_UL_bonemap(UIList):
+    """One row per body segment: segment → bone (searchable)."""
+
+    bl_idname = "ORIENT_UL_bonemap"
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        obj = data.id_data
+        row = layout.row(align=True)
+        row.label(text=item.segment)
+        if obj is not None and obj.type == "ARMATURE":
+            row.prop_search(item, "bone", obj.data, "bones", text="")
+        else:
+            row.prop(item, "bone", text="")
+
+
+class _OrientPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Orient"
+
+    @classmethod
+    def poll(cls, context):
+        return getattr(context.scene, "orient", None) is not None
+
+
+class ORIENT_PT_main(_OrientPanel, Panel):
+    bl_idname = "ORIENT_PT_main"
+    bl_label = "Orient Motion Capture"
+
+    def draw(self, context):
+        s = context.scene.orient
+        layout = self.layout
+        layout.prop(s, "source", expand=True)
+        box = layout.box()
+        sess = live.current()
+        if s.source == "LIVE":
+            row = box.row(align=True)
+            row.prop_search(s, "port", context.window_manager, "orient_ports", text="Port")
+            row.operator("orient.refresh_ports", text="", icon="FILE_REFRESH")
+        elif s.source == "TAKE":
+            box.prop(s, "take_path")
+        else:
+            box.prop(s, "sim_take_path")
+        row = box.row(align=True)
+        if sess is None:
+            if s.source == "LIVE":
+                row.operator("orient.connect", icon="LINKED")
+            elif s.source == "SIM":
+                row.operator("orient.simulate", icon="PLAY")
+            else:
+                row.operator("orient.import_take", text="Import…", icon="IMPORT")
+        else:
+            row.operator("orient.disconnect", icon="UNLINKED")
+            draw_status(box, sess)
+
+
+def draw_status(layout, sess):
+    st = sess.status
+    col = layout.column(align=True)
+    state = st.get("state", "")
+    if state == "error":
+        col.label(text=f"Error: {st.get('message', '')}", icon="ERROR")
+    n_live = st.get("live")
+    if n_live is not None:
+        col.label(text=f"{n_live}/15 devices live, {st.get('frames', 0)} frames", icon="OUTLINER_DATA_LIGHTPROBE")
+    rates = st.get("rate_hz")
+    loss = st.get("loss")
+    batt = st.get("battery") or {}
+    if rates:
+        grid = col.grid_flow(columns=3, even_columns=True, align=True)
+        for d, (r, lo) in enumerate(zip(rates, loss)):
+            b = batt.get(d) if isinstance(batt, dict) else None
+            extra = f" {int(b)}%" if b is not None else ""
+            grid.label(text=f"{d}: {r:.0f} Hz {100 * lo:.0f}%{extra}")
+    res = sess.calib_result
+    if res is not None:
+        if isinstance(res, Exception):
+            col.label(text=str(res), icon="ERROR")
+        else:
+            col.label(text=f"Calibrated ({res.get('method', '')})", icon="CHECKMARK")
+    if sess.writer is not None:
+        col.label(text=f"Recording {sess.record_path}", icon="REC")
+
+
+class ORIENT_PT_target(_OrientPanel, Panel):
+    bl_idname = "ORIENT_PT_target"
+    bl_label = "Target"
+    bl_parent_id = "ORIENT_PT_main"
+
+    def draw(self, context):
+        s = context.scene.orient
+        layout = self.layout
+        row = layout.row(align=True)
+        row.prop(s, "target", text="")
+        row.operator("orient.create_armature", text="", icon="ADD")
+        obj = s.target
+        if obj is None or obj.type != "ARMATURE":
+            return
+        m = obj.orient_map
+        row = layout.row(align=True)
+        row.prop(m, "preset", text="Bones")
+        row.operator("orient.bonemap_detect", text="", icon="VIEWZOOM")
+        layout.template_list("ORIENT_UL_bonemap", "", m, "items", m, "active", rows=5)
+
+
+class ORIENT_PT_calibration(_OrientPanel, Panel):
+    bl_idname = "ORIENT_PT_calibration"
+    bl_label = "Calibration"
+    bl_parent_id = "ORIENT_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        s = context.scene.orient
+        row = self.layout.row(align=True)
+        row.prop(s, "calib_pose", expand=True)
+        row = self.layout.row(align=True)
+        row.prop(s, "calib_seconds")
+        row.operator("orient.calibrate", icon="ARMATURE_DATA")
+
+
+class ORIENT_PT_tracker(_OrientPanel, Panel):
+    bl_idname = "ORIENT_PT_tracker"
+    bl_label = "Tracker"
+    bl_parent_id = "ORIENT_PT_main"
+
+    def draw(self, context):
+        s = context.scene.orient
+        layout = self.layout
+        row = layout.row(align=True)
+        row.prop(s, "tracker", text="")
+        row.operator("orient.reset_tracker_params", text="", icon="LOOP_BACK")
+        col = layout.column(align=True)
+        for p in s.tracker_params:
+            col.prop(p, "value", text=p.name.replace("_", " "))
+        layout.prop(s, "live_root_motion")
+
+
+class ORIENT_PT_record(_OrientPanel, Panel):
+    bl_idname = "ORIENT_PT_record"
+    bl_label = "Record & Bake"
+    bl_parent_id = "ORIENT_PT_main"
+
+    def draw(self, context):
+        s = context.scene.orient
+        layout = self.layout
+        layout.prop(s, "record_dir")
+        row = layout.row(align=True)
+        row.operator("orient.record", icon="REC")
+        row.operator("orient.stop_record", icon="SNAP_FACE")
+        col = layout.column(align=True)
+        col.prop(s, "frame_rate_mode", text="")
+        row = col.row(align=True)
+        row.prop(s, "key_contacts")
+        row.prop(s, "contact_markers")
+        layout.operator("orient.bake", icon="ACTION")
+
+
+CLASSES = (ORIENT_UL_bonemap, ORIENT_PT_main, ORIENT_PT_target, ORIENT_PT_calibration, ORIENT_PT_tracker,
+           ORIENT_PT_record)
+
+
+def register():
+    for c in CLASSES:
+        bpy.utils.register_class(c)
+
+
+def unregister():
+    for c in reversed(CLASSES):
+        bpy.utils.unregister_class(c)
