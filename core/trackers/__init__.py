@@ -1,1 +1,116 @@
-"""Position trackers: posture + pelvis acceleration → pelvis world path."""
+"""Position trackers: posture + pelvis acceleration → pelvis world path.
+
+The four trackers of Young 2010 (Sections 4.2–4.3, 5) and Orient's default:
+
+======== ============================================ =====================
+name     what                                         module
+======== ============================================ =====================
+int      double integration of the pelvis acceleration :mod:`.integrate`
+lp       lowest point algorithm (Listing 1)            :mod:`.lowest_point`
+ict      idealised contact tracker (Eq. 1, true vel.)  :mod:`.ict`
+ctkf     contact tracking Kalman filter (Sec. 4.3)     :mod:`.ctkf`
+contact  bias states, position locks, PDA, floors,     :mod:`.contact`
+         lock-out recovery, RTS smoother (default)
+======== ============================================ =====================
+
+Interface (:mod:`.base`): ``make_tracker(name, body, rate, **params)``;
+``tracker.step(posture (P,3), acc_world (3,), dt, valid=True) → StepResult``;
+``tracker.run(posture (N,P,3), acc_world (N,3), dt, truth_vel=None) →
+TrackResult``; :func:`track_take` for a :class:`core.take.Take`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import OrientInputError
+from .base import StepResult, Tracker, TrackResult, candidate_velocities
+from .contact import ContactTracker
+from .ctkf import CTKFTracker
+from .ict import IdealContactTracker
+from .integrate import IntTracker
+from .lowest_point import LowestPointTracker
+
+#: name → tracker class.
+TRACKERS = {
+    "int": IntTracker,
+    "lp": LowestPointTracker,
+    "ict": IdealContactTracker,
+    "ctkf": CTKFTracker,
+    "contact": ContactTracker,
+}
+DEFAULT_TRACKER = "contact"
+
+__all__ = ["TRACKERS", "DEFAULT_TRACKER", "make_tracker", "track_take", "start_state", "Tracker",
+           "StepResult", "TrackResult", "candidate_velocities"]
+
+
+def make_tracker(name, body, rate, **params) -> Tracker:
+    """A tracker by registry name (see :data:`TRACKERS`); ``params`` are the
+    tracker's own (documented in its module) plus ``start_pos``/``start_vel``."""
+    key = str(name).lower()
+    if key not in TRACKERS:
+        raise OrientInputError("--tracker", None, "one of " + ", ".join(TRACKERS), name)
+    return TRACKERS[key](body, rate, **params)
+
+
+def start_state(take):
+    """(start_pos (3,), start_vel (3,) or None) for a take.
+
+    Position: the truth start if the take has truth, else the header's
+    ``start_pos`` (default the origin).  Velocity: the true start velocity
+    when there is truth (used by Int only, see :func:`track_take`)."""
+    if take.truth is not None and len(take.truth.pelvis_pos):
+        return np.asarray(take.truth.pelvis_pos[0], float), np.asarray(take.truth.pelvis_vel[0], float)
+    sp = take.header.get("start_pos", (0.0, 0.0, 0.0)) if take.header else (0.0, 0.0, 0.0)
+    try:
+        sp = np.asarray(sp, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        raise OrientInputError("take header", "start_pos", "3 numbers (metres)", sp) from None
+    return sp, None
+
+
+def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackResult:
+    """Run a tracker over a :class:`core.take.Take`.
+
+    Uses ``take.posture()`` (N, P, 3), ``take.pelvis_acc_world()`` (N, 3),
+    ``dt = 1 / take.rate`` and the frames' validity (a frame whose pelvis
+    unit — accelerometer or quaternion — is missing is predicted, not
+    measured; other devices' dropouts are held quaternions, used as they are).
+    The first position is the truth start when present, else
+    ``take.header["start_pos"]`` (default 0).  The paper's integrating
+    trackers, Int and CTKF, get the true initial velocity when there is
+    truth (Int cannot work without one, and the CTKF started at rest on a
+    moving body locks onto the points next to the pelvis, whose candidate
+    velocity is ≈ 0, and never leaves them); ``contact`` starts at rest.  ICT needs ``take.truth`` and refuses a take
+    without it.  ``smooth=True`` applies the ``contact`` tracker's offline
+    RTS smoother.
+    """
+    name = tracker.name if isinstance(tracker, Tracker) else str(tracker).lower()
+    if name not in TRACKERS:
+        raise OrientInputError("--tracker", None, "one of " + ", ".join(TRACKERS), tracker)
+    start_pos, start_vel = start_state(take)
+    truth_vel = None
+    cls = TRACKERS[name]
+    if cls.needs_truth:
+        if take.truth is None or take.truth.pelvis_vel is None:
+            src = take.header.get("path", "<take>") if take.header else "<take>"
+            raise OrientInputError(src, None, "a simulated take with truth (ICT uses the true pelvis "
+                                   "velocity; use --tracker contact or ctkf for recorded takes)",
+                                   "no truth in the take")
+        truth_vel = np.asarray(take.truth.pelvis_vel, dtype=float)
+    params = dict(params)
+    params.setdefault("start_pos", start_pos)
+    if name in ("int", "ctkf") and start_vel is not None:
+        params.setdefault("start_vel", start_vel)
+    trk = tracker if isinstance(tracker, Tracker) else cls(take.body, take.rate, **params)
+    if isinstance(tracker, Tracker):
+        trk.reset(start_pos=params["start_pos"], start_vel=params.get("start_vel"))
+    valid = np.asarray(take.valid, bool)[:, 0] & np.asarray(take.acc_valid, bool)
+    posture = take.posture()
+    acc = take.pelvis_acc_world()
+    if smooth:
+        if name != "contact":
+            raise OrientInputError("--smooth", None, "the contact tracker (the only one with a smoother)", name)
+        return trk.run(posture, acc, 1.0 / take.rate, truth_vel=truth_vel, valid=valid, smooth=True)
+    return trk.run(posture, acc, 1.0 / take.rate, truth_vel=truth_vel, valid=valid)

@@ -1,0 +1,181 @@
+"""The tracker interface shared by every position tracker.
+
+A tracker turns, per frame ``k``,
+
+* ``posture[k]`` (P, 3): every contact-candidate point of the body model
+  relative to the pelvis origin, in world axes, metres
+  (:meth:`core.take.Take.posture`, from :meth:`core.body.BodyModel.fk`);
+* ``acc_world[k]`` (3,): the pelvis acceleration in the world frame with
+  gravity removed, m/s² (:meth:`core.take.Take.pelvis_acc_world`);
+* ``dt``: seconds since the previous frame (``1 / rate``);
+
+into the pelvis origin's world position (3,) in metres, and, where the
+tracker has them, per-point contact probabilities (P,) and the index of the
+chosen anchor point (``-1`` = none, e.g. a flight phase).
+
+Streaming (:meth:`Tracker.step`, one frame at a time, as the live path runs)
+and batch (:meth:`Tracker.run`, a whole take) give the same results: every
+tracker's ``run`` is, by construction, the same recursion as ``step`` over
+precomputed arrays (tests check this).
+
+Conventions: world Z-up, right-handed, metres, seconds (Young 2010,
+Section 4.2: positions of the joints "relative to the root of the model").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class StepResult:
+    """One frame's output of :meth:`Tracker.step`.
+
+    pos: (3,) pelvis origin, world frame, metres.
+    contact_prob: (P,) probability that each point is stationary on the
+        ground this frame, or ``None`` for trackers without one.
+    anchor: index of the anchor point this frame, ``-1`` when none.
+    """
+
+    pos: np.ndarray
+    contact_prob: np.ndarray | None
+    anchor: int
+
+
+@dataclass
+class TrackResult:
+    """A whole take's output of :meth:`Tracker.run`.
+
+    pos: (N, 3) pelvis origin, world frame, metres; ``pos[0]`` is the start.
+    contact_prob: (N, P) or ``None``.
+    anchor: (N,) int, ``-1`` where no anchor was used.
+    info: tracker-specific diagnostics, e.g. ``"vel"`` (N, 3) m/s,
+        ``"rejected"`` (N,) bool (velocity update skipped), ``"bias"``.
+    """
+
+    pos: np.ndarray
+    contact_prob: np.ndarray | None
+    anchor: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def _check_arrays(posture, acc_world, n_points=None):
+    """Shapes of batch inputs (programming errors, not user input)."""
+    posture = np.asarray(posture, dtype=float)
+    acc_world = np.asarray(acc_world, dtype=float)
+    if posture.ndim != 3 or posture.shape[2] != 3:
+        raise ValueError(f"posture must be (N, P, 3), got {posture.shape}")
+    if acc_world.shape != (posture.shape[0], 3):
+        raise ValueError(f"acc_world must be ({posture.shape[0]}, 3), got {acc_world.shape}")
+    if n_points is not None and posture.shape[1] != n_points:
+        raise ValueError(f"posture has {posture.shape[1]} points, the body model has {n_points}")
+    return posture, acc_world
+
+
+class Tracker:
+    """Base class: state handling common to every tracker.
+
+    Parameters
+    ----------
+    body: :class:`core.body.BodyModel` (its ``point_names`` define P).
+    rate: frame rate, Hz; ``dt`` defaults to ``1 / rate``.
+    start_pos: (3,) pelvis world position at the first frame, metres.
+    start_vel: (3,) pelvis world velocity at the first frame, m/s; only
+        trackers that integrate from an initial condition use it (Int, and
+        the Kalman filters as their initial mean).
+
+    Subclasses implement :meth:`_reset` and :meth:`_step` (one frame) and may
+    override :meth:`run` with a faster but equivalent batch version.
+    """
+
+    name = "base"
+    #: ``True`` if the tracker needs the true pelvis velocity (ICT).
+    needs_truth = False
+
+    def __init__(self, body, rate, start_pos=(0.0, 0.0, 0.0), start_vel=(0.0, 0.0, 0.0), **params):
+        if params:
+            raise TypeError(f"{type(self).__name__}: unknown parameter(s) {sorted(params)}")
+        self.body = body
+        self.rate = float(rate)
+        if not self.rate > 0:
+            raise ValueError("rate must be positive")
+        self.dt = 1.0 / self.rate
+        self.n_points = body.n_points if body is not None else None
+        self.start_pos = np.asarray(start_pos, dtype=float).reshape(3).copy()
+        self.start_vel = np.asarray(start_vel, dtype=float).reshape(3).copy()
+        self.reset()
+
+    # ------------------------------------------------------------ control
+    def reset(self, start_pos=None, start_vel=None):
+        """Forget the past; the next :meth:`step` is the take's first frame."""
+        if start_pos is not None:
+            self.start_pos = np.asarray(start_pos, dtype=float).reshape(3).copy()
+        if start_vel is not None:
+            self.start_vel = np.asarray(start_vel, dtype=float).reshape(3).copy()
+        self.k = 0
+        self._reset()
+
+    def _reset(self):
+        raise NotImplementedError
+
+    def step(self, posture, acc_world, dt=None, valid=True, **kw) -> StepResult:
+        """Process one frame.
+
+        posture (P, 3) m, pelvis-relative, world axes; acc_world (3,) m/s²,
+        gravity removed; dt seconds (default ``1/rate``); ``valid`` False
+        means this frame's data are held from an earlier frame (a dropout):
+        the tracker predicts and takes no measurement from it.
+        """
+        posture = np.asarray(posture, dtype=float)
+        acc_world = np.asarray(acc_world, dtype=float)
+        dt = self.dt if dt is None else float(dt)
+        out = self._step(posture, acc_world, dt, bool(valid), **kw)
+        self.k += 1
+        return out
+
+    def _step(self, posture, acc_world, dt, valid, **kw) -> StepResult:
+        raise NotImplementedError
+
+    def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None) -> TrackResult:
+        """Process a whole take from its first frame (resets first).
+
+        posture (N, P, 3), acc_world (N, 3), dt seconds, truth_vel (N, 3)
+        m/s (ICT only), valid (N,) bool or None (all valid).
+        Generic version: :meth:`step` in a loop.
+        """
+        posture, acc_world = _check_arrays(posture, acc_world, self.n_points)
+        n = posture.shape[0]
+        valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+        self.reset()
+        pos = np.zeros((n, 3))
+        anchor = np.full(n, -1, dtype=np.int64)
+        probs = None
+        kw = {}
+        for k in range(n):
+            if self.needs_truth and truth_vel is not None:
+                kw["truth_vel"] = truth_vel[k]
+            r = self.step(posture[k], acc_world[k], dt, valid[k], **kw)
+            pos[k] = r.pos
+            anchor[k] = r.anchor
+            if r.contact_prob is not None:
+                if probs is None:
+                    probs = np.zeros((n, len(r.contact_prob)))
+                probs[k] = r.contact_prob
+        return TrackResult(pos, probs, anchor, {})
+
+
+def candidate_velocities(posture, dt):
+    """Pelvis velocity under the hypothesis that point j is stationary.
+
+    Young 2010 Section 4.3: the velocity of the anchor in the hip-fixed frame
+    "is exactly the opposite of the hip velocity in the world frame", so
+    ``v_j(k) = −(p_j(k) − p_j(k−1)) / dt`` (N, P, 3) m/s; row 0 is zero (no
+    previous frame).  This is the mean velocity over the interval
+    ``[t_{k−1}, t_k]``.
+    """
+    posture = np.asarray(posture, dtype=float)
+    v = np.zeros_like(posture)
+    v[1:] = -(posture[1:] - posture[:-1]) / dt
+    return v

@@ -1,0 +1,430 @@
+"""``contact``: Orient's default position tracker (beyond Young 2010).
+
+The paper's CTKF (Section 4.3) measures the pelvis velocity from the most
+probably stationary point and integrates it.  Under real sensor noise that
+is not enough: gravity leaks into the pelvis acceleration through orientation
+errors (1° of tilt is 0.17 m/s²), the a-priori velocity drifts out of the
+gate and the filter silently becomes double integration; a velocity-only
+measurement lets a planted foot slide and the height wander.  This tracker
+keeps the paper's idea — "which point is stationary?" decided against the
+a-priori velocity, flight when none is — and adds:
+
+1. **Accelerometer bias / gravity-leak states** ``b`` (world frame, m/s²,
+   random walk), observable whenever a contact holds: the zero-velocity
+   update of Section 4.1 applied to whichever body point is planted.
+2. **Position constraint while a contact holds**: at touchdown the anchor's
+   world position ``A = x + p_j`` becomes a filter state and each frame
+   measures ``p_j(k) = A − x_k`` (posture noise ``r_pos``).  The anchor
+   stays where it touched down — no foot skate, no vertical drift.
+3. **Soft multi-hypothesis weighting** between contacts: with no anchor
+   locked, every point j is a hypothesis "j is stationary" with weight
+   ``β_j ∝ π_j exp(−d_j²/2)`` against "none is" (flight) with weight
+   ``exp(−gate²/2)`` — probabilistic data association (Bar-Shalom's PDA
+   filter) of the candidate velocities ``v_j``, ``d_j`` the Mahalanobis
+   distance of Eq. 5 with the innovation covariance.  ``π_j`` is a posture
+   prior: ``exp(−e_j / height_scale)``, ``e_j`` the point's height above the
+   body's lowest point (the lowest point idea of Listing 1, made soft).
+4. **Learned floor heights**: at each touchdown the anchor's height snaps to
+   the nearest known floor level within ``floor_tol``; a touchdown of the
+   lowest point far from every known level creates a new one (steps,
+   platforms).  The first level is the initial lowest point.
+5. **A gate that cannot lock out for ever**: after ``t_lockout`` seconds
+   without any contact measurement (longer than a plausible flight) the
+   velocity process noise is inflated (``sigma_reacq``) until the
+   candidates re-enter the gate; with the posture prior, the lowest point
+   is then re-acquired.
+6. **Forward–backward smoothing** for batch conversion
+   (``run(..., smooth=True)``): a Rauch–Tung–Striebel pass over the stored
+   forward filter.  The forward (causal) pass equals streaming ``step``.
+
+State, per world axis ``a`` (the axes are independent given the
+measurements): ``s_a = [x, v, b, A]`` — pelvis position (m), velocity (m/s),
+acceleration bias (m/s²), anchor position (m).  Covariance ``P`` (3, 4, 4).
+Prediction with the measured acceleration ``ā = (a_{k−1} + a_k)/2`` as the
+input::
+
+    x ← x + v dt + (ā − b) dt²/2,   v ← v + (ā − b) dt,   b ← b,   A ← A
+
+Parameters (units; defaults tuned on ``../shared/data`` clips only, see
+``docs/trackers.md``):
+
+``sigma_acc`` (m/s², 2.0)
+    white noise of the acceleration input (sensor noise + unmodelled leak).
+``sigma_bias`` (m/s²/√s, 0.05)
+    random walk of the bias (how fast the gravity leak wanders).
+``sigma_bias0`` (m/s², 0.3)
+    initial bias standard deviation (≈ 1.7° of tilt).
+``sigma_vel0`` (m/s, 1.0)
+    initial velocity standard deviation (starts at ``start_vel``).
+``r_vel`` (m/s, 0.25)
+    noise of a candidate velocity ``v_j`` (posture jitter / dt and the
+    rolling of a foot).
+``r_pos`` (m, 0.01)
+    noise of the anchor's posture position ``p_j`` under a lock.
+``sigma_slip`` (m/√s, 0.01)
+    random walk of a locked anchor (allows a little compliance).
+``gate`` (Mahalanobis units, 3.0)
+    a point at this distance with ``π = 1`` is as likely stationary as not.
+``height_scale`` (m, 0.04)
+    scale of the posture prior ``π_j = exp(−e_j / height_scale)``.
+``p_lock`` (probability, 0.8), ``p_release`` (0.3)
+    lock a point when its contact probability reaches ``p_lock``; release it
+    when it falls under ``p_release`` (hysteresis).
+``floor_tol`` (m, 0.08), ``r_floor`` (m, 0.01)
+    snap distance to a known floor level and the snap's noise.
+``t_lockout`` (s, 0.4), ``sigma_reacq`` (m/s/√s, 5.0)
+    lock-out recovery: velocity process noise added after ``t_lockout``
+    seconds without a contact measurement.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import StepResult, Tracker, TrackResult, _check_arrays
+
+# state indices
+_X, _V, _B, _A = 0, 1, 2, 3
+
+
+class ContactTracker(Tracker):
+    name = "contact"
+
+    def __init__(self, body, rate, sigma_acc=0.5, sigma_bias=0.05, sigma_bias0=0.3, sigma_vel0=1.0,
+                 r_vel=0.25, r_pos=0.01, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
+                 p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.06, floor_eps=1e-3,
+                 t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, **kw):
+        self.sigma_acc = float(sigma_acc)
+        self.sigma_bias = float(sigma_bias)
+        self.sigma_bias0 = float(sigma_bias0)
+        self.sigma_vel0 = float(sigma_vel0)
+        self.r_vel = float(r_vel)
+        self.r_pos = float(r_pos)
+        self.sigma_slip = float(sigma_slip)
+        self.gate = float(gate)
+        self.height_scale = float(height_scale)
+        self.p_lock = float(p_lock)
+        self.p_release = float(p_release)
+        self.floor_tol = float(floor_tol)
+        self.r_floor = float(r_floor)
+        self.floor_sigma = float(floor_sigma)
+        self.floor_eps = float(floor_eps)
+        self.t_newfloor = float(t_newfloor)
+        self.t_lockout = float(t_lockout)
+        self.sigma_reacq = float(sigma_reacq)
+        self.max_floors = int(max_floors)
+        self._record = None
+        super().__init__(body, rate, **kw)
+
+    # ------------------------------------------------------------ model
+    def _model(self, dt):
+        F = np.eye(4)
+        F[_X, _V] = dt
+        F[_X, _B] = -0.5 * dt * dt
+        F[_V, _B] = -dt
+        q = self.sigma_acc ** 2
+        Q = np.zeros((4, 4))
+        Q[_X, _X] = q * dt ** 4 / 4.0
+        Q[_X, _V] = Q[_V, _X] = q * dt ** 3 / 2.0
+        Q[_V, _V] = q * dt * dt
+        Q[_B, _B] = self.sigma_bias ** 2 * dt
+        Q[_A, _A] = self.sigma_slip ** 2 * dt
+        Qr = np.zeros((4, 4))
+        Qr[_V, _V] = self.sigma_reacq ** 2 * dt
+        return F, Q, Qr
+
+    def _reset(self):
+        self._s = np.zeros((3, 4))
+        self._s[:, _X] = self.start_pos
+        self._s[:, _V] = self.start_vel
+        self._s[:, _A] = self.start_pos
+        P = np.diag([1e-6, self.sigma_vel0 ** 2, self.sigma_bias0 ** 2, 1.0])
+        self._P = np.repeat(P[None], 3, axis=0)
+        self._prev = None
+        self._gap = 0.0
+        self._a_prev = None
+        self._lock = -1
+        self._t_free = 0.0
+        self._t_still = 0.0
+        self._floors = []
+        self._cache_dt = None
+        self._I4 = np.eye(4)
+        L0 = math.exp(-0.5 * self.gate ** 2)
+        self._L0 = L0
+
+    # ------------------------------------------------------- primitives
+    def _scalar_update(self, h, z, r2, axes=slice(None)):
+        """Per-axis scalar measurement ``z_a = h · s_a + noise(r2)``; Joseph form."""
+        s = self._s[axes]
+        P = self._P[axes]
+        Ph = P @ h                                   # (n, 4)
+        S = Ph @ h + r2                              # (n,)
+        K = Ph / S[:, None]
+        self._s[axes] = s + K * (z - s @ h)[:, None]
+        IKH = self._I4 - K[:, :, None] * h[None, None, :]
+        P = IKH @ P @ IKH.transpose(0, 2, 1) + r2 * (K[:, :, None] * K[:, None, :])
+        self._P[axes] = 0.5 * (P + P.transpose(0, 2, 1))
+
+    _H_POS = np.array([-1.0, 0.0, 0.0, 1.0])    # p_j = A − x
+    _H_FLOOR = np.array([0.0, 0.0, 0.0, 1.0])   # A_z = floor level
+    _H_VEL = np.array([0.0, 1.0, 0.0, 0.0])
+
+    def _prior(self, posture):
+        """Posture prior π_j (P,): exp(−height above the lowest point / scale)."""
+        z = posture[:, 2]
+        return np.exp(-(z - z.min()) / self.height_scale)
+
+    # ------------------------------------------------------------- step
+    def _step(self, posture, acc_world, dt, valid):
+        if self._prev is None or not valid:
+            vj = None
+        else:
+            vj = -(posture - self._prev) / (self._gap + dt)
+        prior = self._prior(posture)
+        out = self._advance(posture, acc_world, dt, valid, vj, prior)
+        if valid or self._prev is None:
+            self._prev = posture.copy()
+            self._gap = 0.0
+        else:
+            self._gap += dt
+        return out
+
+    def _advance(self, posture, a, dt, valid, vj, prior):
+        """One frame of the filter, from precomputed candidate velocities
+        ``vj`` (P, 3) (None on the first or an invalid frame) and posture
+        prior (P,).  Shared by :meth:`step` and :meth:`run`."""
+        rec = self._record
+        s, P = self._s, self._P
+        npts = posture.shape[0]
+        if self._a_prev is None:  # first frame: nothing to predict
+            self._a_prev = a
+            self._floors.append(float(self.start_pos[2] + posture[:, 2].min()))
+            if rec is not None:
+                rec.append(np.eye(4), s, P)
+                rec.post(s, P, False)
+            return StepResult(s[:, _X].copy(), np.zeros(npts), -1)
+        if self._cache_dt != dt:
+            self._F, self._Q, self._Qr = self._model(dt)
+            self._cache_dt = dt
+        F = self._F
+        abar = 0.5 * (self._a_prev + a)
+        self._a_prev = a
+        # ---- predict
+        s[:, _X] += s[:, _V] * dt + (abar - s[:, _B]) * (0.5 * dt * dt)
+        s[:, _V] += (abar - s[:, _B]) * dt
+        Q = self._Q if self._t_free <= self.t_lockout else self._Q + self._Qr
+        P[:] = F @ P @ F.T + Q
+        Ftot = F
+        probs = np.zeros(npts)
+        anchor = -1
+        used = False
+        if vj is not None:
+            # ---- hypotheses: which point is stationary? (Eq. 5 with S = P_vv + R)
+            Sv = P[:, _V, _V] + self.r_vel ** 2                   # (3,)
+            nu = vj - s[:, _V]                                    # (P, 3)
+            d2 = (nu * nu) @ (1.0 / Sv)                           # (P,)
+            Lv = np.exp(-0.5 * d2)
+            # world-height prior: the point's predicted height above the
+            # nearest learned floor level (flight: feet far above the floor)
+            h = s[2, _X] + posture[:, 2]
+            fl = self._floors
+            if len(fl) == 1:
+                dh = h - fl[0]
+            else:
+                fa = np.asarray(fl)
+                dh = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
+            u = dh * (1.0 / self.floor_sigma)
+            L = prior * (np.exp(-0.5 * u * u) + self.floor_eps) * Lv
+            probs = L / (L + self._L0)
+            self._new_floor(posture, prior, Lv, dh, dt)
+            # ---- lock management
+            lock = self._lock
+            if lock >= 0 and probs[lock] < self.p_release:
+                lock = -1
+            new_lock = False
+            if lock < 0:
+                i = int(np.argmax(L))
+                if probs[i] >= self.p_lock:
+                    lock, new_lock = i, True
+            self._lock = lock
+            if lock >= 0:
+                if new_lock:
+                    # A := x + p_j (+ noise r_pos): a linear transition
+                    T = self._I4.copy()
+                    T[_A] = 0.0
+                    T[_A, _X] = 1.0
+                    s[:, _A] = s[:, _X] + posture[lock]
+                    P[:] = T @ P @ T.T
+                    P[:, _A, _A] += self.r_pos ** 2
+                    Ftot = T @ F
+                    if rec is not None:
+                        rec.append(Ftot, s, P)
+                    self._snap_floor(lock, prior)
+                elif rec is not None:
+                    rec.append(Ftot, s, P)
+                self._scalar_update(self._H_POS, posture[lock], self.r_pos ** 2)
+                anchor = lock
+                used = True
+            else:
+                if rec is not None:
+                    rec.append(Ftot, s, P)
+                beta = L / (self._L0 + L.sum())
+                b_contact = float(beta.sum())
+                if b_contact > 1e-3:
+                    self._pda_update(nu, beta, b_contact, Sv)
+                    if b_contact >= 0.5:
+                        anchor = int(np.argmax(beta))
+                        used = True
+        elif rec is not None:
+            rec.append(Ftot, s, P)
+        self._t_free = 0.0 if used else self._t_free + dt
+        if rec is not None:
+            rec.post(s, P, not used)
+        return StepResult(s[:, _X].copy(), probs, anchor)
+
+    def _pda_update(self, nu, beta, b_contact, Sv):
+        """PDA velocity update: combined innovation Σβ_j ν_j; covariance
+        ``β0 P⁻ + (1 − β0) P_c + K (Σβ_j ν_j² − ν²) K^T`` with P_c in Joseph
+        form (a convex combination of SPD matrices plus a PSD spread)."""
+        s, P = self._s, self._P
+        Ph = P[:, :, _V]                                  # (3, 4)
+        K = Ph / Sv[:, None]
+        nu_c = beta @ nu                                  # (3,)
+        s += K * nu_c[:, None]
+        spread = beta @ (nu * nu) - nu_c * nu_c           # (3,)
+        IKH = self._I4 - K[:, :, None] * self._H_VEL[None, None, :]
+        r2 = self.r_vel ** 2
+        KK = K[:, :, None] * K[:, None, :]
+        Pc = IKH @ P @ IKH.transpose(0, 2, 1) + r2 * KK
+        Pn = (1.0 - b_contact) * P + b_contact * Pc + np.maximum(spread, 0.0)[:, None, None] * KK
+        P[:] = 0.5 * (Pn + Pn.transpose(0, 2, 1))
+
+    def _new_floor(self, posture, prior, Lv, dh, dt):
+        """Learn a floor level where the lowest point has looked stationary
+        (velocity evidence alone, ``exp(−d²/2) > 0.5``) for ``t_newfloor``
+        seconds while far (> floor_tol) from every known level."""
+        i = int(np.argmax(prior))
+        if Lv[i] > 0.5 and abs(dh[i]) > self.floor_tol:
+            self._t_still += dt
+            if self._t_still >= self.t_newfloor and len(self._floors) < self.max_floors:
+                self._floors.append(float(self._s[2, _X] + posture[i, 2]))
+                self._t_still = 0.0
+        else:
+            self._t_still = 0.0
+
+    def _snap_floor(self, lock, prior):
+        """At touchdown: snap the anchor height to the nearest floor level,
+        or learn a new level if the lowest point lands far from all."""
+        h = float(self._s[2, _A])
+        floors = self._floors
+        if floors:
+            dist = [abs(h - f) for f in floors]
+            i = int(np.argmin(dist))
+            if dist[i] <= self.floor_tol:
+                self._scalar_update(self._H_FLOOR, np.array([floors[i]]), self.r_floor ** 2, axes=slice(2, 3))
+
+    # -------------------------------------------------------------- run
+    def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None, smooth=False) -> TrackResult:
+        """Batch: the recursion of :meth:`step` over precomputed candidate
+        velocities and priors.  ``smooth=True`` adds the RTS backward pass
+        (offline; ``info["pos_filtered"]`` keeps the causal path)."""
+        p, acc = _check_arrays(posture, acc_world, self.n_points)
+        dt = self.dt if dt is None else float(dt)
+        n, npts = p.shape[:2]
+        valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+        self.reset()
+        if n == 0:
+            return TrackResult(np.zeros((0, 3)), np.zeros((0, npts)), np.zeros(0, np.int64), {})
+        # candidate velocities with gaps over invalid frames (as step does)
+        idx = np.where(valid, np.arange(n), -1)
+        idx[0] = 0
+        last = np.maximum.accumulate(idx)                     # last valid frame ≤ k
+        prev_valid = np.empty(n, np.int64)
+        prev_valid[0] = 0
+        prev_valid[1:] = last[:-1]
+        gap = (np.arange(n) - prev_valid) * dt
+        gap[0] = dt
+        vj = -(p - p[prev_valid]) / gap[:, None, None]
+        z = p[:, :, 2]
+        prior = np.exp(-(z - z.min(axis=1, keepdims=True)) / self.height_scale)
+        rec = _Record(n) if smooth else None
+        self._record = rec
+        pos = np.empty((n, 3))
+        vel = np.empty((n, 3))
+        bias = np.empty((n, 3))
+        probs = np.empty((n, npts))
+        anchor = np.empty(n, np.int64)
+        rejected = np.zeros(n, bool)
+        locked = np.zeros(n, bool)
+        try:
+            for k in range(n):
+                v_k = vj[k] if (k > 0 and valid[k]) else None
+                r = self._advance(p[k], acc[k], dt, valid[k], v_k, prior[k])
+                pos[k] = r.pos
+                vel[k] = self._s[:, _V]
+                bias[k] = self._s[:, _B]
+                probs[k] = r.contact_prob
+                anchor[k] = r.anchor
+                rejected[k] = r.anchor < 0 and k > 0
+                locked[k] = self._lock >= 0
+        finally:
+            self._record = None
+        if valid[-1]:
+            self._prev, self._gap = p[-1].copy(), 0.0
+        else:
+            self._prev, self._gap = p[last[-1]].copy(), (n - 1 - last[-1]) * dt
+        self.k = n
+        info = {"vel": vel, "bias": bias, "rejected": rejected, "locked": locked,
+                "floors": list(self._floors)}
+        if smooth:
+            info["pos_filtered"] = pos
+            xs = rec.smooth()
+            pos = xs[:, :, _X].copy()
+            info["vel_filtered"] = vel
+            info["vel"] = xs[:, :, _V].copy()
+        return TrackResult(pos, probs, anchor, info)
+
+
+class _Record:
+    """Storage of the forward pass for the Rauch–Tung–Striebel smoother."""
+
+    def __init__(self, n):
+        self.F = np.empty((n, 4, 4))
+        self.xm = np.empty((n, 3, 4))
+        self.Pm = np.empty((n, 3, 4, 4))
+        self.x = np.empty((n, 3, 4))
+        self.P = np.empty((n, 3, 4, 4))
+        self.k = 0
+
+    def append(self, F, s, P):
+        """Transition into frame k and the a-priori state (before updates)."""
+        k = self.k
+        self.F[k] = F
+        self.xm[k] = s
+        self.Pm[k] = P
+        self.x[k] = s   # overwritten by post() when the frame has updates
+        self.P[k] = P
+
+    def post(self, s, P, _rejected):
+        k = self.k
+        self.x[k] = s
+        self.P[k] = P
+        self.k = k + 1
+
+    def smooth(self):
+        """RTS: ``G_k = P_k F_{k+1}ᵀ (P⁻_{k+1})⁻¹``,
+        ``x^s_k = x_k + G_k (x^s_{k+1} − x⁻_{k+1})``."""
+        n = self.k
+        if n <= 1:
+            return self.x[:n].copy()
+        x, P, xm, Pm, F = self.x[:n], self.P[:n], self.xm[:n], self.Pm[:n], self.F[:n]
+        FP = np.einsum("kij,kajl->kail", F[1:], P[:-1])            # F_{k+1} P_k  (n-1, 3, 4, 4)
+        GT = np.linalg.solve(Pm[1:], FP)                           # (P⁻)⁻¹ F P = Gᵀ
+        G = np.swapaxes(GT, -1, -2)
+        xs = np.empty_like(x)
+        xs[-1] = x[-1]
+        for k in range(n - 2, -1, -1):
+            xs[k] = x[k] + np.einsum("aij,aj->ai", G[k], xs[k + 1] - xm[k + 1])
+        return xs

@@ -1,0 +1,298 @@
+"""Trackers on analytic cases (no simulator): truth comes from closed-form
+trajectories in tests/trackers_synth.py, never from the code under test."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import trackers_synth as S
+from core import quat as Q
+from core.body import BodyModel, N_SEGMENTS
+from core.errors import OrientInputError
+from core.take import GRAVITY, Take, Truth
+from core.trackers import DEFAULT_TRACKER, TRACKERS, make_tracker, track_take
+from core.trackers.ctkf import p_h0
+
+ALL = ("int", "lp", "ict", "ctkf", "contact")
+
+
+def _run(name, sc, acc=None, **kw):
+    kw.setdefault("start_pos", sc["pos"][0])
+    if name in ("int", "ctkf"):
+        kw.setdefault("start_vel", sc["vel"][0])
+    tr = make_tracker(name, sc["body"], 1.0 / sc["dt"], **kw)
+    return tr.run(sc["posture"], sc["acc"] if acc is None else acc, sc["dt"], truth_vel=sc["vel"])
+
+
+def _err(r, sc):
+    return np.linalg.norm(r.pos - sc["pos"], axis=1)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return S.two_foot_walk(duration=12.0)
+
+
+@pytest.fixture(scope="module")
+def jump():
+    return S.ballistic_jump()
+
+
+@pytest.fixture(scope="module")
+def planted():
+    return S.planted_rotation()
+
+
+# ------------------------------------------------------------- registry
+def test_registry_and_default():
+    assert set(TRACKERS) == set(ALL)
+    assert DEFAULT_TRACKER == "contact"
+    with pytest.raises(OrientInputError, match="one of"):
+        make_tracker("kalman", BodyModel.builtin(), 64.0)
+    with pytest.raises(TypeError):
+        make_tracker("contact", BodyModel.builtin(), 64.0, not_a_parameter=1)
+
+
+def test_p_h0_is_two_sided_normal_tail():
+    # Eq. 6: 2Φ(−|d|): 1 at d=0, 0.0455 at d=2, 0.0027 at d=3
+    np.testing.assert_allclose(p_h0(np.array([0.0, 1.0, 2.0, 3.0, -2.0])),
+                               [1.0, 0.3173105, 0.0455003, 0.0026998, 0.0455003], atol=1e-6)
+
+
+# ------------------------------------------------- streaming == batch
+@pytest.mark.parametrize("name", ALL)
+def test_streaming_equals_batch(name, jump):
+    sc = jump
+    n = len(sc["pos"])
+    valid = np.ones(n, bool)
+    if name in ("ctkf", "contact"):
+        valid[[20, 21, 22, 60, 61, 90]] = False     # dropouts: predicted, not measured
+    kw = dict(start_pos=sc["pos"][0], start_vel=sc["vel"][0] * (name in ("int", "ctkf")))
+    tr = make_tracker(name, sc["body"], 64.0, **kw)
+    batch = tr.run(sc["posture"], sc["acc"], sc["dt"], truth_vel=sc["vel"], valid=valid)
+    tr2 = make_tracker(name, sc["body"], 64.0, **kw)
+    extra = {}
+    for k in range(n):
+        if name == "ict":
+            extra = {"truth_vel": sc["vel"][k]}
+        r = tr2.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]), **extra)
+        np.testing.assert_allclose(r.pos, batch.pos[k], rtol=0, atol=1e-9, err_msg=f"frame {k}")
+        assert r.anchor == batch.anchor[k], f"frame {k}"
+        if r.contact_prob is not None:
+            np.testing.assert_allclose(r.contact_prob, batch.contact_prob[k], rtol=0, atol=1e-9)
+
+
+# -------------------------------------- a point planted, body rotating
+def test_planted_point_pelvis_follows(planted):
+    sc = planted
+    j = sc["point"]
+    for name in ("lp", "ict"):
+        r = _run(name, sc)
+        np.testing.assert_allclose(r.pos, sc["pos"], atol=1e-9, err_msg=name)
+        assert np.all(r.anchor[1:] == j), name
+    r = _run("ctkf", sc)
+    assert _err(r, sc).max() < 1e-3
+    assert np.mean(r.anchor[1:] == j) > 0.99
+    # the contact tracker starts at rest (true start velocity 0.47 m/s): it
+    # may lag for the first frames, then holds the planted point exactly
+    r = _run("contact", sc)
+    e = _err(r, sc)
+    assert e.max() < 0.01 and e[-1] < 1e-3
+    assert np.mean(r.anchor[16:] == j) > 0.98
+    anchor_world = r.pos[16:] + sc["posture"][16:, j]
+    slide = np.linalg.norm(anchor_world - anchor_world[0], axis=1)
+    assert slide.max() < 2e-3               # no foot skate
+    # Int drifts (slightly) even with exact acceleration: discretisation only
+    assert _err(_run("int", sc), sc).max() < 2e-3
+
+
+# ----------------------------------- ballistic flight between contacts
+def test_ballistic_flight(jump):
+    sc = jump
+    flight = sc["flight"]
+    dist = np.linalg.norm(sc["pos"][-1, :2] - sc["pos"][0, :2])
+    assert dist > 0.6
+    for name in ("ctkf", "contact"):
+        r = _run(name, sc)
+        e = _err(r, sc)
+        assert e[-1] < 0.03, (name, e[-1])
+        assert e.max() < 0.06, (name, e.max())
+        # the velocity update is rejected through the flight (a frame or two
+        # of latency at take-off and touchdown allowed)
+        assert r.info["rejected"][flight].mean() > 0.85, name
+    # the contact tracker: touchdown lands the feet where they are
+    r = _run("contact", sc)
+    feet = sc["contacts"][-1]
+    inner = np.flatnonzero(flight)[2:-2]          # a frame or two of latency
+    assert r.contact_prob[inner][:, feet].max() < 0.5
+    # LP and ICT assume constant contact: they stop in flight
+    for name in ("lp", "ict"):
+        assert _err(_run(name, sc), sc)[-1] > 0.3, name
+
+
+# --------------------------------------------- constant accelerometer bias
+def test_constant_bias_estimated_and_bounded(walk):
+    sc = walk
+    b = np.array([0.10, -0.08, 0.05])                 # m/s², ≈ 0.6° of tilt
+    acc = sc["acc"] + b
+    t = sc["times"]
+    ei = _err(_run("int", sc, acc), sc)
+    half = np.searchsorted(t, t[-1] / 2)
+    # Int: quadratic drift ½|b|t² (exact acceleration otherwise)
+    np.testing.assert_allclose(ei[-1], 0.5 * np.linalg.norm(b) * t[-1] ** 2, rtol=0.02)
+    assert 3.5 < ei[-1] / ei[half] < 4.5
+    r = _run("contact", sc, acc)
+    e = _err(r, sc)
+    assert e.max() < 0.05, e.max()
+    np.testing.assert_allclose(r.info["bias"][-1], b, atol=0.01)
+    # vertical stays put (position lock + floor level)
+    assert np.abs(r.pos[:, 2] - sc["pos"][:, 2]).max() < 0.02
+
+
+def test_contact_tracker_walk_contacts_and_skate(walk):
+    sc = walk
+    r = _run("contact", sc)
+    assert _err(r, sc).max() < 0.05
+    truth = sc["contacts"]
+    a = r.anchor
+    ok = a >= 0
+    # the anchor is a truly planted point, but for ≤ 2 frames of latency at
+    # each lift-off (the quintic swing moves the foot < 1 cm in those)
+    wrong = np.flatnonzero(ok & ~truth[np.arange(len(a)), np.maximum(a, 0)])
+    assert np.mean(truth[np.flatnonzero(ok), a[ok]]) > 0.9
+    runs = np.split(wrong, np.flatnonzero(np.diff(wrong) > 1) + 1)
+    assert max(len(x) for x in runs) <= 2
+    assert np.mean(ok[1:]) > 0.97                    # a walk has no flight
+    # foot skate: a planted anchor's world position slides < 1 cm per contact
+    world = r.pos + sc["posture"][np.arange(len(a)), np.maximum(a, 0)]
+    for j in np.unique(a[ok]):
+        runs = np.flatnonzero(np.diff(np.r_[0, (a == j).astype(int), 0]))
+        for s0, s1 in zip(runs[::2], runs[1::2]):
+            seg = world[s0:s1, :2]
+            assert np.linalg.norm(seg - seg[0], axis=1).max() < 0.01
+
+
+# ------------------------------------------------- lock-out recovery
+def test_gate_lockout_recovers(walk):
+    """A knock on the pelvis unit (15 m/s² for 0.2 s) throws the a-priori
+    velocity 3 m/s off: every candidate falls out of the gate.  Without the
+    recovery the filter stays locked out and becomes Int; with it the
+    contacts are re-acquired within a second."""
+    sc = walk
+    acc = sc["acc"].copy()
+    k0 = 4 * 64
+    acc[k0:k0 + 13] += [15.0, 0.0, 5.0]
+    stuck = _run("contact", sc, acc, sigma_reacq=0.0)
+    assert stuck.info["rejected"][k0 + 13:].mean() > 0.95
+    r = _run("contact", sc, acc)
+    back = np.flatnonzero(~r.info["rejected"][k0 + 13:])
+    assert back.size and back[0] < 64
+    assert r.info["rejected"][k0 + 128:].mean() < 0.03
+    e = _err(r, sc)
+    assert e[-1] < 0.25 * _err(stuck, sc)[-1]
+    # after recovery the error stops growing
+    assert abs(e[-1] - e[k0 + 128]) < 0.05
+
+
+# ------------------------------------------------------------ smoother
+def test_smoother_separate_option(jump):
+    sc = jump
+    tr = make_tracker("contact", sc["body"], 64.0, start_pos=sc["pos"][0])
+    causal = tr.run(sc["posture"], sc["acc"], sc["dt"])
+    smooth = tr.run(sc["posture"], sc["acc"], sc["dt"], smooth=True)
+    np.testing.assert_allclose(smooth.info["pos_filtered"], causal.pos, atol=1e-12)
+    assert not np.allclose(smooth.pos, causal.pos, atol=1e-6)
+    # the smoothed path is at least as good, and better through the flight
+    ec, es = _err(causal, sc), _err(smooth, sc)
+    assert np.sqrt(np.mean(es ** 2)) <= np.sqrt(np.mean(ec ** 2)) + 1e-4
+    assert es[sc["flight"]].max() <= ec[sc["flight"]].max() + 1e-4
+
+
+def test_smoother_with_bias(walk):
+    sc = walk
+    acc = sc["acc"] + np.array([0.1, -0.08, 0.05])
+    tr = make_tracker("contact", sc["body"], 64.0, start_pos=sc["pos"][0])
+    r = tr.run(sc["posture"], acc, sc["dt"], smooth=True)
+    assert _err(r, sc).max() < 0.05
+
+
+# ----------------------------------------- covariances stay SPD, long runs
+@pytest.mark.parametrize("name", ["ctkf", "contact"])
+def test_covariance_spd_long_random_run(name):
+    """5000 frames of random postures (random walks, random floor touches,
+    random dropouts) and random accelerations: P stays symmetric positive
+    definite and finite every frame."""
+    rng = np.random.default_rng(7)
+    body = BodyModel.builtin()
+    n, npts = 5000, body.n_points
+    rest = body.rest_points()
+    drift = np.cumsum(rng.normal(0, 0.004, (n, npts, 3)), axis=0)
+    drift -= 0.02 * np.cumsum(drift, axis=0) / np.arange(1, n + 1)[:, None, None]
+    posture = rest[None] + drift
+    flights = rng.random(n) < 0.05
+    posture[flights] += rng.normal(0, 0.05, (flights.sum(), npts, 3))
+    acc = rng.normal(0, 3.0, (n, 3)) + 2.0 * np.sin(np.arange(n)[:, None] / 30.0)
+    valid = rng.random(n) > 0.03
+    tr = make_tracker(name, body, 64.0)
+    worst = np.inf
+    for k in range(n):
+        tr.step(posture[k], acc[k], 1 / 64, valid=bool(valid[k]))
+        P = tr._P
+        assert np.all(np.isfinite(P))
+        Ps = P if P.ndim == 3 else P[None]
+        np.testing.assert_allclose(Ps, np.swapaxes(Ps, -1, -2), atol=1e-12)
+        worst = min(worst, np.linalg.eigvalsh(Ps).min())
+    assert worst > 0
+
+
+# ------------------------------------------------------------ track_take
+def _take_from(sc, truth=True):
+    n = len(sc["pos"])
+    quat = np.tile(Q.IDENTITY, (n, N_SEGMENTS, 1))
+    acc_spec = sc["acc"] - GRAVITY           # identity pelvis orientation
+    tr = None
+    if truth:
+        tr = Truth(times=sc["times"], pelvis_pos=sc["pos"], pelvis_vel=sc["vel"],
+                   seg_quat=quat, contacts=sc["contacts"], point_names=sc["body"].point_names)
+    return Take(rate=64.0, frame_index=np.arange(n), quat=quat, valid=np.ones((n, N_SEGMENTS), bool),
+                acc=acc_spec, acc_valid=np.ones(n, bool), body=sc["body"], header={}, truth=tr)
+
+
+def test_track_take_ict_refuses_without_truth(jump):
+    take = _take_from(jump, truth=False)
+    with pytest.raises(OrientInputError, match="truth"):
+        track_take(take, "ict")
+    r = track_take(take, "int")
+    assert np.allclose(r.pos[0], 0.0)                   # header start_pos default
+    take.header["start_pos"] = [1.0, 2.0, 0.9]
+    assert np.allclose(track_take(take, "contact").pos[0], [1.0, 2.0, 0.9])
+
+
+def test_track_take_uses_truth_start(jump):
+    take = _take_from(jump, truth=True)
+    r = track_take(take, "int")
+    np.testing.assert_allclose(r.pos[0], jump["pos"][0])
+    # identity posture (T-pose rest): Int only — double integration of the
+    # exact acceleration from the true start velocity
+    assert np.linalg.norm(r.pos[-1] - jump["pos"][-1]) < 0.1
+    with pytest.raises(OrientInputError, match="smoother"):
+        track_take(take, "lp", smooth=True)
+
+
+def test_lp_locks_height_to_floor():
+    """Listing 1: at every transition the anchor height becomes the floor."""
+    body = BodyModel.builtin()
+    rest = body.rest_points()
+    n = 40
+    posture = np.repeat(rest[None], n, axis=0)
+    hl, hr = body.point_index("heel_l"), body.point_index("heel_r")
+    posture[:20, hr, 2] += 0.01      # left heel lowest first
+    posture[20:, hl, 2] += 0.01      # then the right heel
+    posture[20:, hr, 2] -= 0.005
+    tr = make_tracker("lp", body, 64.0, floor=0.0, start_pos=[0, 0, 1.0])
+    r = tr.run(posture, np.zeros((n, 3)))
+    assert np.all(r.anchor[:20] == hl) and np.all(r.anchor[20:] == hr)
+    np.testing.assert_allclose(r.pos[0], [0, 0, 1.0])
+    world_anchor = r.pos[20:] + posture[20:, hr]
+    np.testing.assert_allclose(world_anchor[:, 2], 0.0, atol=1e-12)

@@ -1,0 +1,193 @@
+"""Hand-made analytic scenarios for the tracker tests (no simulator needed).
+
+Each returns a dict with ``posture`` (N, P, 3) pelvis-relative points in
+world axes (m), ``acc`` (N, 3) true pelvis acceleration (m/s², gravity
+removed), ``pos``/``vel`` (N, 3) true pelvis position/velocity, ``dt`` (s),
+``body`` (the built-in model) and ``contacts`` (N, P) bool — built from
+closed-form trajectories, independent of the code under test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core import quat as Q
+from core.body import BodyModel
+
+G = 9.80665
+
+
+def _smoothstep(u):
+    """Quintic smoothstep on [0, 1] and its first two derivatives."""
+    u = np.clip(u, 0.0, 1.0)
+    s = u ** 3 * (10 - 15 * u + 6 * u * u)
+    ds = 30 * u * u * (1 - u) ** 2
+    dds = 60 * u * (1 - u) * (1 - 2 * u)
+    return s, ds, dds
+
+
+def planted_rotation(rate=64.0, duration=4.0, point="toe_l"):
+    """The whole body rotates rigidly about a planted point.
+
+    Orientation R(t) = R_x(θ(t)) R_y(φ(t)) (forward tilt and side roll, so
+    the planted toe is the unique lowest point); the pelvis is
+    ``W − R(t) r_point`` with W fixed, so the point never moves in the world.
+    Velocities/accelerations by central differences of the closed form
+    (h = 1e-4 s, error ~1e-7 m/s²).
+    """
+    body = BodyModel.builtin()
+    rest = body.rest_points()
+    j = body.point_index(point)
+    W = np.array([0.3, -0.2, 0.0])
+
+    def orient(t):
+        th = 0.25 + 0.15 * np.sin(2 * np.pi * 0.5 * t)
+        ph = 0.06 + 0.03 * np.sin(2 * np.pi * 0.3 * t + 0.4)
+        qx = Q.from_axis_angle([1, 0, 0], th)
+        qy = Q.from_axis_angle([0, 1, 0], ph)
+        return Q.mul(qx, qy)
+
+    def pelvis(t):
+        return W - Q.rotate(orient(t), np.broadcast_to(rest[j], t.shape + (3,)))
+
+    t = np.arange(int(round(duration * rate)) + 1) / rate
+    h = 1e-4
+    pos = pelvis(t)
+    vel = (pelvis(t + h) - pelvis(t - h)) / (2 * h)
+    acc = (pelvis(t + h) - 2 * pos + pelvis(t - h)) / (h * h)
+    q = orient(t)
+    posture = Q.rotate(q[:, None, :], rest[None])
+    contacts = np.zeros(posture.shape[:2], bool)
+    contacts[:, j] = True
+    return dict(posture=posture, acc=acc, pos=pos, vel=vel, dt=1.0 / rate, body=body,
+                contacts=contacts, times=t, point=j)
+
+
+def _foot_mask(body):
+    names = body.point_names
+    return np.array([n in ("heel_l", "ball_l", "toe_l", "joint:foot_l", "heel_r", "ball_r", "toe_r",
+                           "joint:foot_r") for n in names])
+
+
+def ballistic_jump(rate=64.0, t_stand=0.5, t_push=0.4, v0=(1.2, 0.3, 2.2), t_land=0.5, t_after=0.6):
+    """Stand, push off, fly ballistically, land at the take-off height, stop.
+
+    Stance phases: the foot points stay fixed in the world while the pelvis
+    accelerates (posture = footprint − pelvis).  Flight: the posture is
+    frozen and the pelvis follows ``x1 + v0 τ + g τ²/2`` until it is back at
+    the take-off height (τ_f = 2 v0z / g).  Landing: the feet plant where
+    they arrived and the pelvis decelerates to rest with a quintic profile.
+    """
+    body = BodyModel.builtin()
+    rest = body.rest_points()
+    feet = _foot_mask(body)
+    v0 = np.asarray(v0, float)
+    g = np.array([0.0, 0.0, -G])
+    tf = 2 * v0[2] / G
+    T1, T2, T3 = t_stand, t_stand + t_push, t_stand + t_push + tf
+    T4 = T3 + t_land
+    n = int(round((T4 + t_after) * rate)) + 1
+    t = np.arange(n) / rate
+    x0 = np.array([0.0, 0.0, -rest[:, 2].min()])  # lowest point on z = 0
+    # push: v = v0 s(u), u = (t − T1)/t_push
+    pos = np.zeros((n, 3))
+    vel = np.zeros((n, 3))
+    acc = np.zeros((n, 3))
+    for k, tk in enumerate(t):
+        if tk < T1:
+            pos[k] = x0
+        elif tk < T2:
+            u = (tk - T1) / t_push
+            # v = v0 s(u): x = x0 + v0 t_push ∫s
+            s, ds, _ = _smoothstep(u)
+            S = u ** 4 * (2.5 - 3 * u + u * u) if u <= 1 else 0.0   # ∫0^u s
+            pos[k] = x0 + v0 * t_push * S
+            vel[k] = v0 * s
+            acc[k] = v0 * ds / t_push
+        elif tk < T3:
+            tau = tk - T2
+            x1 = x0 + v0 * t_push * 0.5
+            pos[k] = x1 + v0 * tau + 0.5 * g * tau * tau
+            vel[k] = v0 + g * tau
+            acc[k] = g
+        elif tk < T4:
+            tau = tk - T3
+            x1 = x0 + v0 * t_push * 0.5
+            x3 = x1 + v0 * tf + 0.5 * g * tf * tf
+            vl = v0 + g * tf
+            u = tau / t_land
+            s, ds, _ = _smoothstep(u)
+            S = u ** 4 * (2.5 - 3 * u + u * u)
+            pos[k] = x3 + vl * t_land * (u - S)
+            vel[k] = vl * (1 - s)
+            acc[k] = -vl * ds / t_land
+        else:
+            x1 = x0 + v0 * t_push * 0.5
+            x3 = x1 + v0 * tf + 0.5 * g * tf * tf
+            vl = v0 + g * tf
+            pos[k] = x3 + vl * t_land * 0.5
+    posture = np.repeat(rest[None], n, axis=0)
+    stance1 = t < T2
+    flight = (t >= T2) & (t < T3)
+    stance2 = t >= T3
+    # footprints in the world
+    W1 = x0 + rest[feet]
+    pf = posture[:, feet]
+    pf[stance1] = W1[None] - pos[stance1][:, None]
+    # the take-off relative pose at T2, held through the flight
+    x_T2 = x0 + v0 * t_push * 0.5
+    p_take = W1 - x_T2
+    pf[flight] = p_take[None]
+    x_T3 = x_T2 + v0 * tf + 0.5 * g * tf * tf
+    W2 = x_T3 + p_take
+    pf[stance2] = W2[None] - pos[stance2][:, None]
+    posture[:, feet] = pf
+    contacts = np.zeros(posture.shape[:2], bool)
+    contacts[~flight] = feet
+    return dict(posture=posture, acc=acc, pos=pos, vel=vel, dt=1.0 / rate, body=body,
+                contacts=contacts, times=t, flight=flight)
+
+
+def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lift=0.08):
+    """A stylised walk: feet alternate between fixed footprints and swings.
+
+    Pelvis: ``x = speed t``, y = 0.03 sin(π t/period), z = z0 + 0.02 cos(4π t/period)
+    (closed form, so velocity/acceleration are exact).  Each foot is planted
+    for ``duty`` of the period; during its swing it moves to the next
+    footprint with a quintic profile and a ``lift`` (m) arc.  Other points
+    keep their rest offsets.  Starts from an exactly known velocity (the
+    test passes ``start_vel`` only to Int).
+    """
+    body = BodyModel.builtin()
+    rest = body.rest_points()
+    names = body.point_names
+    n = int(round(duration * rate)) + 1
+    t = np.arange(n) / rate
+    w = np.pi / period
+    z0 = -rest[:, 2].min() - 0.02
+    pos = np.stack([speed * t, 0.03 * np.sin(w * t), z0 + 0.02 * np.cos(4 * w * t)], 1)
+    vel = np.stack([np.full(n, speed), 0.03 * w * np.cos(w * t), -0.08 * w * np.sin(4 * w * t)], 1)
+    acc = np.stack([np.zeros(n), -0.03 * w * w * np.sin(w * t), -0.32 * w * w * np.cos(4 * w * t)], 1)
+    posture = np.repeat(rest[None], n, axis=0)
+    contacts = np.zeros(posture.shape[:2], bool)
+    step = speed * period  # each foot advances this much per period
+    for side, phase in (("l", 0.0), ("r", 0.5)):
+        idx = [names.index(f"{p}_{side}") for p in ("heel", "ball", "toe")] + [names.index(f"joint:foot_{side}")]
+        idx = np.array(idx)
+        # cycle time of this foot: stance on [0, duty), swing on [duty, 1)
+        c = (t / period + phase) % 1.0
+        cyc = np.floor(t / period + phase)
+        # footprint i is at x = step * i (+ rest offset x), relative to world
+        base = rest[idx] + np.array([0.0, 0.0, z0])        # rest points at pelvis x=0
+        foot_x = np.where(c < duty, step * (cyc + 0.5 * duty) - step * phase,
+                          0.0)
+        u = np.clip((c - duty) / (1 - duty), 0, 1)
+        s, _, _ = _smoothstep(u)
+        swing_x = step * (cyc + 0.5 * duty) - step * phase + step * s
+        fx = np.where(c < duty, foot_x, swing_x)
+        fz = np.where(c < duty, 0.0, lift * np.sin(np.pi * u))
+        world = base[None] + np.stack([fx, np.zeros(n), fz], 1)[:, None, :]
+        posture[:, idx] = world - pos[:, None, :]
+        contacts[:, idx] = (c < duty)[:, None]
+    return dict(posture=posture, acc=acc, pos=pos, vel=vel, dt=1.0 / rate, body=body,
+                contacts=contacts, times=t)
