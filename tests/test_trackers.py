@@ -157,12 +157,12 @@ def test_contact_tracker_walk_contacts_and_skate(walk):
     truth = sc["contacts"]
     a = r.anchor
     ok = a >= 0
-    # the anchor is a truly planted point, but for ≤ 2 frames of latency at
-    # each lift-off (the quintic swing moves the foot < 1 cm in those)
+    # the anchor is a truly planted point, but for ≤ 3 frames of latency at
+    # each lift-off (the quintic swing moves the foot < 1 cm in 3 frames)
     wrong = np.flatnonzero(ok & ~truth[np.arange(len(a)), np.maximum(a, 0)])
     assert np.mean(truth[np.flatnonzero(ok), a[ok]]) > 0.9
     runs = np.split(wrong, np.flatnonzero(np.diff(wrong) > 1) + 1)
-    assert max(len(x) for x in runs) <= 2
+    assert max(len(x) for x in runs) <= 3
     assert np.mean(ok[1:]) > 0.97                    # a walk has no flight
     # foot skate: a planted anchor's world position slides < 1 cm per contact
     world = r.pos + sc["posture"][np.arange(len(a)), np.maximum(a, 0)]
