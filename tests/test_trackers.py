@@ -164,13 +164,16 @@ def test_contact_tracker_walk_contacts_and_skate(walk):
     runs = np.split(wrong, np.flatnonzero(np.diff(wrong) > 1) + 1)
     assert max(len(x) for x in runs) <= 3
     assert np.mean(ok[1:]) > 0.97                    # a walk has no flight
-    # foot skate: a planted anchor's world position slides < 1 cm per contact
+    # foot skate: a truly planted anchor's estimated world position slides
+    # < 5 mm per contact (after the first second: the tracker starts at rest)
     world = r.pos + sc["posture"][np.arange(len(a)), np.maximum(a, 0)]
+    planted = ok & truth[np.arange(len(a)), np.maximum(a, 0)]
+    planted[:64] = False
     for j in np.unique(a[ok]):
-        runs = np.flatnonzero(np.diff(np.r_[0, (a == j).astype(int), 0]))
+        runs = np.flatnonzero(np.diff(np.r_[0, ((a == j) & planted).astype(int), 0]))
         for s0, s1 in zip(runs[::2], runs[1::2]):
             seg = world[s0:s1, :2]
-            assert np.linalg.norm(seg - seg[0], axis=1).max() < 0.01
+            assert np.linalg.norm(seg - seg[0], axis=1).max() < 0.005
 
 
 # ------------------------------------------------- lock-out recovery
