@@ -9,13 +9,14 @@ other).  :class:`Trajectory` fits
 * the **pelvis position** with a quintic *smoothing* spline per world axis
   (FITPACK ``UnivariateSpline``, C⁴).  Raw 120 Hz optical positions
   differentiated twice are mostly noise (7–12 m/s² RMS per axis on the CMU
-  walk, most of it above 20 Hz), so the spline is allowed a residual of
-  ``pos_tol`` metres RMS per axis (default 2 mm): FITPACK's smoothing
-  condition ``Σ (x_i − s(t_i))² ≤ s`` with ``s = N · pos_tol²`` is exactly
-  that bound.  Data that are already smooth (authored or low-rate keyframes)
-  are fitted with fewer knots and a residual well below the bound; a
-  constant-velocity or constant-acceleration path (polynomial of degree ≤ 5)
-  is reproduced exactly.
+  walk, most of it above 20 Hz), so the spline may leave an RMS residual
+  equal to the samples' estimated white-noise level (:func:`estimate_noise`,
+  from third differences — the discrepancy principle), capped at
+  ``pos_tol`` metres per axis (default 5 mm): FITPACK's smoothing condition
+  ``Σ (x_i − s(t_i))² ≤ s`` with ``s = N σ²`` is exactly that bound.  Clean
+  data (authored clips, analytic paths) have σ ≈ 0 and are interpolated
+  (σ < 10 µm: a quintic not-a-knot interpolating spline);
+  a polynomial path of degree ≤ 5 is reproduced exactly.
 * each **segment orientation** with scipy's ``RotationSpline``: a C² cubic
   spline on the rotation-vector tangent space between consecutive samples
   (the rotation vector of ``q_i⁻¹ q(t)`` is a cubic in ``t`` on each
@@ -38,14 +39,17 @@ pose is held, derivatives are those at the end point).
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import UnivariateSpline
+from scipy.interpolate import UnivariateSpline, make_interp_spline
 from scipy.spatial.transform import RotationSpline
 
 from .. import quat as Q
 from ..body import N_SEGMENTS, PARENTS
 
 #: Default RMS residual allowed to the pelvis smoothing spline, metres/axis.
-DEFAULT_POS_TOL = 0.002
+DEFAULT_POS_TOL = 0.005
+#: Below this estimated noise (m) the path is interpolated exactly (quintic,
+#: not-a-knot) instead of smoothed.
+INTERP_BELOW_M = 1e-5
 
 
 def ancestors(seg: int) -> list:
@@ -78,8 +82,14 @@ class Trajectory:
         self.pos_tol = float(pos_tol)
         n = len(t)
         k = int(min(5, n - 1))
-        s = n * self.pos_tol**2
-        self._pos = [UnivariateSpline(t, clip.pelvis_pos[:, i], k=k, s=s) for i in range(3)]
+        #: estimated white-noise σ of the position samples per axis (m)
+        self.pos_noise = estimate_noise(clip.pelvis_pos)
+        sig = np.minimum(self.pos_noise, self.pos_tol)
+        self._pos = [
+            make_interp_spline(t, clip.pelvis_pos[:, i], k=k) if sig[i] < INTERP_BELOW_M
+            else UnivariateSpline(t, clip.pelvis_pos[:, i], k=k, s=n * sig[i] ** 2)
+            for i in range(3)
+        ]
         self._vel = [sp.derivative(1) for sp in self._pos]
         self._acc = [sp.derivative(2) if k >= 2 else None for sp in self._pos]
         q = np.asarray(clip.seg_quat, dtype=float)
@@ -217,6 +227,18 @@ class Trajectory:
             pos[:, idx] = jp[s][:, None] + r
             vel[:, idx] = jv[s][:, None] + np.cross(w[:, None], r)
         return pos, vel
+
+
+def estimate_noise(x):
+    """Robust white-noise σ (per column) of samples ``x`` (N, ...): the
+    median absolute third difference, ``σ = MAD(Δ³x) / 0.6745 / √20``
+    (``Δ³`` of white noise has variance 20 σ²; a smooth signal's third
+    difference at mocap rates is far smaller).  Zero for < 8 samples."""
+    x = np.asarray(x, dtype=float)
+    if len(x) < 8:
+        return np.zeros(x.shape[1:])
+    d3 = np.diff(x, n=3, axis=0)
+    return np.median(np.abs(d3), axis=0) / 0.6745 / np.sqrt(20.0)
 
 
 def _add_lever(pos, vel, acc, r, w, a):
