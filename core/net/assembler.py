@@ -173,6 +173,7 @@ class FrameAssembler:
         self._out_raw: list = []
         self._now = 0.0
         self._bits = np.arange(n_devices)
+        self._first_frame = 0
 
     # ----------------------------------------------------------- public
     def feed(self, pk: Packets, now: float = 0.0) -> FrameBlock:
@@ -283,7 +284,7 @@ class FrameAssembler:
         if self.next_emit is None:
             self._ref16 = f16
             self._ref_abs = f16
-            self.next_emit = self.frontier = f16
+            self.next_emit = self.frontier = self._first_frame = f16
             return f16
         fa = self._unwrap(f16)
         far_ahead = fa > self.frontier + self.max_gap
@@ -309,7 +310,7 @@ class FrameAssembler:
         self._flush_pending()
         new_abs = fa if far_ahead else self.next_emit
         self._ref16, self._ref_abs = f16, new_abs
-        self.next_emit = self.frontier = new_abs
+        self.next_emit = self.frontier = self._first_frame = new_abs
         self._offcount = 0
         return new_abs
 
@@ -343,6 +344,8 @@ class FrameAssembler:
     def _complete(self, f, slot):
         if slot.mask is not None:
             need = ((slot.mask >> self._bits) & 1).astype(bool)
+        elif self.frontier - self._first_frame <= self.window:
+            return False  # the device set is not known yet: wait for FRAME_END or the window
         else:
             need = self.last_seen >= f - self.expect_frames
         return bool(np.all(slot.arrived | ~need))

@@ -233,6 +233,7 @@ class BaseStation:
         self._logs = []
         self._seq = None
         self._ack_seq = 0
+        self.t_started = None
         self.present = [int(d) for d in np.flatnonzero(take.valid.any(axis=0))]
 
     # ----------------------------------------------------------- commands
@@ -337,6 +338,9 @@ class BaseStation:
             now = time.perf_counter()
             if t_pass is None:
                 t_pass = now
+                if self.passes == 0:
+                    self.t_started = time.monotonic()
+                    print(f"serve: streaming started at monotonic {self.t_started:.6f}", file=self.out, flush=True)
             if paused_at is not None:
                 t_pass += now - paused_at
                 paused_at = None

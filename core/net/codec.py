@@ -62,7 +62,7 @@ class Packets:
     """A batch of decoded packets, in stream order.
 
     type, dev, frame16 (TDMA counter mod 65536), seq (mod 256), flags: (n,);
-    values (n, 9) int32: QUAT → 0..3 quaternion Q14; QUAT_ACC → 0..3 quat,
+    values (n, 9) int32: QUAT → 0..3 quaternion × 32767; QUAT_ACC → 0..3 quat,
     4..6 acc; RAW9 → gyr 0..2, acc 3..5, mag 6..8; STATUS → battery mV,
     link quality, rssi dBm, error bits; FRAME_END → device mask; ACK →
     command, result; SET_RATE → rate Hz.
@@ -135,7 +135,7 @@ class DecodeStats:
 
 # ------------------------------------------------------------ fixed point
 def quat_to_fixed(q) -> np.ndarray:
-    """(…, 4) float quaternions → int16 Q14.  Non-finite quaternions become
+    """(…, 4) float quaternions → int16 (× 32767).  Non-finite quaternions become
     all :data:`NO_VALUE`; components are rounded and clipped to ±32767."""
     q = np.asarray(q, dtype=float)
     bad = ~np.isfinite(q).all(axis=-1, keepdims=True)
@@ -144,7 +144,7 @@ def quat_to_fixed(q) -> np.ndarray:
 
 
 def fixed_to_quat(v):
-    """int Q14 (…, 4) → (quat float (…, 4), ok (…,) bool).  Not ok: a
+    """int16 fixed point (…, 4) → (quat float (…, 4), ok (…,) bool).  Not ok: a
     :data:`NO_VALUE` component or a norm more than :data:`QUAT_NORM_TOL`
     from 1 (zero, garbage)."""
     v = np.asarray(v)

@@ -19,7 +19,8 @@ followed by the type's payload (all multi-byte fields little-endian).
 
 Fixed-point scales (one LSB):
 
-* quaternion component: 1/16384 (Q14; |q| = 1 ⇒ components within ±16384);
+* quaternion component: 1/32767 (``round(q × 32767)``, the take file's
+  fixed point too, so a captured take stores exactly the wire values);
 * pelvis / raw accelerometer: 9.80665/2048 m/s² (±16 g full scale);
 * raw gyroscope: (π/180)/16.4 rad/s (±1998 °/s);
 * raw magnetometer: 0.15 µT (±4915 µT).
@@ -45,7 +46,7 @@ MAX_DEVICES = 16
 FRAME_RATE = 64.0
 FRAME_MOD = 1 << 16
 
-QUAT_SCALE = 1.0 / 16384.0
+QUAT_SCALE = 1.0 / 32767.0
 ACC_SCALE = 9.80665 / 2048.0
 GYR_SCALE = math.radians(1.0) / 16.4
 MAG_SCALE = 0.15
@@ -53,14 +54,14 @@ NO_VALUE = -32768
 SATURATED = 32767
 #: A decoded device quaternion whose norm differs from 1 by more than this
 #: is flagged invalid (zero, garbage, or a device filter gone wrong).  The
-#: Q14 quantisation changes the norm by at most ~1.1e-4.
+#: fixed-point quantisation changes the norm by at most ~3e-5.
 QUAT_NORM_TOL = 0.02
 
 
 class PacketType(IntEnum):
     """Packet types.  < 0x80: base station → host; ≥ 0x80: host → base."""
 
-    QUAT = 0x01  # 4 × i16 quaternion (w, x, y, z), Q14
+    QUAT = 0x01  # 4 × i16 quaternion (w, x, y, z), × 32767
     QUAT_ACC = 0x02  # quaternion + 3 × i16 specific force (pelvis unit)
     RAW9 = 0x03  # 3 × i16 gyr, 3 × i16 acc, 3 × i16 mag (raw mode)
     STATUS = 0x04  # u16 battery mV, u8 link quality, i8 rssi dBm, u8 errors

@@ -1,0 +1,78 @@
+"""``orient capture PORT -o TAKE``: record the live network into a take file.
+
+Writes the take while it arrives, flushed at least every 0.5 s, so that even
+a killed capture keeps all but the last second.  Stops on Ctrl-C / SIGTERM,
+after ``--duration`` seconds of take time, or when the port goes away (the
+take so far is kept; exit status 1).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+from ..errors import OrientInputError
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "capture", help="record from the base station (serial port or pyserial URL) into a take",
+        description="Record the WIMU network from PORT (a serial device such as /dev/ttyUSB0 or COM3, "
+                    "a pty from 'orient serve', or a pyserial URL such as socket://host:port) into a take file.")
+    p.add_argument("port", metavar="PORT", help="serial port or pyserial URL ('list' prints the ports found)")
+    p.add_argument("-o", "--output", required=True, metavar="TAKE", help="take file to write (.otake)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
+    p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port (default 921600)")
+    p.add_argument("--body-from", metavar="TAKE", help="copy the body model and calibration from this take")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from ..net.capture import CaptureError, capture
+    from ..net.reader import list_ports
+
+    if args.port == "list":
+        for dev, desc in list_ports():
+            print(f"{dev}\t{desc}")
+        return 0
+    if args.duration is not None and not (args.duration > 0):
+        raise OrientInputError("--duration", None, "a positive number of seconds", args.duration)
+    body = calibration = None
+    if args.body_from:
+        from ..takefile import read_take
+
+        ref = read_take(args.body_from)
+        body, calibration = ref.body, ref.calibration
+    stop = threading.Event()
+
+    def _stop(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+
+    def progress(s):
+        if not args.quiet:
+            st = s.stats
+            print(f"\rcapturing {s.frames} frames ({s.duration:.1f} s), {st.get('devices_seen', 0)} devices, "
+                  f"crc errors {st.get('crc_errors', 0)}   ", end="", file=sys.stderr, flush=True)
+
+    try:
+        summ = capture(args.port, args.output, duration=args.duration, body=body, calibration=calibration,
+                       stop=stop, baudrate=args.baud, on_progress=progress)
+    except CaptureError as exc:
+        if not args.quiet:
+            print(file=sys.stderr)
+        print(f"orient: error: {exc}", file=sys.stderr)
+        if exc.summary is not None:
+            for line in exc.summary.lines()[1:]:
+                print(line)
+        return 1
+    if not args.quiet:
+        print(file=sys.stderr)
+    for line in summ.lines():
+        print(line)
+    return 0

@@ -1,0 +1,94 @@
+"""``orient serve TAKE``: a simulated base station on a pseudo-terminal.
+
+Opens a pty, prints the path of its device on the first line of stdout
+(e.g. ``/dev/pts/7``; give it to ``orient capture`` / ``orient live`` or the
+add-on), waits for the host's START command (or ``--autostart``) and streams
+the take through the real encoder (:mod:`core.net.basestation`) at real-time
+pace or ``--speed X``, with radio loss, bursts, duplicates, jitter and serial
+corruption injected from ``--seed``.  ``--log FILE.npz`` records exactly
+what was dropped, damaged and delivered.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+import tty
+
+from ..errors import OrientInputError
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "serve", help="simulate the base station: stream a take over a pseudo-terminal",
+        description="Stream a take as the Orient base station would, over a new pseudo-terminal "
+                    "whose path is printed on the first line of stdout.")
+    p.add_argument("take", metavar="TAKE", help="take file (.otake) to stream")
+    p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability per device sample (0..1)")
+    p.add_argument("--corrupt", type=float, default=0.0, help="probability that a packet has a corrupted byte on the serial line (0..1)")
+    p.add_argument("--dup", type=float, default=0.0, help="probability that a packet is forwarded twice (0..1)")
+    p.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="uniform random delay of each packet, 0..MS milliseconds (reorders packets)")
+    p.add_argument("--scenario", default="none", help="burst loss: one-silent, all-silent, vanish, or DEV:START_S:DUR_S[,...] (DEV a segment name, id or 'all')")
+    p.add_argument("--loop", action="store_true", help="repeat the take forever (the TDMA counter keeps running)")
+    p.add_argument("--speed", type=float, default=1.0, help="multiple of real time (0 = as fast as the line takes it)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the injected faults")
+    p.add_argument("--autostart", action="store_true", help="stream without waiting for the host's START command")
+    p.add_argument("--log", metavar="FILE.npz", help="write what was dropped/damaged/delivered per frame and device")
+    p.add_argument("--linger", type=float, default=1.0, metavar="S", help="keep the port open S seconds after the take ends")
+    p.set_defaults(func=run)
+    return p
+
+
+def _prob(name, v):
+    if not (0.0 <= v <= 1.0):
+        raise OrientInputError(f"--{name}", None, "a probability between 0 and 1", v)
+    return v
+
+
+def run(args) -> int:
+    from ..net.basestation import BaseStation, parse_scenario
+    from ..takefile import read_take
+
+    loss = _prob("loss", args.loss)
+    corrupt = _prob("corrupt", args.corrupt)
+    dup = _prob("dup", args.dup)
+    if not (args.jitter >= 0):
+        raise OrientInputError("--jitter", None, "a non-negative number of milliseconds", args.jitter)
+    if not (args.speed >= 0):
+        raise OrientInputError("--speed", None, "a non-negative multiple of real time", args.speed)
+    try:
+        bursts = parse_scenario(args.scenario)
+    except (ValueError, KeyError) as exc:
+        raise OrientInputError("--scenario", None, "one-silent, all-silent, vanish or DEV:START_S:DUR_S", f"{args.scenario} ({exc})") from None
+    take = read_take(args.take)
+    if take.n_frames == 0:
+        raise OrientInputError(args.take, None, "a take with at least one frame", "no frames")
+
+    master, slave = os.openpty()
+    tty.setraw(slave)  # no echo, no CR/LF or XON/XOFF translation: bytes pass as they are
+    os.set_blocking(master, False)
+    path = os.ttyname(slave)
+    print(path, flush=True)
+
+    bs = BaseStation(take, master, speed=args.speed, loss=loss, corrupt=corrupt, dup=dup, jitter_ms=args.jitter,
+                     bursts=bursts, seed=args.seed, loop=args.loop, autostart=args.autostart, log=args.log)
+
+    def _stop(signum, frame):
+        bs.stop_requested = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    if not args.autostart:
+        print(f"serve: {path}: waiting for START from the host (orient capture/live send it)", file=sys.stderr, flush=True)
+    try:
+        bs.run()
+        end = time.monotonic() + max(0.0, args.linger)
+        while not bs.stop_requested and time.monotonic() < end:
+            bs.poll_commands(0.05)
+    finally:
+        print(f"serve: {bs.passes} pass(es), {bs.bytes_written} bytes written", file=sys.stderr, flush=True)
+        os.close(master)
+        os.close(slave)
+    return 0

@@ -1,0 +1,175 @@
+"""Crash-safe capture: a port (or pyserial URL) → a take file, as it arrives.
+
+:func:`capture` reads frames with a :class:`core.net.reader.SerialReader`
+and appends them to a :class:`core.takefile.TakeWriter`, flushing (write +
+fsync) at least every ``flush_s`` seconds (default 0.5 s), so a capture
+killed with SIGKILL keeps every frame received up to at most ~1 s before the
+kill (the take format's reader recovers the complete chunks).  It stops
+cleanly when ``stop`` is set (SIGINT/SIGTERM in the command), after
+``duration`` seconds of take time (TDMA clock), or when the port goes away
+— in every case the take so far is flushed and closed.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import errno
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..body import SEGMENTS, BodyModel
+from .reader import PortVanishedError, SerialReader
+
+
+class CaptureError(OSError):
+    """Capture ended by a fault (port vanished, disk full); the take so far
+    was kept and closed.  ``summary`` holds what was captured."""
+
+    def __init__(self, message, summary):
+        super().__init__(message)
+        self.summary = summary
+
+
+@dataclass
+class CaptureSummary:
+    path: str
+    frames: int = 0
+    first_frame: int | None = None
+    last_frame: int | None = None
+    rate: float = 64.0
+    reason: str = ""
+    loss: np.ndarray = field(default_factory=lambda: np.zeros(len(SEGMENTS)))
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return 0.0 if self.first_frame is None else (self.last_frame - self.first_frame + 1) / self.rate
+
+    def lines(self):
+        out = [f"captured {self.frames} frames ({self.duration:.2f} s) to {self.path}: {self.reason}"]
+        lossy = [f"{SEGMENTS[i]} {100 * l:.1f}%" for i, l in enumerate(self.loss) if l > 0]
+        out.append("loss per device: " + (", ".join(lossy) if lossy else "none"))
+        s = self.stats
+        if s:
+            out.append(f"packets {s.get('packets', 0)}, crc errors {s.get('crc_errors', 0)}, framing errors {s.get('framing_errors', 0)}, "
+                       f"duplicates {s.get('duplicates', 0)}, late {s.get('late', 0)}, bad values {s.get('bad_values', 0)}")
+        return out
+
+
+def capture(port, path, duration=None, body=None, calibration=None, header=None, stop: threading.Event | None = None,
+            baudrate=921600, flush_s=0.5, poll_s=0.05, on_progress=None, reader=None) -> CaptureSummary:
+    """Record from ``port`` into the take file ``path`` until stopped.
+
+    duration: seconds of take time (frames / rate, from the TDMA counter);
+    body / calibration: stored in the take (default: the built-in body,
+    identity mounts); header: extra provenance; stop: an Event that ends the
+    capture cleanly; on_progress: ``f(summary)`` called about every second.
+    Raises :class:`CaptureError` (with the summary) when the port vanishes
+    or the disk fails — after closing the take.
+    """
+    from ..takefile import TakeWriter
+
+    body = body or BodyModel.builtin()
+    stop = stop or threading.Event()
+    rd = reader or SerialReader(port, baudrate=baudrate)
+    rate = rd.assembler.rate
+    hdr = {"source": str(port), "captured_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "capture": "orient capture"}
+    hdr.update(header or {})
+    summ = CaptureSummary(path=str(path), rate=rate)
+    max_frames = None if duration is None else max(1, int(round(duration * rate)))
+    fault = None
+    valid_count = np.zeros(len(SEGMENTS))
+    try:
+        writer = TakeWriter(path, body, rate, calibration=calibration, header=hdr)
+    except BaseException:
+        rd.close()
+        raise
+    try:
+        last_flush = last_prog = time.monotonic()
+        while True:
+            block = rd.get()
+            if len(block):
+                if max_frames is not None and summ.frames + len(block) > max_frames:
+                    k = max_frames - summ.frames
+                    block = _head(block, k)
+                try:
+                    writer.append(block.frame_index, block.quat, block.valid, block.acc, block.acc_valid, block.contact_bits)
+                except OSError as exc:
+                    fault = _disk_fault(exc, path)
+                    break
+                if summ.first_frame is None:
+                    summ.first_frame = int(block.frame_index[0])
+                summ.last_frame = int(block.frame_index[-1])
+                summ.frames += len(block)
+                valid_count += block.valid.sum(axis=0)
+            now = time.monotonic()
+            if now - last_flush >= flush_s:
+                try:
+                    writer.flush()
+                except OSError as exc:
+                    fault = _disk_fault(exc, path)
+                    break
+                last_flush = now
+            if on_progress is not None and now - last_prog >= 1.0:
+                last_prog = now
+                summ.stats = rd.stats()
+                on_progress(summ)
+            if max_frames is not None and summ.frames >= max_frames:
+                summ.reason = f"duration {duration:g} s reached"
+                break
+            if stop.is_set():
+                summ.reason = "stopped"
+                break
+            if rd.error is not None and not rd.alive:
+                rest = rd.get()  # the thread's final flush
+                if len(rest):
+                    if max_frames is not None:
+                        rest = _head(rest, max_frames - summ.frames)
+                    writer.append(rest.frame_index, rest.quat, rest.valid, rest.acc, rest.acc_valid, rest.contact_bits)
+                    summ.frames += len(rest)
+                    summ.first_frame = summ.first_frame if summ.first_frame is not None else int(rest.frame_index[0])
+                    summ.last_frame = int(rest.frame_index[-1])
+                    valid_count += rest.valid.sum(axis=0)
+                fault = rd.error
+                break
+            rd.wait(poll_s)
+    finally:
+        summ.stats = rd.stats()
+        rd.close()
+        try:
+            writer.close(aborted=fault is not None)
+        except OSError as exc:
+            fault = fault or _disk_fault(exc, path)
+        if summ.frames and summ.first_frame is not None:
+            span = summ.last_frame - summ.first_frame + 1
+            summ.loss = 1.0 - valid_count / span
+    if fault is not None:
+        summ.reason = str(fault)
+        if isinstance(fault, PortVanishedError):
+            msg = f"{fault}; the take so far ({summ.frames} frames, {summ.duration:.1f} s) is saved in {path}"
+        elif isinstance(fault, CaptureError):
+            msg = str(fault) + f" ({summ.frames} frames kept)"
+        else:
+            raise fault
+        raise CaptureError(msg, summ)
+    return summ
+
+
+def _head(block, k):
+    from .assembler import FrameBlock
+
+    k = max(0, int(k))
+    return FrameBlock(block.frame_index[:k], block.quat[:k], block.valid[:k], block.acc[:k], block.acc_valid[:k], block.contact_bits[:k], block.done_time[:k], block.raw)
+
+
+def _disk_fault(exc, path):
+    if getattr(exc, "errno", None) == errno.ENOSPC:
+        why = "the disk is full (free some space)"
+    elif getattr(exc, "errno", None) == errno.EACCES:
+        why = "permission denied (choose a folder you can write to)"
+    else:
+        why = str(exc)
+    return CaptureError(f"{path}: writing the take failed: {why}; the take so far is kept", None)
