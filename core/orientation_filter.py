@@ -293,6 +293,14 @@ class OrientationFilter:
             self._qI = tuple(qi[:, i].copy() for i in range(4))
             self._init[:] = True
             self._head_init[:] = True
+            # trust q0's inclination: the low-pass starts at gravity along I's Z
+            # (I's Z is the world's Z while q_acc is the identity)
+            (b0, b1, b2), (a1, a2) = self._b, self._a
+            g = float(p["gravity"])
+            self._lp[2][:] = g
+            self._z2[2][:] = (b2 - a2) * g
+            self._z1[2][:] = (b1 + b2 - a1 - a2) * g
+            self._lp_ok[:] = True
         self.flags = np.zeros(D, np.uint8)
 
     @property
@@ -364,11 +372,13 @@ class OrientationFilter:
                     self._qI[i][idx] = q[:, i]
                 self._init[idx] = True
                 self._head_init[idx] = mv[idx]
+            just_init = new
             waiting = ~self._init
             if waiting.any():
                 flags |= np.where(waiting, FLAG_UNINITIALISED, 0).astype(np.uint8)
         else:
             waiting = None
+            just_init = None
 
         # ---- rest detection and bias at rest --------------------------------
         glp, alp = self._glp, self._alp
@@ -410,8 +420,12 @@ class OrientationFilter:
         s = np.where(small, 0.5 * dt, np.sin(half) / np.where(small, 1.0, ang) * dt)
         dq = (np.cos(half), wx * s, wy * s, wz * s)
         qI = _qnorm(_qmul(self._qI, dq))
-        if waiting is not None and waiting.any():
-            qI = tuple(np.where(waiting, o, n) for o, n in zip(self._qI, qI))
+        if waiting is not None:
+            # not yet initialised, or initialised from this very sample (the
+            # orientation at this sample's time): no gyro step
+            hold = waiting | just_init
+            if hold.any():
+                qI = tuple(np.where(hold, o, n) for o, n in zip(self._qI, qI))
         self._qI = qI
 
         # ---- inclination: low-pass of the specific force in I ---------------
