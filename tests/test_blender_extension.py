@@ -1,0 +1,263 @@
+"""The built extension, installed the way Blender installs it, on the real
+bpy wheel: enable, panel and operators registered, import a take, compare
+the pelvis head with the tracker, save, reopen, compare again; user errors
+become reports, not tracebacks; the live path through the simulated
+network over a real pty with the timer driven by the test.
+
+Everything Blender runs in a subprocess with a throwaway
+``BLENDER_USER_RESOURCES`` (so the user's own Blender config is never
+touched and the add-on is imported only from the installed zip).
+"""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("bpy", reason="needs the bpy wheel (pip install bpy==5.0.1)")
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.blender
+
+# ---------------------------------------------------------------- the zip
+
+
+@pytest.fixture(scope="module")
+def ext_zip():
+    """Build dist/orient_mocap-*-linux_x64.zip with tools/build_extension.py
+    (offline when the wheels are cached)."""
+    if sys.platform != "linux":
+        pytest.skip("the test installs the linux-x64 build")
+    cached = len(glob.glob(str(ROOT / "wheels" / "*.whl"))) >= 5
+    cmd = [sys.executable, str(ROOT / "tools" / "build_extension.py")] + (["--offline"] if cached else [])
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        if not cached and ("pip" in r.stderr or "download" in r.stderr):
+            pytest.skip(f"cannot fetch the wheels (offline?): {r.stderr.strip()[-300:]}")
+        raise AssertionError(f"build failed:\n{r.stdout}\n{r.stderr}")
+    zips = glob.glob(str(ROOT / "dist" / "orient_mocap-*-linux_x64.zip"))
+    assert len(zips) == 1, zips
+    return zips[0]
+
+
+def run_blender(script, tmp_path, *args, timeout=240):
+    """Run ``script`` in a fresh Python with bpy, the extension installed
+    from the zip into ``tmp_path/user``; returns the JSON it writes."""
+    env = dict(os.environ)
+    env["BLENDER_USER_RESOURCES"] = str(tmp_path / "user")
+    env.pop("PYTHONPATH", None)
+    out = tmp_path / "result.json"
+    code = PRELUDE + textwrap.dedent(script) + "\nwith open(sys.argv[2], 'w') as f:\n    json.dump(OUT, f)\n"
+    path = tmp_path / "script.py"
+    path.write_text(code)
+    r = subprocess.run([sys.executable, str(path), *map(str, args[:1]), str(out), *map(str, args[1:])],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=timeout)
+    if r.returncode != 0:
+        raise AssertionError(f"blender script failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-6000:]}")
+    return json.loads(out.read_text())
+
+
+PRELUDE = textwrap.dedent('''
+    import importlib, json, os, sys
+    import numpy as np
+    import bpy
+    OUT = {}
+    ZIP = sys.argv[1]
+    WORK = os.path.dirname(sys.argv[2])
+    bpy.ops.extensions.package_install_files(filepath=ZIP, repo="user_default", enable_on_install=True)
+    PKG = "bl_ext.user_default.orient_mocap"
+    ext = importlib.import_module(PKG)
+    C = lambda name: importlib.import_module(PKG + ".core." + name)
+    A = lambda name: importlib.import_module(PKG + ".orient_addon." + name)
+
+    def walk_take(seconds=6.0, noise="orient3", seed=1):
+        """A simulated walk: legs and arms swinging, pelvis moving 1 m/s."""
+        Q, body_mod, clip_mod = C("quat"), C("body"), C("clip")
+        body = body_mod.BodyModel.builtin()
+        rate = 128.0
+        t = np.arange(int(seconds * rate) + 1) / rate
+        S = body_mod.SEGMENT_INDEX
+        n = len(t)
+        q = np.tile(Q.IDENTITY, (n, 15, 1))
+        w = 2 * np.pi * 0.9
+        ramp = np.clip(t / 1.0, 0, 1)
+        for side, ph in (("l", 0.0), ("r", np.pi)):
+            hip = 0.45 * ramp * np.sin(w * t + ph)
+            knee = 0.5 * ramp * np.clip(np.sin(w * t + ph + 1.2), 0, None)
+            q[:, S["thigh_" + side]] = Q.from_axis_angle([1, 0, 0], hip)
+            q[:, S["shank_" + side]] = Q.from_axis_angle([1, 0, 0], hip - knee)
+            q[:, S["foot_" + side]] = q[:, S["shank_" + side]]
+            arm = Q.mul(Q.from_axis_angle([1, 0, 0], -0.3 * ramp * np.sin(w * t + ph)),
+                        Q.from_axis_angle([0, 1, 0], (1.2 if side == "l" else -1.2) * np.ones(n)))
+            for s in ("upperarm_", "forearm_", "hand_"):
+                q[:, S[s + side]] = arm
+        pel = np.stack([np.zeros(n), -np.cumsum(ramp) / rate, 0.98 + 0.02 * np.sin(2 * w * t) * ramp], axis=1)
+        clip = clip_mod.Clip(t, pel, q, body, name="walk")
+        return C("sim").simulate(clip, noise=noise, seed=seed, rate=64.0)
+
+    def pelvis_heads(obj, frames):
+        out = []
+        sc = bpy.context.scene
+        for f in frames:
+            sc.frame_set(int(f))
+            dg = bpy.context.evaluated_depsgraph_get()
+            ev = obj.evaluated_get(dg)
+            root = [b for b in ev.pose.bones if b.parent is None][0]
+            out.append(list(ev.matrix_world @ root.head))
+        return out
+''')
+
+# ------------------------------------------------------------------ tests
+
+
+def test_install_enable_import_save_reopen(ext_zip, tmp_path):
+    res = run_blender('''
+        OUT["ext_file"] = ext.__file__
+        OUT["core_file"] = C("quat").__file__
+        OUT["enabled"] = PKG in bpy.context.preferences.addons
+        OUT["panels"] = [n for n in ("ORIENT_PT_main", "ORIENT_PT_target", "ORIENT_PT_calibration",
+                                     "ORIENT_PT_tracker", "ORIENT_PT_record") if hasattr(bpy.types, n)]
+        OUT["ops"] = sorted(dir(bpy.ops.orient))
+        ops_mod = A("ops")
+        OUT["no_tooltip"] = [c.bl_idname for c in ops_mod.CLASSES if not getattr(c, "bl_description", "")]
+        OUT["default_tracker"] = bpy.context.scene.orient.tracker
+        OUT["in_import_menu"] = any(getattr(f, "__name__", "") == "menu_import"
+                                    for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
+        take = walk_take()
+        path = os.path.join(WORK, "walk.otake")
+        C("takefile").write_take(path, take)
+        # user errors: reports, no traceback
+        errs = {}
+        for name, p in (("missing", os.path.join(WORK, "nope.otake")), ("garbage", os.path.join(WORK, "bad.otake"))):
+            if name == "garbage":
+                open(p, "wb").write(b"not a take at all" * 10)
+            try:
+                bpy.ops.orient.import_take(filepath=p)
+                errs[name] = None
+            except RuntimeError as e:
+                errs[name] = str(e)
+        OUT["errors"] = errs
+        # 1) one frame per take sample
+        sc = bpy.context.scene
+        sc.orient.frame_rate_mode = "TAKE"
+        assert bpy.ops.orient.import_take(filepath=path) == {"FINISHED"}
+        ob = sc.orient.target
+        act = ob.animation_data.action
+        OUT["fps"] = [sc.render.fps, sc.render.fps_base]
+        OUT["action"] = act.name
+        OUT["range"] = list(act.frame_range)
+        OUT["n_take"] = int(take.n_frames)
+        tr = C("trackers").track_take(C("takefile").read_take(path))
+        frames = [1, 2, 100, 200, int(take.n_frames)]
+        OUT["frames"] = frames
+        OUT["track"] = tr.pos[[f - 1 for f in frames]].tolist()
+        OUT["heads"] = pelvis_heads(ob, frames)
+        OUT["contact_props"] = sorted(k for k in ob.keys() if k.startswith("contact_"))[:3]
+        # 2) same take, resampled to a 24 fps scene, onto the same armature
+        sc.render.fps, sc.render.fps_base = 24, 1.0
+        sc.orient.frame_rate_mode = "KEEP"
+        assert bpy.ops.orient.import_take(filepath=path) == {"FINISHED"}
+        act24 = ob.animation_data.action
+        OUT["range24"] = list(act24.frame_range)
+        f24 = [1, 25, 61, int(act24.frame_range[1])]
+        OUT["f24"] = f24
+        t = (np.array(f24) - 1) / 24.0
+        OUT["track24"] = np.stack([np.interp(t, take.times, tr.pos[:, i]) for i in range(3)], 1).tolist()
+        OUT["heads24"] = pelvis_heads(ob, f24)
+        OUT["nla"] = sorted(s.action.name for tk in ob.animation_data.nla_tracks for s in tk.strips)
+        blend = os.path.join(WORK, "saved.blend")
+        bpy.ops.wm.save_as_mainfile(filepath=blend)
+        bpy.ops.wm.open_mainfile(filepath=blend)
+        ob2 = bpy.data.objects[ob.name] if False else [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+        OUT["reopened_action"] = ob2.animation_data.action.name
+        OUT["heads24_reopened"] = pelvis_heads(ob2, f24)
+        OUT["actions_reopened"] = sorted(a.name for a in bpy.data.actions)
+    ''', tmp_path, ext_zip)
+    user = str(tmp_path / "user")
+    assert res["ext_file"].startswith(user) and res["core_file"].startswith(user)
+    assert res["enabled"]
+    assert len(res["panels"]) == 5
+    for op in ("import_take", "bake", "create_armature", "bonemap_detect", "connect", "disconnect",
+               "simulate", "record", "stop_record", "calibrate", "refresh_ports"):
+        assert op in res["ops"]
+    assert res["no_tooltip"] == []
+    assert res["default_tracker"] == "contact"
+    assert "nope.otake" in res["errors"]["missing"] and "Traceback" not in res["errors"]["missing"]
+    assert "bad.otake" in res["errors"]["garbage"] and "Traceback" not in res["errors"]["garbage"]
+    assert res["fps"] == [64, 1.0]
+    assert res["action"] == "walk"
+    assert res["range"] == [1.0, float(res["n_take"])]
+    import numpy as np
+
+    d = np.linalg.norm(np.array(res["heads"]) - np.array(res["track"]), axis=1)
+    assert d.max() < 0.01, d
+    # the tracker really moved the pelvis (≈ 1 m/s for 6 s): not a trivial match
+    assert abs(res["track"][-1][1] - res["track"][0][1]) > 3.0
+    n24 = int(np.floor((res["n_take"] - 1) / 64.0 * 24 + 1e-9)) + 1
+    assert res["range24"] == [1.0, float(n24)]
+    d24 = np.linalg.norm(np.array(res["heads24"]) - np.array(res["track24"]), axis=1)
+    assert d24.max() < 0.01, d24
+    assert res["contact_props"]
+    assert res["nla"] == ["walk", "walk.001"]
+    assert res["reopened_action"] == "walk.001"
+    d_re = np.linalg.norm(np.array(res["heads24_reopened"]) - np.array(res["track24"]), axis=1)
+    assert d_re.max() < 0.01
+    assert res["actions_reopened"] == ["walk", "walk.001"]
+
+
+def test_live_preview_through_simulated_network(ext_zip, tmp_path):
+    """A take served by the simulated base station on a real pty, read by
+    the core's serial reader, tracked in the reader thread, recorded to
+    disk; the test drives the timer function and checks the armature
+    follows the served take."""
+    res = run_blender('''
+        import time
+        live, keying, armature, bonemap = A("live"), A("keying"), A("armature"), A("bonemap")
+        take = walk_take(seconds=4.0, noise="ideal")
+        path = os.path.join(WORK, "served.otake")
+        C("takefile").write_take(path, take)
+        ob = armature.create_body_armature(bpy.context, take.body)
+        solver = keying.BoneSolver(ob, bonemap.PRESETS["BUILTIN"], take.body.rest_quat)
+        src, served = live.open_simulated_source(path, speed=1.0, loop=False)
+        OUT["port"] = src.port
+        sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact")
+        sess.start(timers=False)          # no timers without a window: the test ticks
+        rec = os.path.join(WORK, "live.otake")
+        sess.start_recording(rec)
+        t_end = time.monotonic() + 8.0
+        checks = []
+        while time.monotonic() < t_end and sess.running:
+            time.sleep(1 / 30)
+            if sess.tick() and sess.last_frame_index is not None and len(checks) < 40:
+                dg = bpy.context.evaluated_depsgraph_get()
+                ev = ob.evaluated_get(dg)
+                pb = ev.pose.bones["thigh_l"]
+                rest = ob.data.bones["thigh_l"].matrix_local.to_quaternion()
+                d = pb.matrix.to_quaternion() @ rest.inverted()
+                k = int(np.searchsorted(served.frame_index, sess.last_frame_index))
+                want = served.segment_quat()[k, 9]
+                checks.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], want))))
+        status = dict(sess.status)
+        sess.stop()
+        OUT["checks"] = checks
+        OUT["applied"] = sess.applied
+        OUT["ticks_ms"] = float(np.percentile(np.array(sess.tick_times) * 1e3, 95))
+        OUT["status_live"] = status.get("live")
+        OUT["status_rate"] = status.get("rate_hz")
+        OUT["error"] = repr(sess.error) if sess.error else None
+        back = C("takefile").read_take(rec)
+        OUT["recorded"] = int(back.n_frames)
+        OUT["served"] = int(served.n_frames)
+        OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
+    ''', tmp_path, ext_zip)
+    assert res["error"] is None
+    assert res["port"].startswith("/dev/")
+    assert res["applied"] >= 30, res
+    assert len(res["checks"]) >= 20 and max(res["checks"]) < 0.5, res["checks"]
+    assert res["status_live"] == 15
+    assert res["recorded"] >= 0.8 * res["served"] and res["rec_match"]
