@@ -1,0 +1,284 @@
+"""Tracker accuracy against truth (issue 4, section 4).
+
+:func:`track_metrics` measures one tracker's output on one simulated take;
+:func:`evaluate` runs every tracker over every clip of ``../shared/data``
+under several noise presets and seeds; :func:`summarise` averages over seeds
+and :func:`markdown_table` renders the table committed as
+``docs/accuracy.md`` (by ``bench/bench_accuracy.py``).
+
+All errors are measured from the start of the take, translation-aligned
+only (every tracker starts at the true start position; nothing is rotated
+or scaled after the fact).  Units: metres, seconds, percent.
+
+Metrics (per take and tracker)
+------------------------------
+``final_h`` (m)
+    horizontal distance between the estimated and true pelvis at the end.
+``rms_h`` (m)
+    RMS over frames of that horizontal distance.
+``pct`` (%)
+    ``100 · final_h / dist``, ``dist`` the true pelvis's horizontal path length.
+``final_v`` (m)
+    vertical error at the end, estimated − true (signed; tables show |·|).
+``precision`` / ``recall``
+    anchor precision: share of frames with an anchor whose anchor point is a
+    truth contact; anchor recall: share of frames with at least one truth
+    contact where the anchor is one of them.  (``nan`` for Int, which has
+    no anchor.)
+``flight_rejected``
+    share of true flight frames (no truth contact at all) in which the
+    velocity update was rejected (no anchor used); ``nan`` if the take has
+    no flight.
+``skate`` / ``skate_max`` (m)
+    foot skate: for each contact — a maximal run of frames in which the
+    same point is both the anchor and a truth contact — the largest
+    horizontal slide of its estimated world position (estimated pelvis +
+    posture) from where the run began; mean and maximum over contacts.
+``diverged``
+    ``final_h > max(1 m, dist)``: a tracker that ends further off than the
+    whole distance travelled.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OrientInputError
+
+#: Where the reference data lives relative to the repository root.
+DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@dataclass(frozen=True)
+class ClipSpec:
+    """A clip of the evaluation: file (relative to the data folder), its
+    kind ("walk/run" targets 2 % of distance, "acrobatic" 5 %), and the
+    duration to tile a loop to (s, None = as recorded)."""
+
+    name: str
+    path: str
+    kind: str
+    duration: float | None = None
+    character: str | None = None
+
+
+_DM = "deepmimic/character_humanoid3d.txt"
+#: The evaluation clips (issue 4, section 4): every motion in ../shared/data.
+CLIPS = (
+    ClipSpec("cmu16_15_walk", "cmu/16_15.bvh", "walk/run"),
+    ClipSpec("cmu16_35_run", "cmu/16_35.bvh", "walk/run"),
+    ClipSpec("dm_walk", "deepmimic/humanoid3d_walk.txt", "walk/run", 10.0, _DM),
+    ClipSpec("dm_run", "deepmimic/humanoid3d_run.txt", "walk/run", 10.0, _DM),
+    ClipSpec("dm_long_walk1", "deepmimic/humanoid3d_long_walk1.txt", "walk/run", None, _DM),
+    ClipSpec("dm_jump", "deepmimic/humanoid3d_jump.txt", "acrobatic", None, _DM),
+    ClipSpec("dm_roll", "deepmimic/humanoid3d_roll.txt", "acrobatic", None, _DM),
+    ClipSpec("dm_cartwheel", "deepmimic/humanoid3d_cartwheel.txt", "acrobatic", None, _DM),
+    ClipSpec("dm_crawl", "deepmimic/humanoid3d_crawl.txt", "acrobatic", None, _DM),
+    ClipSpec("dm_backflip", "deepmimic/humanoid3d_backflip.txt", "acrobatic", None, _DM),
+)
+TARGET_PCT = {"walk/run": 2.0, "acrobatic": 5.0}
+TRACKER_ORDER = ("int", "lp", "ict", "ctkf", "contact")
+NOISES = ("ideal", "orient3", "consumer")
+
+
+def load_clip(spec: ClipSpec, data_dir=None):
+    """Load an evaluation clip through :func:`core.mocap.load_mocap`."""
+    data = Path(data_dir) if data_dir is not None else DEFAULT_DATA
+    path = data / spec.path
+    if not path.exists():
+        raise OrientInputError(path, None, "the reference data file (../shared/data)", "no such file")
+    try:
+        from .mocap import load_mocap
+    except ImportError:  # readers without the dispatcher
+        load_mocap = None
+    character = str(data / spec.character) if spec.character else None
+    if load_mocap is not None:
+        return load_mocap(str(path), character=character, duration=spec.duration)
+    if path.suffix == ".bvh":
+        from .mocap.bvh import read_bvh
+
+        return read_bvh(path)
+    from .mocap.deepmimic import read_deepmimic
+
+    return read_deepmimic(path, character, duration=spec.duration)
+
+
+def _runs(mask):
+    """(start, stop) of the True runs of a 1-D bool array."""
+    d = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def track_metrics(result, truth, posture) -> dict:
+    """Metrics of one :class:`~core.trackers.TrackResult` against a
+    :class:`core.take.Truth` (see the module docstring).  ``posture`` (N, P, 3)
+    is the tracker's input (for the foot skate)."""
+    pos = np.asarray(result.pos, float)
+    tp = np.asarray(truth.pelvis_pos, float)
+    n = len(tp)
+    eh = np.linalg.norm(pos[:, :2] - tp[:, :2], axis=1)
+    dist = float(np.sum(np.linalg.norm(np.diff(tp[:, :2], axis=0), axis=1)))
+    m = {
+        "final_h": float(eh[-1]),
+        "rms_h": float(np.sqrt(np.mean(eh ** 2))),
+        "dist": dist,
+        "pct": float(100.0 * eh[-1] / dist) if dist > 0 else math.nan,
+        "final_v": float(pos[-1, 2] - tp[-1, 2]),
+        "duration": float(truth.times[-1] - truth.times[0]) if n else 0.0,
+    }
+    m["diverged"] = bool(not np.isfinite(eh[-1]) or eh[-1] > max(1.0, dist))
+    tc = None if truth.contacts is None else np.asarray(truth.contacts, bool)
+    anchor = np.asarray(result.anchor, np.int64)
+    has = anchor >= 0
+    if tc is None:
+        m.update(precision=math.nan, recall=math.nan, flight_rejected=math.nan, skate=math.nan,
+                 skate_max=math.nan, flight_frames=0)
+        return m
+    idx = np.arange(n)
+    hit = has & tc[idx, np.maximum(anchor, 0)]
+    any_c = tc.any(axis=1)
+    m["precision"] = float(hit[1:].sum() / has[1:].sum()) if has[1:].any() else math.nan
+    m["recall"] = float(hit[1:][any_c[1:]].mean()) if any_c[1:].any() else math.nan
+    flight = ~any_c
+    flight[0] = False
+    rejected = result.info.get("rejected")
+    rejected = ~has if rejected is None else np.asarray(rejected, bool)
+    m["flight_frames"] = int(flight.sum())
+    m["flight_rejected"] = float(rejected[flight].mean()) if flight.any() else math.nan
+    if result.anchor is None or not has.any():
+        m["skate"] = m["skate_max"] = math.nan
+        return m
+    world = pos + np.asarray(posture, float)[idx, np.maximum(anchor, 0)]
+    slides = []
+    for j in np.unique(anchor[hit]):
+        s0, s1 = _runs(hit & (anchor == j))
+        for a, b in zip(s0, s1):
+            seg = world[a:b, :2]
+            slides.append(float(np.linalg.norm(seg - seg[0], axis=1).max()))
+    m["skate"] = float(np.mean(slides)) if slides else math.nan
+    m["skate_max"] = float(np.max(slides)) if slides else math.nan
+    return m
+
+
+def evaluate(clips=CLIPS, trackers=TRACKER_ORDER, noises=NOISES, seeds=(0, 1, 2), rate=64.0,
+             data_dir=None, smooth=False, log=None, keep=None):
+    """Run every tracker on every (clip, noise, seed).  Returns a list of
+    rows ``{"clip", "kind", "noise", "seed", "tracker", **metrics}``.
+
+    ``smooth=True`` adds a row ``"contact+rts"`` (the offline smoother).
+    ``keep``: optional dict filled with ``(clip, noise, seed) → (take,
+    {tracker: result})`` for figures.  ``log``: callable for progress lines.
+    """
+    from .sim import simulate
+    from .trackers import track_take
+
+    rows = []
+    for spec in clips:
+        clip = load_clip(spec, data_dir)
+        for noise in noises:
+            for seed in seeds:
+                t0 = time.perf_counter()
+                take = simulate(clip, noise=noise, seed=seed, rate=rate)
+                t_sim = time.perf_counter() - t0
+                posture = take.posture()
+                results = {}
+                for name in trackers:
+                    t1 = time.perf_counter()
+                    r = track_take(take, name)
+                    el = time.perf_counter() - t1
+                    results[name] = r
+                    rows.append(dict(clip=spec.name, kind=spec.kind, noise=noise, seed=seed, tracker=name,
+                                     seconds=el, **track_metrics(r, take.truth, posture)))
+                    if name == "contact" and smooth:
+                        rs = track_take(take, "contact", smooth=True)
+                        results["contact+rts"] = rs
+                        rows.append(dict(clip=spec.name, kind=spec.kind, noise=noise, seed=seed,
+                                         tracker="contact+rts", seconds=math.nan,
+                                         **track_metrics(rs, take.truth, posture)))
+                if keep is not None:
+                    keep[(spec.name, noise, seed)] = (take, results)
+                if log:
+                    c = [r for r in rows if r["clip"] == spec.name and r["noise"] == noise and r["seed"] == seed]
+                    log(f"{spec.name:14s} {noise:8s} seed {seed}  sim {t_sim:4.1f}s  "
+                        + "  ".join(f"{r['tracker']} {r['pct']:5.1f}%" for r in c))
+    return rows
+
+
+def summarise(rows):
+    """Average the rows over seeds: {(clip, noise, tracker): means}; also
+    ``worst_pct`` (the worst seed) and ``n_diverged``."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["clip"], r["noise"], r["tracker"]), []).append(r)
+    out = {}
+    keys = ("final_h", "rms_h", "pct", "final_v", "precision", "recall", "flight_rejected", "skate",
+            "skate_max", "dist", "duration")
+    for k, g in groups.items():
+        s = {}
+        for key in keys:
+            vals = np.array([x[key] for x in g], float)
+            if key == "final_v":
+                vals = np.abs(vals)
+            s[key] = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
+        s["worst_pct"] = float(np.nanmax([x["pct"] for x in g]))
+        s["n_diverged"] = int(sum(x["diverged"] for x in g))
+        s["n"] = len(g)
+        s["kind"] = g[0]["kind"]
+        s["flight_frames"] = int(np.mean([x["flight_frames"] for x in g]))
+        out[k] = s
+    return out
+
+
+def _f(x, fmt):
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def markdown_table(summary, noise, trackers=None):
+    """One noise preset's table (rows clip × tracker)."""
+    clips = []
+    for (c, nz, t) in summary:
+        if nz == noise and c not in clips:
+            clips.append(c)
+    trackers = trackers or [t for t in TRACKER_ORDER + ("contact+rts",)
+                            if any(k[2] == t for k in summary)]
+    lines = ["| clip | tracker | final h (m) | RMS h (m) | % of dist | worst seed % | final v (m) | "
+             "anchor prec. | anchor recall | flight rejected | skate mean (cm) | skate max (cm) | diverged |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in clips:
+        for t in trackers:
+            s = summary.get((c, noise, t))
+            if s is None:
+                continue
+            fr = _f(s["flight_rejected"], ".2f") if s["flight_frames"] > 0 else "no flight"
+            lines.append(
+                f"| {c} ({s['dist']:.1f} m, {s['duration']:.1f} s) | {t} | {_f(s['final_h'], '.3f')} | "
+                f"{_f(s['rms_h'], '.3f')} | {_f(s['pct'], '.1f')} | {_f(s['worst_pct'], '.1f')} | "
+                f"{_f(s['final_v'], '.3f')} | {_f(s['precision'], '.2f')} | {_f(s['recall'], '.2f')} | {fr} | "
+                f"{_f(100 * s['skate'], '.1f')} | {_f(100 * s['skate_max'], '.1f')} | "
+                f"{s['n_diverged']}/{s['n']} |")
+    return "\n".join(lines)
+
+
+def target_check(summary, tracker="contact", noises=("orient3", "consumer")):
+    """Which (clip, noise) miss the section-5 targets for ``tracker``:
+    % of distance (2 % walk/run, 5 % acrobatic), skate < 2 cm, |vertical|
+    < 5 cm, no divergence.  Returns a list of (clip, noise, reason)."""
+    misses = []
+    for (c, nz, t), s in summary.items():
+        if t != tracker or nz not in noises:
+            continue
+        lim = TARGET_PCT[s["kind"]]
+        if not s["pct"] <= lim:
+            misses.append((c, nz, f"{s['pct']:.1f} % of distance > {lim:g} %"))
+        if math.isfinite(s["skate"]) and not s["skate"] < 0.02:
+            misses.append((c, nz, f"skate {100 * s['skate']:.1f} cm ≥ 2 cm"))
+        if not s["final_v"] < 0.05:
+            misses.append((c, nz, f"vertical {100 * s['final_v']:.1f} cm ≥ 5 cm"))
+        if s["n_diverged"]:
+            misses.append((c, nz, f"{s['n_diverged']} seed(s) diverged"))
+    return misses
