@@ -225,7 +225,9 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         solver = keying.BoneSolver(ob, bonemap.PRESETS["BUILTIN"], take.body.rest_quat)
         src, served = live.open_simulated_source(path, speed=1.0, loop=False)
         OUT["port"] = src.port
-        sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact")
+        # the mounts as a calibration would have found them (the wire carries no calibration)
+        sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact",
+                                calibration=served.calibration)
         sess.start(timers=False)          # no timers without a window: the test ticks
         rec = os.path.join(WORK, "live.otake")
         sess.start_recording(rec)
@@ -255,9 +257,12 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["served"] = int(served.n_frames)
         OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
     ''', tmp_path, ext_zip)
+    print("live:", {k: res[k] for k in ("applied", "ticks_ms", "status_live", "recorded", "served")},
+          "max err deg", max(res["checks"]))
     assert res["error"] is None
     assert res["port"].startswith("/dev/")
     assert res["applied"] >= 30, res
     assert len(res["checks"]) >= 20 and max(res["checks"]) < 0.5, res["checks"]
     assert res["status_live"] == 15
+    assert all(55 < r < 70 for r in res["status_rate"]), res["status_rate"]
     assert res["recorded"] >= 0.8 * res["served"] and res["rec_match"]
