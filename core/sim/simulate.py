@@ -55,7 +55,7 @@ from . import contacts as C
 from .imu import apply_errors, clock_errors, draw_errors, mount_errors
 from .mounting import default_mounting
 from .presets import PRESETS, MagneticField, NoisePreset, get_preset
-from .trajectory import DEFAULT_POS_TOL, Trajectory
+from .trajectory import DEFAULT_CUTOFF_HZ, Trajectory
 
 #: Fixed-point scale of a wire quaternion component.
 WIRE_Q_SCALE = 32767.0
@@ -99,7 +99,7 @@ def _hold(values, valid, fill):
 
 
 def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, duration=None,
-             pos_tol=DEFAULT_POS_TOL, mounting=None) -> Take:
+             cutoff=DEFAULT_CUTOFF_HZ, mounting=None) -> Take:
     """Simulate what the WIMU network delivers for ``clip``.
 
     Parameters
@@ -114,7 +114,8 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
     raw: also return the raw 9-axis samples (``take.raw``).
     duration: seconds to simulate (≤ the clip's duration; loop clips are
         tiled to a longer duration by the importer, not here).
-    pos_tol: RMS residual (m) allowed to the pelvis smoothing spline.
+    cutoff: low-pass cut-off (Hz) for noisy clip samples (see
+        :mod:`~core.sim.trajectory`), None to use them as they are.
     mounting: optional ``(q_mount (15, 4), lever (15, 3))`` overriding
         :func:`~core.sim.mounting.default_mounting` (lever[pelvis] should be
         zero for the take's accelerometer to be the pelvis origin's).
@@ -152,7 +153,7 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
     n_frames = int(math.floor(t_end * rate + 1e-9)) + 1
     T = np.arange(n_frames) / rate
 
-    traj = Trajectory(clip, pos_tol)
+    traj = Trajectory(clip, cutoff)
     q_mount, lever = default_mounting(body) if mounting is None else (
         Q.normalize(np.asarray(mounting[0], float)), np.asarray(mounting[1], float))
     R_mount = Q.to_matrix(q_mount)
@@ -293,7 +294,15 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
             "lever_arm_m": lever.tolist(),
             "clock_error_ppm": (eps * 1e6).tolist(),
             "clock_phase_s": phase.tolist(),
-            "pos_spline_residual_m": traj.pos_residual.tolist(),
+            "smoothing": {
+                "cutoff_hz": cutoff,
+                "filtered_pos": traj.filtered["pos"],
+                "filtered_segments": [SEGMENTS[i] for i in traj.filtered["quat"]],
+                "pos_residual_rms_m": traj.pos_residual.tolist(),
+                "pos_residual_max_m": traj.pos_residual_max,
+                "quat_residual_rms_deg": math.degrees(traj.quat_residual),
+                "quat_residual_max_deg": math.degrees(traj.quat_residual_max),
+            },
             "contacts": {"height_m": C.HEIGHT_M, "speed_ms": C.SPEED_MS, "floor_m": floor},
             "segments": list(SEGMENTS),
         },
