@@ -203,6 +203,11 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     return Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk), seq[-1] + 1 if span else seq0
 
 
+def _truncate(s: Schedule, k: int) -> Schedule:
+    """The schedule's truth for its first k frames (a stopped pass)."""
+    return Schedule(s.data, s.offsets, s.send_time, s.frame[:k], s.dropped[:k], s.damaged[:k], s.delivered[:k], s.n_packets)
+
+
 class BaseStation:
     """Paces a take's schedules onto ``fd`` (a pty master) and answers the
     host's commands (START, STOP, SET_RATE, LIST, IDENTIFY).
@@ -313,8 +318,12 @@ class BaseStation:
         start_frame = frame0
         while not self.stop_requested:
             sched, self._seq = build_schedule(self.take, start_frame=start_frame, seq0=self._seq, t0=(start_frame - frame0) / self.take.rate, **self.opts)
-            self._play(sched)
+            sent = self._play(sched)
             if self.stop_requested:
+                # log the frames whose packets were all sent before the stop
+                k = int(np.searchsorted(sched.frame, sched.frame[0] + int(sched.send_time[sent - 1] * self.take.rate) if sent else sched.frame[0]))
+                self._logs.append(_truncate(sched, k))
+                self._write_log()
                 break
             self._logs.append(sched)
             self._write_log()
@@ -358,6 +367,7 @@ class BaseStation:
                 print("serve: the host stopped reading; paused until START", file=self.out, flush=True)
             i = j
             self.poll_commands(0.0)
+        return i
 
     def _write_log(self):
         if not self.log:

@@ -135,11 +135,13 @@ class DecodeStats:
 
 # ------------------------------------------------------------ fixed point
 def quat_to_fixed(q) -> np.ndarray:
-    """(…, 4) float quaternions → int16 (× 32767).  Non-finite quaternions become
-    all :data:`NO_VALUE`; components are rounded and clipped to ±32767."""
+    """(…, 4) float quaternions → int16 (× 32767, rounded).  Non-finite
+    quaternions, and those with a component beyond ±1 (not unit), become
+    all :data:`NO_VALUE` (a device reporting garbage)."""
     q = np.asarray(q, dtype=float)
     bad = ~np.isfinite(q).all(axis=-1, keepdims=True)
-    v = np.clip(np.rint(np.where(bad, 0.0, q) / QUAT_SCALE), -SATURATED, SATURATED)
+    v = np.rint(np.where(bad, 0.0, q) / QUAT_SCALE)
+    bad |= (np.abs(v) > SATURATED).any(axis=-1, keepdims=True)  # |component| > 1: not a unit quaternion
     return np.where(bad, NO_VALUE, v).astype(np.int16)
 
 

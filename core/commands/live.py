@@ -1,0 +1,116 @@
+"""``orient live PORT``: a live status line for the WIMU network.
+
+Shows, refreshed twice a second: take time (TDMA clock), devices seen, the
+mean per-device packet rate, loss (mean and worst device), decoder damage,
+and the tracker's pelvis position (``--tracker``; ``none`` for posture
+only).  ``--verbose`` adds a per-device table every 5 s.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+from ..body import SEGMENTS
+from ..errors import OrientInputError
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "live", help="show the live network: devices, rate, loss, tracked position",
+        description="Read the WIMU network from PORT and show a live status line.")
+    p.add_argument("port", metavar="PORT", help="serial port, pty from 'orient serve', or pyserial URL")
+    p.add_argument("--tracker", default="default", help="position tracker (int, lp, ctkf, contact; 'none' = posture only)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
+    p.add_argument("--body-from", metavar="TAKE", help="body model and calibration from this take")
+    p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port")
+    p.add_argument("--interval", type=float, default=0.5, metavar="S", help="status refresh interval, seconds")
+    p.add_argument("--verbose", action="store_true", help="per-device table every 5 s")
+    p.set_defaults(func=run)
+    return p
+
+
+def status_line(stats, t_take) -> str:
+    """The one-line status shown by ``orient live`` (also used by tests)."""
+    seen = stats["seen"]
+    rate = stats["rate_hz"][seen]
+    loss = stats["loss"][seen]
+    if seen.any():
+        worst = int(np.flatnonzero(seen)[np.argmax(loss)])
+        lossy = f"loss {100 * loss.mean():.1f}% (worst {SEGMENTS[worst]} {100 * loss.max():.1f}%)"
+        rates = f"{rate.mean():.1f} Hz"
+    else:
+        lossy, rates = "loss -", "- Hz"
+    pos = stats.get("position")
+    if stats.get("tracker") and pos is not None and np.isfinite(pos).all():
+        where = f"pos {pos[0]:+.2f} {pos[1]:+.2f} {pos[2]:+.2f} m ({stats['tracker']})"
+    else:
+        where = "pos - (no tracker)"
+    return (f"{t_take:7.1f} s  {stats['devices_seen']:2d}/{len(SEGMENTS)} devices  {rates}  {lossy}  "
+            f"crc {stats['crc_errors']}  {where}")
+
+
+def device_table(stats) -> str:
+    rows = []
+    for i, name in enumerate(SEGMENTS):
+        if not stats["seen"][i]:
+            rows.append(f"  {name:11s} not seen")
+            continue
+        st = stats["status"].get(name) or {}
+        bat = f"{st['battery_mv'] / 1000:.2f} V" if st else "-"
+        lq = f"lq {st['link_quality']}" if st else ""
+        rows.append(f"  {name:11s} {stats['rate_hz'][i]:5.1f} Hz  loss {100 * stats['loss'][i]:5.1f}%  "
+                    f"(total {100 * stats['loss_total'][i]:5.1f}%)  {bat} {lq}")
+    return "\n".join(rows)
+
+
+def run(args) -> int:
+    from ..net.live import LiveTracker, available_trackers
+
+    tracker = None if args.tracker == "none" else args.tracker
+    if tracker not in (None, "default") and tracker not in available_trackers():
+        raise OrientInputError("--tracker", None, "one of " + ", ".join(available_trackers() + ["none"]), args.tracker)
+    body = calibration = None
+    if args.body_from:
+        from ..takefile import read_take
+
+        ref = read_take(args.body_from)
+        body, calibration = ref.body, ref.calibration
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda s, f: stop.set())
+    signal.signal(signal.SIGTERM, lambda s, f: stop.set())
+    live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud)
+    if live.tracker_error:
+        print(f"live: {live.tracker_error}; showing posture only", file=sys.stderr)
+    first = None
+    last_table = time.monotonic()
+    t_take = 0.0
+    tty = sys.stdout.isatty()
+    code = 0
+    try:
+        while not stop.is_set():
+            stop.wait(args.interval)
+            for b in live.get():
+                if first is None:
+                    first = int(b.frame_index[0])
+                t_take = (int(b.frame_index[-1]) - first + 1) / live.rate
+            line = status_line(live.stats(), t_take)
+            print(("\r" + line + "  ") if tty else line, end="" if tty else "\n", flush=True)
+            if args.verbose and time.monotonic() - last_table > 5:
+                last_table = time.monotonic()
+                print("\n" + device_table(live.stats()), flush=True)
+            if args.duration is not None and t_take >= args.duration:
+                break
+            if live.error is not None and not live.reader.alive:
+                print(f"\norient: error: {live.error}", file=sys.stderr)
+                code = 1
+                break
+    finally:
+        live.close()
+        if tty:
+            print()
+    return code

@@ -1,0 +1,179 @@
+"""Live tracking: the network's frames → posture + pelvis position, as they arrive.
+
+:class:`LiveTracker` runs a :class:`core.net.reader.SerialReader` whose
+reader thread, for every assembled frame, computes the segment orientations
+(``q_dev ⊗ conj(q_mount)``, :meth:`core.take.Take.segment_quat`), the
+posture (:meth:`core.body.BodyModel.fk`) and the pelvis world acceleration
+(``a = R f + g``), steps a position tracker (:func:`core.trackers.
+make_tracker`; the tracker is optional — without one only the posture is
+live) and queues a :class:`LiveBlock`.  A consumer (the Blender add-on's
+timer) drains it with :meth:`LiveTracker.get`, which never blocks.
+
+A frame whose pelvis sample (quaternion or accelerometer) is missing is
+passed to the tracker as ``valid=False`` (predict only); the frame clock is
+the TDMA counter (``dt = Δframe / rate``), never host time.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import quat as Q
+from ..body import BodyModel, SEGMENT_INDEX
+from ..take import GRAVITY
+from .reader import SerialReader
+
+PELVIS = SEGMENT_INDEX["pelvis"]
+
+
+@dataclass
+class LiveBlock:
+    """k tracked frames: frame_index (k,); seg_quat (k, 15, 4) segment world
+    orientations; valid (k, 15); pos (k, 3) pelvis world position, m (NaN
+    without a tracker); anchor (k,) int (-1 none); contact_prob (k, P) or
+    None; done_time (k,) perf_counter when the frame's last bytes were read;
+    ready_time (k,) perf_counter when the tracked frame was queued."""
+
+    frame_index: np.ndarray
+    seg_quat: np.ndarray
+    valid: np.ndarray
+    pos: np.ndarray
+    anchor: np.ndarray
+    contact_prob: np.ndarray | None
+    done_time: np.ndarray
+    ready_time: np.ndarray
+
+    def __len__(self):
+        return len(self.frame_index)
+
+
+def available_trackers():
+    """Names of the trackers that can run live ([] if core.trackers is missing)."""
+    try:
+        from ..trackers import TRACKERS
+    except ImportError:
+        return []
+    return [n for n, cls in TRACKERS.items() if not getattr(cls, "needs_truth", False)]
+
+
+class LiveTracker:
+    """Reader + tracker pipeline (see the module docstring).
+
+    port: device path / pyserial URL, or an open pyserial object.
+    tracker: registry name (default ``core.trackers.DEFAULT_TRACKER``), or
+        ``None`` for posture only.  If the trackers package cannot be
+        imported, ``tracker_error`` says why and tracking is off.
+    body, calibration: the performer's body model and mounting calibration
+        (default: built-in body, identity mounts).
+    start_pos: pelvis world position at the first frame, m.
+    keep: most tracked frames queued for a consumer that does not drain.
+    """
+
+    def __init__(self, port, tracker="default", body=None, calibration=None, start_pos=(0.0, 0.0, 0.0), keep=4096, tracker_params=None, **reader_kw):
+        self.body = body or BodyModel.builtin()
+        mount = (calibration or {}).get("mount", np.tile(Q.IDENTITY, (15, 1)))
+        self._mount_conj = Q.conj(np.asarray(mount, dtype=float).reshape(15, 4))
+        self.tracker = None
+        self.tracker_name = None
+        self.tracker_error = None
+        self.rate = 64.0
+        if tracker is not None:
+            try:
+                from ..trackers import DEFAULT_TRACKER, make_tracker
+
+                name = DEFAULT_TRACKER if tracker == "default" else tracker
+                self.tracker = make_tracker(name, self.body, self.rate, start_pos=start_pos, **(tracker_params or {}))
+                self.tracker_name = name
+            except ImportError as exc:
+                self.tracker_error = f"trackers unavailable ({exc})"
+        self._q = collections.deque()
+        self._lock = threading.Lock()
+        self.keep = keep
+        self.dropped = 0
+        self._last_frame = None
+        self._last_seg = None
+        self._last_pos = np.full(3, np.nan)
+        self.step_times = collections.deque(maxlen=4096)  # seconds of tracking work per frame
+        self.reader = SerialReader(port, on_block=self._on_block, queue_frames=keep, **reader_kw)
+        self.rate = self.reader.assembler.rate
+
+    # ------------------------------------------------------------ thread
+    def _on_block(self, block):
+        t0 = time.perf_counter()
+        k = len(block)
+        qd = Q.normalize(block.quat)
+        seg = Q.mul(qd, self._mount_conj[None])
+        if self._last_seg is not None:  # sign continuity across blocks too
+            seg = Q.make_continuous(np.concatenate([self._last_seg[None], seg]), axis=0)[1:]
+        else:
+            seg = Q.make_continuous(seg, axis=0)
+        self._last_seg = seg[-1].copy()
+        pos = np.full((k, 3), np.nan)
+        anchor = np.full(k, -1, np.int64)
+        probs = None
+        if self.tracker is not None:
+            posture = self.body.fk(seg)
+            accw = Q.rotate(qd[:, PELVIS], block.acc) + GRAVITY
+            ok = block.valid[:, PELVIS] & block.acc_valid & np.isfinite(accw).all(axis=1)
+            accw = np.where(np.isfinite(accw), accw, 0.0)
+            for i in range(k):
+                fi = int(block.frame_index[i])
+                dt = 1.0 / self.rate if self._last_frame is None else (fi - self._last_frame) / self.rate
+                self._last_frame = fi
+                if not dt > 0:  # never happens with the assembler's ordered frames; survive it anyway
+                    pos[i] = self._last_pos
+                    continue
+                r = self.tracker.step(posture[i], accw[i], dt, valid=bool(ok[i]))
+                pos[i] = r.pos
+                anchor[i] = r.anchor
+                if r.contact_prob is not None:
+                    if probs is None:
+                        probs = np.zeros((k, len(r.contact_prob)))
+                    probs[i] = r.contact_prob
+            self._last_pos = pos[-1].copy()
+        now = time.perf_counter()
+        self.step_times.append((now - t0) / max(k, 1))
+        lb = LiveBlock(block.frame_index, seg, block.valid, pos, anchor, probs, block.done_time, np.full(k, now))
+        with self._lock:
+            self._q.append(lb)
+            n = sum(len(b) for b in self._q)
+            while n > self.keep and len(self._q) > 1:
+                n -= len(self._q.popleft())
+                self.dropped += 1
+
+    # ---------------------------------------------------------- consumer
+    def get(self) -> list:
+        """Every tracked block queued since the last call (never blocks)."""
+        with self._lock:
+            out = list(self._q)
+            self._q.clear()
+        return out
+
+    def latest_position(self):
+        return self._last_pos.copy()
+
+    def stats(self) -> dict:
+        s = self.reader.stats()
+        s["tracker"] = self.tracker_name
+        s["position"] = self._last_pos.copy()
+        s["step_time_s"] = float(np.median(self.step_times)) if self.step_times else 0.0
+        return s
+
+    @property
+    def error(self):
+        return self.reader.error
+
+    def close(self):
+        self.reader.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
