@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml constraints.txt
 venv: $(STAMP) ## create/update .venv with the pinned dependencies (bpy included)
 
 demo: $(STAMP) ## track and convert every sample take into out/ (.blend, .fbx, plot, table)
-	$(PY) -m core.demo sample_data -o out
+	$(PY) tools/demo.py sample_data -o out
 
 test: $(STAMP) ## run the whole test suite (Blender tests on the bpy wheel included)
 	$(PY) -m pytest -q
