@@ -134,7 +134,9 @@ class FrameAssembler:
     Parameters: n_devices (15), window (reorder tolerance, frames),
     expect_frames (a device is expected while seen this recently, frames),
     max_gap (a forward jump larger than this is a discontinuity, frames),
-    confirm (consecutive off-clock packets that confirm a discontinuity),
+    confirm (consecutive far off-clock packets that confirm a discontinuity),
+    confirm_reset (consecutive agreeing packets older than the window that
+    confirm the counter went back, e.g. the base station restarted),
     rate (Hz, for the rate statistics), stats_window (frames over which
     :meth:`recent` computes per-device rate and loss), raw_filter (optional
     factory ``f(device) -> object with .step(gyr, acc, mag) -> q`` to fuse
@@ -142,12 +144,15 @@ class FrameAssembler:
     OrientationFilter`).
     """
 
-    def __init__(self, n_devices=N_SEGMENTS, window=2, expect_frames=64, max_gap=640, confirm=4, rate=FRAME_RATE, stats_window=128, raw_filter=None):
+    def __init__(self, n_devices=N_SEGMENTS, window=2, expect_frames=64, max_gap=640, confirm=4, confirm_reset=32, rate=FRAME_RATE, stats_window=128, raw_filter=None):
         self.n = n_devices
         self.window = int(window)
         self.expect_frames = int(expect_frames)
         self.max_gap = int(max_gap)
         self.confirm = int(confirm)
+        self.confirm_reset = int(confirm_reset)
+        self._stale = 0
+        self._stale_abs = 0
         self.rate = float(rate)
         self.raw_filter = raw_filter
         self._raw_filters = {}
@@ -289,13 +294,27 @@ class FrameAssembler:
         fa = self._unwrap(f16)
         far_ahead = fa > self.frontier + self.max_gap
         far_behind = fa < self.next_emit - self.max_gap
+        stale = fa < self.next_emit - self.window - 1
         if not (far_ahead or far_behind):
-            self._offcount = 0
-            if fa > self._ref_abs:
-                self._ref16, self._ref_abs = f16, fa
-            return fa
-        # off the clock: an outlier unless confirmed by consecutive packets
-        # that agree with each other (within the reorder window)
+            if not stale:
+                self._offcount = 0
+                self._stale = 0
+                if fa > self._ref_abs:
+                    self._ref16, self._ref_abs = f16, fa
+                return fa
+            # older than the reorder window: a late packet — or, when a long
+            # run of them agree, the base station's counter went back (reset)
+            if self._stale and abs(fa - self._stale_abs) <= self.window + 1:
+                self._stale += 1
+            else:
+                self._stale = 1
+            self._stale_abs = fa
+            if self._stale < self.confirm_reset:
+                return fa  # the caller counts it late
+            self._stale = 0
+            return self._rebase(f16, self.next_emit)
+        # far off the clock: an outlier unless confirmed by consecutive
+        # packets that agree with each other (within the reorder window)
         if self._offcount and self._off_abs is not None and abs(fa - self._off_abs) <= self.window + 1:
             self._offcount += 1
         else:
@@ -304,14 +323,18 @@ class FrameAssembler:
         if self._offcount < self.confirm:
             self.outliers += 1
             return None
-        # confirmed discontinuity: flush what we have and re-base
         self.outliers -= self.confirm - 1  # those were not outliers after all
+        self._offcount = 0
+        return self._rebase(f16, fa if far_ahead else self.next_emit)
+
+    def _rebase(self, f16, new_abs):
+        """Confirmed discontinuity: emit what we have, map ``f16`` to
+        ``new_abs`` (the next frame for a reset, the new position for a
+        jump ahead)."""
         self.discontinuities += 1
         self._flush_pending()
-        new_abs = fa if far_ahead else self.next_emit
         self._ref16, self._ref_abs = f16, new_abs
         self.next_emit = self.frontier = self._first_frame = new_abs
-        self._offcount = 0
         return new_abs
 
     def _seq(self, dev, seq):

@@ -1,0 +1,215 @@
+"""Frame assembly: loss, reordering, duplicates, late packets, silent and
+returning devices, counter wrap and resets, bad values — checked against the
+schedule's own record of what it sent (not against the assembler)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _net_util import make_take
+from core.net.assembler import FrameAssembler, FrameBlock
+from core.net.basestation import build_schedule
+from core.net.codec import Packets, decode_bytes, encode_packets
+from core.net.protocol import Flag, PacketType
+
+
+def assemble(data, chunk=None, **kw):
+    a = FrameAssembler(**kw)
+    pk, _ = decode_bytes(data)
+    if chunk is None:
+        blocks = [a.feed(pk)]
+    else:
+        blocks = [a.feed(pk.select((np.arange(len(pk)) >= i) & (np.arange(len(pk)) < i + chunk))) for i in range(0, len(pk), chunk)]
+    blocks.append(a.flush())
+    return FrameBlock.concat(blocks), a
+
+
+def held(source_q, valid):
+    """Expected held quaternions: the last valid source value (identity before)."""
+    n, d, _ = source_q.shape
+    idx = np.where(valid, np.arange(n)[:, None], -1)
+    idx = np.maximum.accumulate(idx, axis=0)
+    out = source_q[np.maximum(idx, 0), np.arange(d)[None, :]]
+    out[idx < 0] = [1, 0, 0, 0]
+    return out
+
+
+def test_lossless_frames_equal_source():
+    tk = make_take(200)
+    s, _ = build_schedule(tk)
+    b, a = assemble(s.data, chunk=7)
+    assert len(b) == 200 and b.valid.all() and b.acc_valid.all()
+    np.testing.assert_array_equal(b.frame_index, tk.frame_index)
+    assert np.abs(b.quat - tk.quat).max() <= 0.5 / 32767 + 1e-12
+    assert np.abs(b.acc - tk.acc).max() <= 9.80665 / 2048 / 2 + 1e-9
+    np.testing.assert_array_equal(b.contact_bits, tk.contact_bits)
+    assert a.outliers == 0 and sum(d.duplicates for d in a.dev) == 0
+
+
+@pytest.mark.parametrize("loss,corrupt,dup,jitter", [(0.01, 0, 0, 0), (0.1, 0.01, 0.02, 8.0), (0.3, 0.02, 0.05, 12.0)])
+def test_flags_match_what_was_lost(loss, corrupt, dup, jitter):
+    tk = make_take(640, seed=1)
+    s, _ = build_schedule(tk, loss=loss, corrupt=corrupt, dup=dup, jitter_ms=jitter, seed=4)
+    assert s.dropped.mean() == pytest.approx(loss, abs=0.03)
+    b, a = assemble(s.data, chunk=13)
+    assert len(b) == 640
+    np.testing.assert_array_equal(b.valid, s.delivered)
+    # invalid samples hold the last valid value
+    np.testing.assert_allclose(b.quat, held(tk.quat, s.delivered), atol=0.5 / 32767 + 1e-12)
+    assert (b.acc_valid == s.delivered[:, 0]).all()
+
+
+def test_reordering_within_the_window():
+    tk = make_take(300, seed=2)
+    s, _ = build_schedule(tk, loss=0.05, seed=1)
+    pk, _ = decode_bytes(s.data)
+    rng = np.random.default_rng(0)
+    # shuffle packets within blocks spanning about 2 frames
+    perm = np.concatenate([rng.permutation(np.arange(i, min(i + 30, len(pk)))) for i in range(0, len(pk), 30)])
+    a = FrameAssembler(window=3)
+    b = FrameBlock.concat([a.feed(_take(pk, perm[i:i + 5])) for i in range(0, len(pk), 5)] + [a.flush()])
+    assert not (np.diff(pk.frame16[perm]) >= 0).all()  # really out of order
+    np.testing.assert_array_equal(b.valid, s.delivered)
+    np.testing.assert_array_equal(b.frame_index, tk.frame_index)
+
+
+def _take(pk, idx):
+    return Packets(pk.type[idx], pk.dev[idx], pk.frame16[idx], pk.seq[idx], pk.flags[idx], pk.values[idx], pk.offset[idx])
+
+
+def test_duplicates_dropped_and_late_packets_counted():
+    tk = make_take(100, seed=3)
+    s, _ = build_schedule(tk, dup=0.2, seed=2)
+    b, a = assemble(s.data)
+    assert b.valid.all()
+    assert sum(d.duplicates for d in a.dev) > 100
+    # a packet for frame 10 replayed after frame 60: late, dropped, frame 10 unaffected
+    pk, _ = decode_bytes(s.data)
+    late = _take(pk, np.flatnonzero((pk.frame16 == 10) & (pk.type == 1))[:1])
+    a2 = FrameAssembler()
+    early = _take(pk, np.flatnonzero(pk.frame16 < 60))
+    rest = _take(pk, np.flatnonzero(pk.frame16 >= 60))
+    out = [a2.feed(early), a2.feed(late), a2.feed(rest), a2.flush()]
+    b2 = FrameBlock.concat(out)
+    assert sum(d.late for d in a2.dev) == 1 and len(b2) == 100
+
+
+def test_silent_device_never_blocks_and_comes_back():
+    tk = make_take(64 * 5, seed=4)
+    s, _ = build_schedule(tk, bursts=[(11, 1.0, 2.0)])
+    # without FRAME_END packets the assembler must rely on its expected set
+    pk, _ = decode_bytes(s.data)
+    no_end = _take(pk, np.flatnonzero(pk.type != int(PacketType.FRAME_END)))
+    for pkts in (pk, no_end):
+        a = FrameAssembler()
+        emitted_at = []
+        blocks = []
+        for i in range(0, len(pkts), 16):  # about one frame of packets per read
+            blk = a.feed(_take(pkts, np.arange(i, min(i + 16, len(pkts)))))
+            blocks.append(blk)
+            emitted_at += [i] * len(blk)
+        blocks.append(a.flush())
+        b = FrameBlock.concat(blocks)
+        silent = (b.frame_index >= 64) & (b.frame_index < 192)
+        assert not b.valid[silent, 11].any() and b.valid[~silent, 11].all()
+        assert b.valid[:, np.r_[0:11, 12:15]].all()
+        # frames kept flowing during the silence (never more than 3 frames behind)
+        fr = pkts.frame16[np.minimum(np.array(emitted_at), len(pkts) - 1)]
+        lag = fr - b.frame_index[: len(fr)]
+        assert lag.max() <= 4, lag.max()
+
+
+def test_all_devices_silent_and_gap_filling():
+    tk = make_take(64 * 3, seed=5)
+    s, _ = build_schedule(tk, bursts=[(None, 1.0, 0.5)])
+    b, _ = assemble(s.data)
+    assert len(b) == 192
+    gap = (b.frame_index >= 64) & (b.frame_index < 96)
+    assert not b.valid[gap].any() and b.valid[~gap].all()
+    # with the frame ends lost too, the missing frames are still emitted, invalid
+    pk, _ = decode_bytes(s.data)
+    keep = _take(pk, np.flatnonzero(pk.type != int(PacketType.FRAME_END)))
+    a = FrameAssembler()
+    b2 = FrameBlock.concat([a.feed(keep), a.flush()])
+    np.testing.assert_array_equal(b2.frame_index, np.arange(192))
+    np.testing.assert_array_equal(b2.valid, b.valid)
+
+
+def test_counter_wrap_is_unwrapped():
+    tk = make_take(200, start=65536 - 100)
+    s, _ = build_schedule(tk, start_frame=65536 - 100)
+    b, a = assemble(s.data)
+    np.testing.assert_array_equal(b.frame_index, np.arange(65436, 65636))
+    assert b.valid.all() and a.discontinuities == 0
+
+
+def test_outlier_dropped_and_reset_rebased():
+    tk = make_take(100)
+    s, _ = build_schedule(tk)
+    pk, _ = decode_bytes(s.data)
+    # one packet (as if corrupted yet passing its CRC) claims frame 30000
+    bogus = _take(pk, np.array([40]))
+    bogus.frame16 = np.array([30000])
+    a = FrameAssembler()
+    b = FrameBlock.concat([a.feed(_take(pk, np.arange(0, 40))), a.feed(bogus), a.feed(_take(pk, np.arange(40, len(pk)))), a.flush()])
+    np.testing.assert_array_equal(b.frame_index, np.arange(100))
+    assert a.outliers == 1 and a.discontinuities == 0
+    # the base station restarts: its counter starts again at 0 — the frame
+    # clock continues without a hole
+    a = FrameAssembler()
+    first = a.feed(pk)
+    again = a.feed(pk)
+    b = FrameBlock.concat([first, again, a.flush()])
+    assert a.discontinuities == 1 and a.outliers == 0
+    np.testing.assert_array_equal(b.frame_index, np.arange(len(b)))  # no hole, no repeat
+    assert len(b) >= 197  # the packets that confirmed the reset (about 2 frames) are lost
+    assert b.valid[:100].all() and b.valid[-95:].all()
+    np.testing.assert_allclose(b.quat[-95:], tk.quat[-95:], atol=1e-4)
+
+
+def test_bad_values_flagged_and_held():
+    tk = make_take(64, seed=6)
+    tk.quat[10, 3] = 0.0  # zero quaternion
+    tk.quat[11, 4] = np.nan  # NaN from a device
+    tk.quat[12, 5] *= 0.5  # non-unit
+    tk.quat[13, 6] = [2.0, 0, 0, 0]  # beyond ±1
+    tk.acc[20] = [500.0, 0, 0]  # out of range: saturated
+    tk.acc[21] = [np.nan, 0, 0]
+    s, _ = build_schedule(tk)
+    b, a = assemble(s.data)
+    bad = [(10, 3), (11, 4), (12, 5), (13, 6)]
+    for f, d in bad:
+        assert not b.valid[f, d]
+        np.testing.assert_allclose(b.quat[f, d], tk.quat[f - 1, d], atol=1e-4)
+    assert b.valid.sum() == 64 * 15 - 4
+    assert not b.acc_valid[20] and not b.acc_valid[21] and b.acc_valid.sum() == 62
+    np.testing.assert_allclose(b.acc[20], tk.acc[19], atol=0.003)
+    assert sum(d.bad_values for d in a.dev) == 4
+    assert np.isfinite(b.quat).all() and np.isfinite(b.acc).all()
+
+
+def test_not_converged_flag_and_saturation_flag():
+    n = 3
+    q = np.tile([32767, 0, 0, 0], (n, 1))
+    vals = np.zeros((n, 9), int)
+    vals[:, :4] = q
+    data, _ = encode_packets([2, 2, 2], [0, 0, 0], [0, 1, 2], [0, 1, 2], [0, Flag.NOT_CONVERGED, Flag.ACC_SATURATED], vals)
+    b, a = assemble(data, n_devices=1)
+    assert b.valid[:, 0].tolist() == [True, False, True]
+    assert b.acc_valid.tolist() == [True, True, False]
+
+
+def test_recent_rate_and_loss():
+    tk = make_take(256, seed=7)
+    s, _ = build_schedule(tk, loss=0.25, seed=3)
+    b, a = assemble(s.data, stats_window=256)
+    rate, loss, seen = a.recent()
+    assert seen.all()
+    np.testing.assert_allclose(loss, 1 - s.delivered.mean(axis=0), atol=1e-12)
+    np.testing.assert_allclose(rate, 64 * s.delivered.mean(axis=0), atol=1e-9)
+    np.testing.assert_allclose([d.loss for d in a.dev], 1 - s.delivered.mean(axis=0), atol=1e-12)
+    # sequence numbers count the radio losses (duplicates and reordering aside)
+    for d in range(15):
+        r = np.flatnonzero(s.delivered[:, d])
+        assert a.dev[d].seq_gaps == (r[-1] - r[0] + 1) - len(r)
