@@ -394,3 +394,129 @@ def apply_retarget(obj, body, frames, seg_quat, pelvis_pos, name, mapping=None, 
                             contact_prob=contact_prob, point_names=point_names, stash=stash)
     act["orient_retarget_scale"] = float(res.scale)
     return act, res
+
+
+# ------------------------------------------------------------ rig templates
+def _template_points(body):
+    """Named rest points of ``body`` (world, soles on z = 0, T-pose)."""
+    j = body.rest_joints()
+    ends = body.rest_ends()
+    pts = body.rest_points()
+    lift = np.array([0.0, 0.0, -min(float(pts[:, 2].min()), float(j[:, 2].min()))])
+    P = {f"j:{s}": j[i] + lift for i, s in enumerate(SEGMENTS)}
+    P.update({f"end:{k}": v + lift for k, v in ends.items()})
+    for side in "lr":
+        P[f"ball_{side}"] = pts[body.point_index(f"ball_{side}")] + lift
+    c, h = P["j:chest"], P["j:head"]
+    P["neckbase"] = c + 0.8 * (h - c)
+    P["floor"] = np.zeros(3)
+    P["floor_fwd"] = np.array([0.0, -0.2 * body.height(), 0.0])
+    for a, b, t in (("pelvis", "chest", 1 / 3), ("pelvis", "chest", 2 / 3), ("chest", "head", 0.4)):
+        P[f"{a}>{b}@{t:.2f}"] = P[f"j:{a}"] + t * (P[f"j:{b}"] - P[f"j:{a}"])
+    return P
+
+
+def _limbs(fmt, parent_of_arm, names):
+    """Arm and leg bones for both sides: ``names`` = (clavicle, upperarm,
+    forearm, hand, thigh, shank, foot, toe) stems; ``fmt(stem, side)``."""
+    out = []
+    for side in "lr":
+        cl, ua, fa, ha, th, sh, ft, to = (fmt(n, side) for n in names)
+        out += [
+            (cl, parent_of_arm, "neckbase", f"j:upperarm_{side}"),
+            (ua, cl, f"j:upperarm_{side}", f"j:forearm_{side}"),
+            (fa, ua, f"j:forearm_{side}", f"j:hand_{side}"),
+            (ha, fa, f"j:hand_{side}", f"end:hand_{side}"),
+            (th, None, f"j:thigh_{side}", f"j:shank_{side}"),
+            (sh, th, f"j:shank_{side}", f"j:foot_{side}"),
+            (ft, sh, f"j:foot_{side}", f"ball_{side}"),
+            (to, ft, f"ball_{side}", f"end:foot_{side}"),
+        ]
+    return out
+
+
+def template_spec(preset: str):
+    """(bone, parent, head point, tail point) rows of a rig template."""
+    if preset == "mixamo":
+        m = "mixamorig:"
+        trunk = [
+            (m + "Hips", None, "j:pelvis", "pelvis>chest@0.33"),
+            (m + "Spine", m + "Hips", "pelvis>chest@0.33", "j:chest"),
+            (m + "Spine1", m + "Spine", "j:chest", "chest>head@0.40"),
+            (m + "Spine2", m + "Spine1", "chest>head@0.40", "neckbase"),
+            (m + "Neck", m + "Spine2", "neckbase", "j:head"),
+            (m + "Head", m + "Neck", "j:head", "end:head"),
+        ]
+        side = {"l": "Left", "r": "Right"}
+        limbs = _limbs(lambda n, s: m + side[s] + n, m + "Spine2",
+                       ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot", "ToeBase"))
+        limbs = [(b, p or m + "Hips", h, t) for b, p, h, t in limbs]
+        return trunk + limbs
+    if preset == "unreal":
+        trunk = [
+            ("root", None, "floor", "floor_fwd"),
+            ("pelvis", "root", "j:pelvis", "pelvis>chest@0.33"),
+            ("spine_01", "pelvis", "pelvis>chest@0.33", "pelvis>chest@0.67"),
+            ("spine_02", "spine_01", "pelvis>chest@0.67", "j:chest"),
+            ("spine_03", "spine_02", "j:chest", "neckbase"),
+            ("neck_01", "spine_03", "neckbase", "j:head"),
+            ("head", "neck_01", "j:head", "end:head"),
+        ]
+        limbs = _limbs(lambda n, s: f"{n}_{s}", "spine_03",
+                       ("clavicle", "upperarm", "lowerarm", "hand", "thigh", "calf", "foot", "ball"))
+        limbs = [(b, p or "pelvis", h, t) for b, p, h, t in limbs]
+        return trunk + limbs
+    raise OrientInputError("--rig", None, "one of " + ", ".join(("mixamo", "unreal", "rigify")), preset)
+
+
+def build_rig_template(context, preset: str, body, name=None):
+    """A target rig for ``--rig PRESET``, sized for ``body``:
+
+    * ``mixamo`` — Mixamo bone names and hierarchy (Hips, Spine…Spine2,
+      Neck, Head, Shoulder/Arm/ForeArm/Hand, UpLeg/Leg/Foot/ToeBase), T-pose;
+    * ``unreal`` — Unreal Mannequin names (root at the floor, pelvis,
+      spine_01…03, neck_01, head, clavicle/upperarm/lowerarm/hand,
+      thigh/calf/foot/ball), T-pose;
+    * ``rigify`` — Blender's own Rigify human metarig (its A-ish rest pose,
+      rolls, spine chain and fingers), added with the bundled Rigify add-on.
+
+    Returns the armature object (linked to the scene, at the origin)."""
+    import bpy
+    from mathutils import Vector
+
+    preset = preset.lower()
+    if preset == "rigify":
+        import addon_utils
+
+        addon_utils.enable("rigify", default_set=True)
+        with context.temp_override():
+            bpy.ops.object.armature_human_metarig_add()
+        obj = context.view_layer.objects.active
+        if bpy.context.object and bpy.context.object.mode != "OBJECT":
+            bpy.ops.object.mode_set(mode="OBJECT")
+        obj.name = name or "rigify_metarig"
+        return obj
+    spec = template_spec(preset)
+    P = _template_points(body)
+    arm = bpy.data.armatures.new(name or f"{preset}_rig")
+    obj = bpy.data.objects.new(name or f"{preset}_rig", arm)
+    context.scene.collection.objects.link(obj)
+    view_layer = context.view_layer
+    view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        made = {}
+        for bone, parent, h, t in spec:
+            eb = arm.edit_bones.new(bone)
+            eb.head = Vector(P[h])
+            eb.tail = Vector(P[t])
+            eb.roll = 0.0
+            if parent:
+                eb.parent = made[parent]
+            made[bone] = eb
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    for pb in obj.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+    return obj

@@ -1,0 +1,561 @@
+"""Headless batch conversion: takes (or mocap files) → .blend / .fbx / .bvh.
+
+One code path for every entry point — ``orient convert`` (the project's
+command line, with the ``bpy`` module), ``blender -b -c orient convert``
+(:mod:`.cli_command`) and ``blender -b -P scripts/orient_convert.py --``.
+Everything here is synchronous: no timers, no modal operators (neither runs
+under ``blender -b``).
+
+Per file, in a fresh empty scene (``read_factory_settings(use_empty=True)``):
+
+1. the take is read (:func:`core.takefile.read_take`), or a mocap file
+   (BVH, ASF/AMC, DeepMimic, MVNX) is loaded (:func:`core.mocap.load_mocap`)
+   and simulated into a take (:func:`core.sim.simulate`) — pipeline tests;
+2. the pelvis path is tracked (:func:`core.trackers.track_take`);
+3. the motion is keyed: onto Orient's body armature through the add-on's
+   importer (:func:`orient_addon.importer.import_take` → ``keying``), or
+   retargeted onto a rig (``--rig mixamo|unreal|rigify`` templates or
+   ``--rig FILE.blend:Armature``) through :mod:`.retarget`;
+4. the take's metadata go on the armature object as custom properties;
+5. outputs are written: ``.blend`` (Action assigned, slot assigned, frame
+   range set), ``.fbx`` (:mod:`.export` preset), ``.bvh``.
+
+``--jobs N`` runs N worker processes, each converting one file in its own
+interpreter (bpy is not fork-safe): the same Python with ``-m`` for the
+``bpy`` module, or Blender's own binary with ``-b --factory-startup`` when
+running inside Blender.  A worker prints one ``ORIENT_RESULT {json}`` line.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .compat import OrientInputError, core_module
+
+FORMATS = ("blend", "fbx", "bvh")
+TAKE_EXT = (".otake",)
+MOCAP_EXT = (".bvh", ".amc", ".json", ".txt", ".mvnx")
+RIG_TEMPLATES = ("builtin", "mixamo", "unreal", "rigify")
+RESULT_TAG = "ORIENT_RESULT "
+
+
+@dataclass
+class ConvertOptions:
+    """What to do with every input (all JSON-serialisable, for workers).
+
+    outdir: output folder; formats: subset of :data:`FORMATS`; tracker:
+    tracker name (None = the core's default); tracker_params: its keyword
+    parameters; rig: None/"builtin", a template name or "FILE.blend:Name";
+    bone_map: a bone-map preset name for a studio rig (None = auto-detect);
+    fps: "take" or a number (the scene rate the take is resampled to);
+    preset: FBX preset; noise / seed: simulation of mocap inputs;
+    character: DeepMimic character file for .txt/.json mocap inputs.
+    """
+
+    outdir: str
+    formats: tuple = ("blend", "fbx")
+    tracker: str | None = None
+    tracker_params: dict = field(default_factory=dict)
+    rig: str | None = None
+    bone_map: str | None = None
+    fps: str = "take"
+    preset: str = "unity"
+    noise: str = "orient3"
+    seed: int = 0
+    character: str | None = None
+
+    def __post_init__(self):
+        fmts = self.formats.split(",") if isinstance(self.formats, str) else list(self.formats)
+        fmts = [f.strip().lower().lstrip(".") for f in fmts if f.strip()]
+        bad = [f for f in fmts if f not in FORMATS]
+        if bad or not fmts:
+            raise OrientInputError("--format", None, "a comma list of " + ", ".join(FORMATS), ",".join(bad) or "nothing")
+        self.formats = tuple(dict.fromkeys(fmts))
+        from . import export
+
+        if self.preset not in export.PRESETS:
+            raise OrientInputError("--preset", None, "one of " + ", ".join(export.PRESETS), self.preset)
+        self.fps = str(self.fps).lower()
+        if self.fps != "take":
+            try:
+                v = float(self.fps)
+            except ValueError:
+                v = -1.0
+            if not (0 < v <= 1000):
+                raise OrientInputError("--fps", None, "'take' or a frame rate in Hz (e.g. 24, 30, 60)", self.fps)
+        if self.rig and ":" not in self.rig.replace("\\", "/").rsplit("/", 1)[-1] and \
+                not self.rig.lower().endswith(".blend") and self.rig.lower() not in RIG_TEMPLATES:
+            raise OrientInputError("--rig", None, "one of " + ", ".join(RIG_TEMPLATES) + " or FILE.blend:ArmatureName",
+                                   self.rig)
+
+
+@dataclass
+class FileResult:
+    """The outcome of one input: what the summary table shows."""
+
+    file: str
+    ok: bool = False
+    frames: int = 0
+    duration: float = 0.0
+    tracker: str = ""
+    outputs: list = field(default_factory=list)
+    seconds: float = 0.0
+    error: str = ""
+
+
+# ------------------------------------------------------------------ inputs
+def expand_inputs(patterns) -> list:
+    """Files named by paths or globs, in order, without duplicates.  A
+    pattern that matches nothing is a user error."""
+    out = []
+    for pat in patterns:
+        pat = os.fspath(pat)
+        hits = sorted(glob.glob(pat, recursive=True)) if glob.has_magic(pat) else [pat]
+        if not hits:
+            raise OrientInputError(pat, None, "at least one file matching the pattern", "no match")
+        for h in hits:
+            if os.path.isdir(h):
+                raise OrientInputError(h, None, "a take or mocap file", "a directory")
+            if h not in out:
+                out.append(h)
+    return out
+
+
+def _is_take(path) -> bool:
+    with open(path, "rb") as fh:
+        return fh.read(8) == core_module("takefile").MAGIC
+
+
+def load_take(path, opts: ConvertOptions):
+    """A :class:`core.take.Take` from a take file, or from a mocap file
+    simulated with ``opts.noise`` / ``opts.seed`` (pipeline tests)."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise OrientInputError(path, None, "an existing take or mocap file", "no such file")
+    if path.lower().endswith(TAKE_EXT) or _is_take(path):
+        take = core_module("takefile").read_take(path)
+        take.header.setdefault("path", path)
+        return take, "take"
+    try:
+        mocap = core_module("mocap")
+        load_mocap = mocap.load_mocap
+    except (ModuleNotFoundError, AttributeError):
+        raise OrientInputError(path, None, "an Orient take (.otake); reading mocap files needs core.mocap.load_mocap",
+                               "not available in this build") from None
+    kw = {"character": opts.character} if opts.character else {}
+    clip = load_mocap(path, **kw)
+    sim = core_module("sim")
+    take = sim.simulate(clip, noise=opts.noise, seed=int(opts.seed))
+    take.header.setdefault("source", f"{path} (simulated: noise {opts.noise}, seed {opts.seed})")
+    take.header.setdefault("path", path)
+    return take, "mocap"
+
+
+# ------------------------------------------------------------------ scene
+def _ensure_props():
+    """The add-on's PropertyGroups (bone map on objects) — registered by the
+    extension in Blender, registered here when running from plain bpy."""
+    import bpy
+
+    if not hasattr(bpy.types.Object, "orient_map"):
+        from . import props
+
+        props.register()
+
+
+def _new_scene():
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    _ensure_props()
+    return bpy.context
+
+
+def _set_fps(scene, fps: float):
+    r = int(round(fps))
+    scene.render.fps = max(r, 1)
+    scene.render.fps_base = (max(r, 1) / fps) if fps > 0 else 1.0
+
+
+def _track(take, opts):
+    trackers = core_module("trackers")
+    name = opts.tracker or trackers.DEFAULT_TRACKER
+    res = trackers.track_take(take, tracker=name, **dict(opts.tracker_params or {}))
+    return name, res
+
+
+def _motion_for_scene(context, take, res, opts):
+    """Frames and the motion sampled on them (the add-on's keying helpers)."""
+    from . import keying
+
+    scene = context.scene
+    seg = take.segment_quat()
+    if opts.fps == "take":
+        _set_fps(scene, float(take.rate))
+        frames, times = keying.motion_frames(take.times, float(take.rate), scene.frame_start,
+                                             resample_to_scene=False, take_rate=take.rate)
+        return frames, seg, res.pos, res.contact_prob
+    _set_fps(scene, float(opts.fps))
+    frames, times = keying.motion_frames(take.times, float(opts.fps), scene.frame_start, resample_to_scene=True)
+    q, p, c = keying.resample(take.times, seg, res.pos, times, res.contact_prob)
+    return frames, q, p, c
+
+
+def load_rig(context, spec, body):
+    """The target armature for ``--rig``: a template built for ``body``
+    (:func:`orient_addon.retarget.build_rig_template`) or an armature
+    appended from ``FILE.blend:Name`` (with the objects parented to it)."""
+    from . import retarget
+
+    if spec.lower() in RIG_TEMPLATES:
+        return retarget.build_rig_template(context, spec.lower(), body)
+    blend, _, name = spec.rpartition(":")
+    if not blend.lower().endswith(".blend"):
+        blend, name = spec, ""
+    if not os.path.isfile(blend):
+        raise OrientInputError(blend, None, "an existing .blend file with the studio rig", "no such file")
+    import bpy
+
+    with bpy.data.libraries.load(blend, link=False) as (src, dst):
+        names = list(src.objects)
+        dst.objects = names
+    arms = [o for o in dst.objects if o is not None and o.type == "ARMATURE"]
+    if not arms:
+        raise OrientInputError(blend, None, "an armature object in the file", "none")
+    if not name:
+        if len(arms) > 1:
+            raise OrientInputError(spec, None, "FILE.blend:ArmatureName (the file has several armatures)",
+                                   ", ".join(a.name for a in arms))
+        name = arms[0].name
+    rig = next((a for a in arms if a.name == name), None)
+    if rig is None:
+        raise OrientInputError(spec, None, "an armature named " + repr(name), ", ".join(a.name for a in arms))
+    keep = {rig}
+    for o in dst.objects:
+        p = o.parent if o is not None else None
+        while p is not None:
+            if p == rig:
+                keep.add(o)
+                break
+            p = p.parent
+    for o in dst.objects:
+        if o is None:
+            continue
+        if o in keep:
+            context.scene.collection.objects.link(o)
+        else:
+            bpy.data.objects.remove(o)
+    if rig.animation_data is not None:
+        rig.animation_data.action = None
+    context.view_layer.update()
+    return rig
+
+
+def _metadata(obj, take, path, kind, tracker, opts, res):
+    """Provenance on the object: strings and numbers (JSON for structures)."""
+    import numpy as np
+
+    def js(v):
+        def conv(x):
+            if isinstance(x, np.ndarray):
+                return x.round(9).tolist()
+            if isinstance(x, (np.floating, np.integer)):
+                return x.item()
+            return str(x)
+
+        return json.dumps(v, default=conv, sort_keys=True)
+
+    cal = {k: v for k, v in (take.calibration or {}).items()}
+    obj["orient_source"] = os.path.abspath(path)
+    obj["orient_source_kind"] = kind
+    obj["orient_tracker"] = tracker
+    obj["orient_tracker_params"] = js(dict(opts.tracker_params or {}))
+    obj["orient_calibration"] = js(cal)
+    obj["orient_take_header"] = js({k: v for k, v in (take.header or {}).items()})
+    obj["orient_rate"] = float(take.rate)
+    obj["orient_take_frames"] = int(take.n_frames)
+    obj["orient_duration"] = float(take.duration)
+    obj["orient_body"] = obj.get("orient_body") or js(take.body.to_dict())
+    if res is not None and res.info:
+        obj["orient_tracker_info"] = js({k: v for k, v in res.info.items() if np.ndim(v) == 0 or
+                                         (hasattr(v, "__len__") and len(v) < 64)})
+
+
+def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None):
+    """Build the keyed scene for one input (steps 1–4 of the module
+    docstring) in the current scene; returns ``(armature, take, tracker,
+    n_frames)``."""
+    from . import importer
+
+    if take is None:
+        take, kind = load_take(path, opts)
+    if take.n_frames < 2:
+        raise OrientInputError(path, None, "a take with at least 2 frames", take.n_frames)
+    name = importer.take_name(path)
+    scene = context.scene
+    scene.frame_start = 1
+    rig_spec = (opts.rig or "builtin")
+    if rig_spec.lower() == "builtin":
+        mode = "TAKE" if opts.fps == "take" else "KEEP"
+        if mode == "KEEP":
+            _set_fps(scene, float(opts.fps))
+        r = importer.import_take(context, path, tracker=opts.tracker, tracker_params=opts.tracker_params,
+                                 frame_rate_mode=mode, key_contacts=True, contact_markers=False,
+                                 name=name, take=take)
+        obj, n, tracker, res = r.obj, r.n_frames, r.tracker, None
+        frames_end = r.frame_end
+    else:
+        from . import retarget
+
+        tracker, res = _track(take, opts)
+        frames, q, p, c = _motion_for_scene(context, take, res, opts)
+        obj = load_rig(context, rig_spec, take.body)
+        act, rr = retarget.apply_retarget(obj, take.body, frames, q, p, name, preset=opts.bone_map,
+                                          contact_prob=c, point_names=list(take.body.point_names))
+        act["orient_take"] = os.fspath(path)
+        act["orient_tracker"] = str(tracker)
+        obj["orient_retarget_scale"] = float(rr.scale)
+        obj["orient_bone_map"] = json.dumps(rr.mapping, sort_keys=True)
+        n = len(frames)
+        frames_end = int(frames[-1])
+    scene.frame_start = 1
+    scene.frame_end = int(frames_end)
+    scene.frame_set(1)
+    _metadata(obj, take, path, kind, tracker, opts, res)
+    return obj, take, tracker, n
+
+
+def write_outputs(context, obj, stem, opts: ConvertOptions) -> list:
+    """Write the requested formats into ``opts.outdir``; returns the paths.
+    The .blend is written first (the exports restore any temporary change
+    they make, but the saved file must not depend on that)."""
+    import bpy
+    from . import export
+
+    os.makedirs(opts.outdir, exist_ok=True)
+    outs = []
+    scene = context.scene
+    context.view_layer.objects.active = obj
+    for fmt in opts.formats:
+        p = os.path.join(opts.outdir, f"{stem}.{fmt}")
+        if fmt == "blend":
+            bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(p), check_existing=False, compress=False)
+        elif fmt == "fbx":
+            export.export_fbx(context, obj, p, opts.preset, scene.frame_start, scene.frame_end)
+        elif fmt == "bvh":
+            export.export_bvh(context, obj, p, scene.frame_start, scene.frame_end)
+        outs.append(p)
+    return outs
+
+
+def convert_file(path, opts: ConvertOptions) -> FileResult:
+    """Convert one input in this process (fresh empty scene).  User errors
+    become ``FileResult.error`` (one line); other exceptions propagate."""
+    t0 = time.perf_counter()
+    r = FileResult(file=os.fspath(path))
+    try:
+        context = _new_scene()
+        obj, take, tracker, n = convert_scene(context, path, opts)
+        r.frames, r.duration, r.tracker = int(n), float(take.duration), str(tracker)
+        stem = Path(path).stem
+        r.outputs = write_outputs(context, obj, stem, opts)
+        r.ok = True
+    except OrientInputError as exc:
+        r.error = str(exc)
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        r.error = f"{getattr(exc, 'filename', None) or path}: {exc.strerror or exc}"
+    r.seconds = time.perf_counter() - t0
+    return r
+
+
+# ------------------------------------------------------------------ workers
+def _worker_command(path, opts: ConvertOptions):
+    """Argv of a worker process converting ``path`` (see module docstring)."""
+    payload = json.dumps({"path": os.fspath(path), "opts": asdict(opts)})
+    pkg = __package__                                   # "orient_addon" or "<...>.orient_mocap.orient_addon"
+    here = Path(__file__).resolve().parent              # .../orient_addon
+    root = here.parent                                  # repository / extension root
+    if "." in pkg:
+        top, mod = str(root.parent), f"{root.name}.orient_addon.convert"
+    else:
+        top, mod = str(root), "orient_addon.convert"
+    code = ("import sys, importlib; sys.path.insert(0, %r); "
+            "importlib.import_module(%r).worker_main(%r)" % (top, mod, payload))
+    bpy = sys.modules.get("bpy")                        # inside Blender: its own binary runs workers
+    binary = (getattr(bpy.app, "binary_path", "") or "") if bpy is not None else ""
+    if binary and os.path.basename(binary).lower().startswith("blender"):
+        return [binary, "-b", "--factory-startup", "--python-exit-code", "1", "--python-expr", code]
+    return [sys.executable, "-c", code]
+
+
+def worker_main(payload: str):
+    """Entry point of a worker: convert one file, print one result line."""
+    d = json.loads(payload)
+    opts = ConvertOptions(**d["opts"])
+    try:
+        r = convert_file(d["path"], opts)
+    except Exception as exc:  # a bug: report it on the line, keep the traceback on stderr
+        import traceback
+
+        traceback.print_exc()
+        r = FileResult(file=d["path"], error=f"internal error: {type(exc).__name__}: {exc}")
+    sys.stdout.write(RESULT_TAG + json.dumps(asdict(r)) + "\n")
+    sys.stdout.flush()
+
+
+def _parse_worker(path, proc_out: str, proc_err: str, code: int) -> FileResult:
+    for line in reversed(proc_out.splitlines()):
+        if line.startswith(RESULT_TAG):
+            return FileResult(**json.loads(line[len(RESULT_TAG):]))
+    tail = (proc_err.strip().splitlines() or ["no output"])[-1]
+    return FileResult(file=os.fspath(path), error=f"worker exited with status {code}: {tail}")
+
+
+def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
+    """Convert every input; ``jobs`` > 1 runs that many worker processes at
+    a time.  ``log(line)`` receives one progress line per finished file.
+    Returns the :class:`FileResult` list in input order."""
+    log = log or (lambda s: print(s, flush=True))
+    files = expand_inputs(inputs)
+    total = len(files)
+    results = [None] * total
+    done = 0
+
+    def report(i, r):
+        nonlocal done
+        done += 1
+        state = "ok" if r.ok else "FAILED"
+        extra = f"{r.frames} frames, {r.seconds:.1f} s" if r.ok else r.error
+        log(f"[{done}/{total}] {r.file}: {state} ({extra})")
+
+    if jobs <= 1 or total == 1:
+        for i, f in enumerate(files):
+            results[i] = convert_file(f, opts)
+            report(i, results[i])
+        return results
+    pending = list(enumerate(files))
+    running = {}
+    while pending or running:
+        while pending and len(running) < jobs:
+            i, f = pending.pop(0)
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(_worker_command(f, opts), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True, env=_worker_env())
+            running[i] = (f, proc, t0)
+        finished = []
+        for i, (f, proc, t0) in running.items():
+            if proc.poll() is not None:
+                finished.append(i)
+        if not finished:
+            time.sleep(0.02)
+            continue
+        for i in finished:
+            f, proc, t0 = running.pop(i)
+            out, err = proc.communicate()
+            r = _parse_worker(f, out, err, proc.returncode)
+            if not r.seconds:
+                r.seconds = time.perf_counter() - t0
+            results[i] = r
+            report(i, r)
+    return results
+
+
+def _worker_env():
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    # one BLAS thread per worker: the workers are the parallelism
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(k, "1")
+    return env
+
+
+def summary_table(results) -> str:
+    """The end-of-run table: file, frames, duration, tracker, outputs, seconds."""
+    rows = [("file", "frames", "duration", "tracker", "outputs", "seconds")]
+    for r in results:
+        rows.append((os.path.basename(r.file), str(r.frames) if r.ok else "-",
+                     f"{r.duration:.1f} s" if r.ok else "-", r.tracker or "-",
+                     ", ".join(r.outputs) if r.ok else "FAILED", f"{r.seconds:.2f}"))
+    widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    ok = sum(r.ok for r in results)
+    lines.append(f"{ok} of {len(results)} converted" + (f", {len(results) - ok} failed" if ok < len(results) else ""))
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------ command line
+def add_arguments(p):
+    """The options shared by every entry point (defined, bpy-free, in
+    :mod:`core.commands.convert`)."""
+    return core_module("commands.convert").add_arguments(p)
+
+
+def _param_value(text):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def options_from_args(args) -> ConvertOptions:
+    params = {}
+    for item in args.tracker_param or []:
+        k, sep, v = item.partition("=")
+        if not sep or not k:
+            raise OrientInputError("--tracker-param", None, "NAME=VALUE", item)
+        params[k.strip()] = _param_value(v.strip())
+    if args.jobs < 1:
+        raise OrientInputError("--jobs", None, "a positive number of processes", args.jobs)
+    return ConvertOptions(outdir=args.outdir, formats=args.format, tracker=args.tracker, tracker_params=params,
+                          rig=args.rig, bone_map=args.bone_map, fps=args.fps, preset=args.preset,
+                          noise=args.noise, seed=args.seed, character=args.character)
+
+
+def main_args(args, log=None) -> int:
+    """Run a parsed command line; prints progress and the summary table;
+    returns the exit status (0 all converted, 1 any file failed)."""
+    log = log or (lambda s: print(s, flush=True))
+    opts = options_from_args(args)
+    t0 = time.perf_counter()
+    results = run_batch(args.inputs, opts, jobs=args.jobs, log=log)
+    log("")
+    log(summary_table(results))
+    log(f"total {time.perf_counter() - t0:.1f} s")
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        print(f"orient convert: error: {r.error}", file=sys.stderr, flush=True)
+    return 1 if failed else 0
+
+
+def build_parser(prog="orient convert"):
+    import argparse
+
+    class _P(argparse.ArgumentParser):
+        def error(self, message):
+            self.exit(2, f"{self.prog}: error: {message}\n")
+
+    return add_arguments(_P(prog=prog, description="Convert takes into .blend / .fbx / .bvh (headless)."))
+
+
+def main(argv=None, prog="orient convert") -> int:
+    """Parse ``argv`` and run; user errors print one line and return 2."""
+    args = build_parser(prog).parse_args(argv)
+    try:
+        return main_args(args)
+    except OrientInputError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

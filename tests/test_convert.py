@@ -1,0 +1,219 @@
+"""Headless batch conversion (issue 7 §1–2), through its real entry points.
+
+Takes are simulated here from an analytic motion (core.sim), written with
+core.takefile, and converted by ``orient convert`` in a subprocess (two
+worker processes, one broken input).  The written .blend files are then
+opened with bpy and checked against what the core computes on the same take
+(``core.trackers.track_take``): the pelvis head follows the tracked path,
+the Action is assigned (slot on 4.4+), the frame range and rate are set and
+the take's metadata are on the object.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+
+bpy = pytest.importorskip("bpy")
+
+from core import quat as Q  # noqa: E402
+from core.body import BodyModel  # noqa: E402
+from core.clip import Clip  # noqa: E402
+from core.takefile import read_take, write_take  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+ORIENT = [sys.executable, "-m", "core"]
+
+
+def _make_take(path, seed, n=150):
+    from core.sim import simulate
+    from test_retarget import source_motion
+
+    body = BodyModel.builtin(1.7 + 0.05 * seed)
+    seg, pel = source_motion(body, n=n, seed=seed)
+    clip = Clip(np.arange(n) / 30.0, pel, seg, body, name=Path(path).stem)
+    take = simulate(clip, noise="orient3", seed=seed)
+    write_take(path, take)
+    return path
+
+
+def _run(args, **kw):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(args, capture_output=True, text=True, cwd=ROOT, env=env, timeout=240, **kw)
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    d = tmp_path_factory.mktemp("convert")
+    takes = d / "takes"
+    takes.mkdir()
+    _make_take(takes / "walk_a.otake", 1)
+    _make_take(takes / "walk_b.otake", 2)
+    (takes / "broken.otake").write_bytes(b"\x89OTAKE\r\n\x07\x00")      # header cut short
+    out = d / "out"
+    proc = _run(ORIENT + ["convert", str(takes / "*.otake"), "-o", str(out), "--format", "blend,fbx,bvh",
+                          "--jobs", "2", "--preset", "unreal"])
+    return dict(dir=d, takes=takes, out=out, proc=proc)
+
+
+def test_exit_status_and_one_line_per_failure(batch):
+    p = batch["proc"]
+    assert p.returncode == 1, p.stderr
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("orient convert: error:")]
+    assert len(errors) == 1 and "broken.otake" in errors[0]
+    assert "Traceback" not in p.stderr
+
+
+def test_progress_and_summary_table(batch):
+    out = batch["proc"].stdout
+    assert sum(ln.startswith("[") and "/3]" in ln for ln in out.splitlines()) == 3
+    header = [ln for ln in out.splitlines() if ln.startswith("file ")][0]
+    for col in ("frames", "duration", "tracker", "outputs", "seconds"):
+        assert col in header
+    assert "2 of 3 converted, 1 failed" in out
+
+
+def test_outputs_written_for_the_good_takes(batch):
+    for stem in ("walk_a", "walk_b"):
+        for ext in ("blend", "fbx", "bvh"):
+            f = batch["out"] / f"{stem}.{ext}"
+            assert f.is_file() and f.stat().st_size > 1000, f
+    assert not list(batch["out"].glob("broken.*"))
+
+
+def test_blend_opens_with_the_action_and_metadata(batch):
+    from core.trackers import DEFAULT_TRACKER, track_take
+
+    path = batch["takes"] / "walk_a.otake"
+    take = read_take(path)
+    truth_track = track_take(take, tracker=DEFAULT_TRACKER)
+    bpy.ops.wm.open_mainfile(filepath=str(batch["out"] / "walk_a.blend"))
+    sc = bpy.context.scene
+    arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert len(arms) == 1
+    obj = arms[0]
+    ad = obj.animation_data
+    assert ad is not None and ad.action is not None
+    if bpy.app.version >= (4, 4, 0):
+        assert ad.action_slot is not None                      # keys visible
+    assert (sc.frame_start, sc.frame_end) == (1, take.n_frames)     # --fps take: one frame per sample
+    assert sc.render.fps / sc.render.fps_base == pytest.approx(take.rate)
+    assert obj["orient_source"] == str(path.resolve())
+    assert obj["orient_tracker"] == DEFAULT_TRACKER
+    assert obj["orient_take_frames"] == take.n_frames
+    cal = json.loads(obj["orient_calibration"])
+    assert np.allclose(np.array(cal["mount"]), take.calibration["mount"], atol=1e-6)
+    assert isinstance(json.loads(obj["orient_tracker_params"]), dict)
+    assert json.loads(obj["orient_take_header"]).get("noise") == take.header.get("noise")
+    # the pelvis head follows the core's tracked path; the bones its segments
+    seg = take.segment_quat()
+    for f in (1, 40, 155, take.n_frames):
+        sc.frame_set(f)
+        pb = obj.pose.bones["pelvis"]
+        head = np.array(obj.matrix_world @ pb.head)
+        assert np.linalg.norm(head - truth_track.pos[f - 1]) < 1e-3
+        for b in ("thigh_l", "forearm_r", "head"):
+            from core.body import SEGMENT_INDEX
+
+            m = np.array(obj.matrix_world @ obj.pose.bones[b].matrix)[:3, :3]
+            rest = np.array(obj.data.bones[b].matrix_local)[:3, :3]
+            d = Q.from_matrix(m @ rest.T)          # world turn from rest (rest segment frames are world-aligned)
+            assert np.degrees(Q.angle_between(d, seg[f - 1, SEGMENT_INDEX[b]])) < 0.05
+
+
+def test_resample_to_30_fps_and_in_process_entry(tmp_path):
+    """--fps 30 through the in-process path (jobs 1, the same code the
+    Blender command runs): frame count and rate follow the new rate."""
+    from orient_addon import cli_command
+
+    take_path = _make_take(tmp_path / "t30.otake", 3, n=90)
+    take = read_take(take_path)
+    code = cli_command.handle(["convert", str(take_path), "-o", str(tmp_path / "o"), "--fps", "30",
+                               "--format", "blend"])
+    assert code == 0
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "o" / "t30.blend"))
+    sc = bpy.context.scene
+    assert sc.render.fps == 30
+    assert sc.frame_end == int(np.floor(take.duration * 30 + 1e-9)) + 1
+
+
+def test_cli_command_registers():
+    from orient_addon import cli_command
+
+    cli_command.register()
+    try:
+        assert cli_command._handle is not None
+    finally:
+        cli_command.unregister()
+    assert cli_command._handle is None
+    assert cli_command.handle(["frobnicate"]) == 2
+
+
+def test_studio_rig_from_a_blend_file(tmp_path):
+    """--rig FILE.blend:Name appends the armature and retargets onto it
+    (its Action assigned in the output); a wrong name is one clear line."""
+    from test_retarget import build_mixamo_rig
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    build_mixamo_rig(BodyModel.builtin(1.75), name="Hero")
+    studio = tmp_path / "studio.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(studio))
+    take_path = _make_take(tmp_path / "hero_walk.otake", 4, n=60)
+    out = tmp_path / "o"
+    p = _run([sys.executable, "scripts/orient_convert.py", "--", str(take_path), "-o", str(out),
+              "--rig", f"{studio}:Hero", "--format", "blend,fbx", "--preset", "mixamo"])
+    assert p.returncode == 0, p.stderr
+    bpy.ops.wm.open_mainfile(filepath=str(out / "hero_walk.blend"))
+    rig = bpy.data.objects["Hero"]
+    assert rig.animation_data.action is not None
+    assert json.loads(rig["orient_bone_map"])["thigh_l"] == "mixamorig:LeftUpLeg"
+    p = _run([sys.executable, "scripts/orient_convert.py", "--", str(take_path), "-o", str(out),
+              "--rig", f"{studio}:Villain"])
+    assert p.returncode == 1
+    line = [ln for ln in p.stderr.splitlines() if "error" in ln]
+    assert len(line) == 1 and "Villain" in line[0] and "Hero" in line[0]
+
+
+def test_mocap_input_is_simulated_then_converted(tmp_path, shared):
+    bvh = shared("cmu", "16_15.bvh")
+    out = tmp_path / "o"
+    p = _run(ORIENT + ["convert", str(bvh), "-o", str(out), "--format", "fbx", "--rig", "unreal",
+                       "--preset", "unreal"])
+    assert p.returncode == 0, p.stderr
+    assert (out / "16_15.fbx").stat().st_size > 10000
+
+
+def test_bad_options_are_one_line(tmp_path):
+    for args, word in ((["--format", "obj"], "--format"), (["--preset", "godot"], "--preset"),
+                       (["--fps", "fast"], "--fps"), (["--rig", "robot"], "--rig")):
+        p = _run(ORIENT + ["convert", str(tmp_path / "x.otake"), "-o", str(tmp_path)] + args)
+        assert p.returncode == 2
+        assert p.stderr.count("\n") == 1 and word in p.stderr, p.stderr
+    p = _run(ORIENT + ["convert", str(tmp_path / "nothing*.otake"), "-o", str(tmp_path)])
+    assert p.returncode == 2 and "no match" in p.stderr
+
+
+def test_without_bpy_one_clear_line(tmp_path):
+    """``orient convert`` where bpy is missing: one line, exit 2, and the
+    core's command line itself never imports bpy."""
+    fake = tmp_path / "nobpy"
+    fake.mkdir()
+    (fake / "bpy.py").write_text("raise ImportError('No module named bpy')\n")
+    env = dict(os.environ, PYTHONPATH=f"{fake}{os.pathsep}{ROOT}")
+    p = subprocess.run(ORIENT + ["convert", "x.otake", "-o", str(tmp_path)], capture_output=True, text=True,
+                       cwd=ROOT, env=env, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "bpy" in p.stderr
+    code = "import sys, core.cli; core.cli.build_parser(); print('bpy' in sys.modules)"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.stdout.strip() == "False"
