@@ -1,0 +1,287 @@
+"""End to end through real pseudo-terminals and pyserial: ``orient serve``
+→ ``orient capture`` / the reader / live tracking.  The truth is the source
+take and the server's own log of what it dropped, damaged and delivered."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from _net_util import ORIENT, ROOT, make_take, orient, served
+from core.net.basestation import build_schedule
+from core.net.protocol import AckResult, PacketType
+from core.net.reader import SerialReader
+from core.takefile import read_take, take_quat_int16, write_take
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    d = tmp_path_factory.mktemp("net")
+    tk = make_take(64 * 6, seed=11)
+    p = d / "source.otake"
+    write_take(p, tk)
+    return p, read_take(p)
+
+
+def assert_same_frames(got, src, valid=None):
+    np.testing.assert_array_equal(got.frame_index, src.frame_index)
+    want_valid = src.valid if valid is None else valid
+    np.testing.assert_array_equal(got.valid, want_valid)
+    qi_got, qi_src = take_quat_int16(got), take_quat_int16(src)
+    np.testing.assert_array_equal(qi_got[want_valid], qi_src[want_valid])  # exactly the wire values
+    np.testing.assert_array_equal(got.acc_valid, want_valid[:, 0] & src.acc_valid)
+    ok = got.acc_valid
+    assert np.abs(got.acc[ok] - src.acc[ok]).max() <= 9.80665 / 2048 / 2 + 1e-5
+    if src.contact_bits is not None:
+        np.testing.assert_array_equal(got.contact_bits, np.where(want_valid, src.contact_bits, -1))
+
+
+def test_serve_capture_lossless_equals_source(source, tmp_path):
+    path, src = source
+    out = tmp_path / "cap.otake"
+    with served(path, "--speed", 6) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet", "--body-from", path)
+    assert r.returncode == 0, r.stderr
+    assert f"captured {src.n_frames} frames" in r.stdout and "loss per device: none" in r.stdout
+    got = read_take(out)
+    assert "recovered" not in got.header  # closed cleanly
+    assert_same_frames(got, src)
+    np.testing.assert_allclose(got.body.offsets, src.body.offsets)
+
+
+def test_lossy_capture_flags_exactly_what_was_dropped(source, tmp_path):
+    path, src = source
+    out, log = tmp_path / "lossy.otake", tmp_path / "drops.npz"
+    with served(path, "--speed", 6, "--loss", 0.1, "--corrupt", 0.01, "--dup", 0.02, "--jitter", 6, "--scenario", "one-silent",
+                "--seed", 5, "--log", log) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet")
+        proc.wait(10)
+    assert r.returncode == 0, r.stderr
+    lg = np.load(log)
+    assert lg["dropped"].mean() > 0.1 and lg["damaged"].any()
+    got = read_take(out)
+    assert_same_frames(got, src, valid=lg["delivered"])
+    silent = (got.times >= 1.0) & (got.times < 3.0)
+    assert not got.valid[silent, 11].any()
+    assert re.search(r"foot_l \d+\.\d%", r.stdout)
+
+
+def test_sigkill_keeps_all_but_the_last_second(source, tmp_path):
+    path, src = source
+    out = tmp_path / "killed.otake"
+    speed = 2.0
+    with served(path, "--speed", speed, "--loop") as (proc, pty):
+        cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        started = None
+        deadline = time.monotonic() + 10
+        while started is None and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            m = re.search(r"streaming started at monotonic ([\d.]+)", line)
+            if m:
+                started = float(m.group(1))
+        assert started is not None
+        time.sleep(2.6)
+        t_kill = time.monotonic()
+        cap.send_signal(signal.SIGKILL)
+        cap.wait(5)
+    got = read_take(out)  # opens despite the kill
+    assert got.n_frames > 0
+    # every frame sent up to 1 s before the kill is in the file
+    sent_by = int((t_kill - 1.0 - started) * speed * 64)
+    assert got.n_frames >= sent_by, (got.n_frames, sent_by)
+    assert got.frame_index[-1] <= (t_kill - started) * speed * 64 + 2
+    n = got.n_frames
+    rep = np.arange(n) % src.n_frames  # the take loops
+    np.testing.assert_array_equal(got.frame_index, np.arange(n))
+    np.testing.assert_array_equal(take_quat_int16(got), take_quat_int16(src)[rep])
+
+
+def test_sigterm_stops_cleanly_and_port_vanishing_keeps_the_take(source, tmp_path):
+    path, src = source
+    out = tmp_path / "term.otake"
+    with served(path, "--speed", 4, "--loop") as (proc, pty):
+        cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5)
+        cap.send_signal(signal.SIGTERM)
+        so, se = cap.communicate(timeout=10)
+    assert cap.returncode == 0, se
+    assert "stopped" in so
+    got = read_take(out)
+    assert "recovered" not in got.header and got.n_frames > 64
+    # the server goes away mid-capture: a clear error, exit 1, the take kept and closed
+    out2 = tmp_path / "vanish.otake"
+    with served(path, "--speed", 4, "--loop") as (proc, pty):
+        cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out2), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)
+        proc.kill()
+        so, se = cap.communicate(timeout=10)
+    assert cap.returncode == 1
+    assert "serial port went away" in se and "take so far" in se and str(out2) in se
+    assert "Traceback" not in se
+    got2 = read_take(out2)
+    assert "recovered" not in got2.header and got2.n_frames > 64
+
+
+def test_port_errors_are_clear(tmp_path):
+    r = orient("capture", "/dev/ttyNoSuchPort", "-o", tmp_path / "x.otake")
+    assert r.returncode == 2 and "no such port" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.otake").exists()
+    r = orient("capture", "bogus://x", "-o", tmp_path / "x.otake")
+    assert r.returncode == 2 and "pyserial URL" in r.stderr
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop to an unprivileged user")
+def test_permission_error_names_the_dialout_group(source):
+    """A real EACCES from pyserial: a forked child drops to 'nobody' and
+    opens a root-only pty."""
+    from core.errors import OrientInputError
+    from core.net.reader import open_port
+
+    path, _ = source
+    with served(path) as (proc, pty):
+        os.chmod(pty, 0o600)
+        rfd, wfd = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # child: no pytest machinery, just report and exit
+            try:
+                os.setgid(65534)
+                os.setuid(65534)
+                try:
+                    open_port(pty)
+                    msg = "opened"
+                except OrientInputError as exc:
+                    msg = "OrientInputError: " + str(exc)
+                except BaseException as exc:  # noqa: BLE001
+                    msg = f"{type(exc).__name__}: {exc}"
+                os.write(wfd, msg.encode())
+            finally:
+                os._exit(0)
+        os.close(wfd)
+        os.waitpid(pid, 0)
+        msg = os.read(rfd, 4096).decode()
+        os.close(rfd)
+    assert msg.startswith("OrientInputError"), msg
+    assert "dialout" in msg and "permission denied" in msg and pty in msg
+
+
+def test_commands_over_the_pty(source):
+    path, src = source
+    with served(path, "--speed", 4) as (proc, pty):
+        rd = SerialReader(pty, start=False)
+        try:
+            rd.send(PacketType.LIST)
+            rd.send(PacketType.IDENTIFY, dev=11)
+            rd.send(PacketType.IDENTIFY, dev=14 + 1)
+            rd.send(PacketType.SET_RATE, values=[1000])
+            rd.send(PacketType.START)
+            deadline = time.monotonic() + 5
+            while len(rd.replies) < 5 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            replies = list(rd.replies)
+            lst = [r for r in replies if r[0] == int(PacketType.DEVICE_LIST)]
+            acks = [r[1] for r in replies if r[0] == int(PacketType.ACK)]
+            assert [e[0] for e in lst[0][2]] == list(range(15))
+            assert lst[0][2][0][1] == 1 and lst[0][2][11][2] == 1  # pelvis sends acceleration; foot_l has an insole
+            assert acks == [[int(PacketType.IDENTIFY), AckResult.OK], [int(PacketType.IDENTIFY), AckResult.NO_SUCH_DEVICE],
+                            [int(PacketType.SET_RATE), AckResult.BAD_ARGUMENT], [int(PacketType.START), AckResult.OK]]
+            while rd.stats()["frames"] < 64 and time.monotonic() < deadline + 5:
+                time.sleep(0.05)
+            b = rd.get()
+            assert len(b) >= 64 and b.valid.all()
+            np.testing.assert_array_equal(b.frame_index, np.arange(len(b)))
+        finally:
+            rd.close()
+
+
+def test_pyserial_urls_loop_and_socket():
+    tk = make_take(128, seed=3)
+    sched, _ = build_schedule(tk, loss=0.05, seed=2)
+    # loop://: what we write comes back
+    rd = SerialReader("loop://", start=False)
+    try:
+        rd.ser.write(sched.data)
+        deadline = time.monotonic() + 5
+        while rd.stats()["frames"] < 128 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        b = rd.get()
+        np.testing.assert_array_equal(b.valid, sched.delivered)
+    finally:
+        rd.close()
+    # socket://: a TCP base station
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    port = srv.getsockname()[1]
+
+    def serve_once():
+        c, _ = srv.accept()
+        c.recv(64)  # START
+        for i in range(0, len(sched.data), 997):
+            c.sendall(sched.data[i:i + 997])
+        time.sleep(0.5)
+        c.close()
+
+    th = threading.Thread(target=serve_once, daemon=True)
+    th.start()
+    rd = SerialReader(f"socket://127.0.0.1:{port}")
+    try:
+        deadline = time.monotonic() + 5
+        while rd.stats()["frames"] < 128 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        b = rd.get()
+        np.testing.assert_array_equal(b.valid, sched.delivered)
+    finally:
+        rd.close()
+        srv.close()
+
+
+def test_live_tracking_and_status_line(tmp_path):
+    pytest.importorskip("core.trackers")
+    from core.net.live import LiveTracker
+
+    tk = make_take(64 * 4, seed=8)
+    tk.acc[:] = [0.0, 0.0, 9.80665]  # standing still: pelvis at rest in the world
+    tk.quat[:, 0] = [1, 0, 0, 0]
+    p = tmp_path / "still.otake"
+    write_take(p, tk)
+    with served(p, "--speed", 4, "--loss", 0.05) as (proc, pty):
+        live = LiveTracker(pty, tracker="int")
+        try:
+            deadline = time.monotonic() + 10
+            n = 0
+            blocks = []
+            while n < 200 and time.monotonic() < deadline:
+                time.sleep(0.05)
+                for b in live.get():
+                    blocks.append(b)
+                    n += len(b)
+            st = live.stats()
+        finally:
+            live.close()
+    fi = np.concatenate([b.frame_index for b in blocks])
+    pos = np.concatenate([b.pos for b in blocks])
+    np.testing.assert_array_equal(fi, np.arange(len(fi)))
+    assert np.isfinite(pos).all() and np.abs(pos).max() < 0.05  # no acceleration: Int stays put
+    assert st["devices_seen"] == 15 and 0 < st["loss"].mean() < 0.15
+    with served(p, "--speed", 4) as (proc, pty):
+        r = orient("live", pty, "--duration", 2, "--tracker", "lp")
+    assert r.returncode == 0, r.stderr
+    assert "15/15 devices" in r.stdout and "(lp)" in r.stdout
+    r = orient("live", "/dev/ttyNoSuch", "--tracker", "nonesuch")
+    assert r.returncode == 2 and "--tracker" in r.stderr
+
+
+def test_serve_rejects_bad_options(source):
+    path, _ = source
+    r = orient("serve", path, "--loss", 2)
+    assert r.returncode == 2 and "--loss" in r.stderr and "probability" in r.stderr
+    r = orient("serve", path, "--scenario", "foot:1")
+    assert r.returncode == 2 and "--scenario" in r.stderr
