@@ -104,18 +104,43 @@ class BoneSolver:
         q = mw.to_quaternion()
         self.obj_rot = np.array([q.w, q.x, q.y, q.z])
         self.obj_inv = np.array(mw.inverted())
+        self._M = self._rot_matrix()
 
     def rotations(self, seg_quat):
         """Pose-bone ``rotation_quaternion`` (N, K, 4) for segment world
-        orientations (N, 15, 4); sign-continuous over frames."""
-        q = np.asarray(seg_quat, dtype=float)
-        D = Q.mul(q[:, self.segments], Q.conj(self.seg_rest[self.segments])[None])
+        orientations (N, 15, 4); sign-continuous over frames.
+
+        Folding the constants: with ``D_s = conj(O) q_s conj(R_s) O`` the
+        formula of the module docstring becomes
+        ``r_b = [conj(B) conj(O) R_a] ⊗ (conj(q_a) ⊗ q_s) ⊗ [conj(R_s) O B]``
+        (``R`` = ``seg_rest``; ``q_a = R_a = 1`` without a mapped ancestor),
+        i.e. one quaternion product per frame and bone and one fixed 4 × 4
+        matrix per bone (left and right products are linear maps).
+        """
+        q = np.asarray(seg_quat, dtype=np.float32)
+        q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
+        qs = q[:, self.segments]
+        has = self.ancestor >= 0
+        if has.any():
+            qa = q[:, self.segments[np.maximum(self.ancestor, 0)]]
+            rel = _conj_mul(qa, qs)
+            rel[:, ~has] = qs[:, ~has]
+        else:
+            rel = qs
+        r = np.einsum("kij,nkj->nki", self._M.astype(np.float32), rel)
+        _make_continuous_inplace(r)
+        return r
+
+    def _rot_matrix(self):
+        """Per-bone 4 × 4 matrices M_k with r = M_k rel (see rotations)."""
         O = self.obj_rot
-        D = Q.mul(Q.mul(Q.conj(O), D), O)  # world delta → armature space
-        Da = np.where((self.ancestor >= 0)[None, :, None], D[:, np.maximum(self.ancestor, 0)], Q.IDENTITY)
-        Bq = self.rest_rot[None]
-        r = Q.mul(Q.mul(Q.conj(Bq), Q.conj(Da)), Q.mul(D, Bq))
-        return Q.make_continuous(Q.normalize(r), axis=0)
+        Bq = self.rest_rot
+        rest_s = self.seg_rest[self.segments]
+        rest_a = np.where((self.ancestor >= 0)[:, None], self.seg_rest[self.segments[np.maximum(self.ancestor, 0)]],
+                          Q.IDENTITY)
+        left = Q.mul(Q.mul(Q.conj(Bq), Q.conj(O)[None]), rest_a)
+        right = Q.mul(Q.mul(Q.conj(rest_s), O[None]), Bq)
+        return np.einsum("kij,kjl->kil", _left_matrix(left), _right_matrix(right))
 
     def root_location(self, pelvis_pos, root_scale: float = 1.0, root_offset=(0.0, 0.0, 0.0)):
         """Pelvis bone ``location`` (N, 3) putting its head at
@@ -148,6 +173,43 @@ class BoneSolver:
             names = [pb.name for pb in self.obj.pose.bones]
             cache = self._order = np.array([names.index(b) for b in self.bone_names], dtype=np.int64)
         return cache
+
+
+def _conj_mul(a, b):
+    """conj(a) ⊗ b for (…, 4) arrays, written out (fewer temporaries than
+    ``Q.mul(Q.conj(a), b)``)."""
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    out[..., 0] = aw * bw + ax * bx + ay * by + az * bz
+    out[..., 1] = aw * bx - ax * bw - ay * bz + az * by
+    out[..., 2] = aw * by + ax * bz - ay * bw - az * bx
+    out[..., 3] = aw * bz - ax * by + ay * bx - az * bw
+    return out
+
+
+def _make_continuous_inplace(r):
+    """Flip signs along axis 0 so consecutive quaternions have dot ≥ 0."""
+    if len(r) < 2:
+        return r
+    dots = np.einsum("nki,nki->nk", r[1:], r[:-1])
+    flips = np.cumprod(np.where(dots < 0, np.float32(-1), np.float32(1)).astype(r.dtype), axis=0)
+    r[1:] *= flips[..., None]
+    return r
+
+
+def _left_matrix(a):
+    """(…, 4, 4) L with a ⊗ x = L x (Hamilton, w first)."""
+    w, x, y, z = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
+                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
+
+
+def _right_matrix(b):
+    """(…, 4, 4) R with x ⊗ b = R x (Hamilton, w first)."""
+    w, x, y, z = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
+                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
 
 
 # ------------------------------------------------------------- take → arrays
