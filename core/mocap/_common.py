@@ -268,6 +268,7 @@ def reduce_to_body(
     contacts_ref=None,
     loop=False,
     path=None,
+    canonical_rest=True,
 ):
     """A :class:`Clip` on the 15-segment body from a source skeleton's world
     motion.
@@ -288,6 +289,8 @@ def reduce_to_body(
         from the right to the left hip.
     joint_names / joint_pos: the full source skeleton kept on the clip
         (default ``names`` / ``pos``).
+    canonical_rest: build the body model's rest pose as a standing T-pose
+        (:func:`canonical_rest_pose`) instead of the source's rest pose.
     """
     pos = np.asarray(pos, dtype=float)
     quat = Q.normalize(np.asarray(quat, dtype=float))
@@ -300,28 +303,44 @@ def reduce_to_body(
     par = np.array([max(p, 0) for p in PARENTS])
     offsets = fit_local(seg_q[:, par], seg_x[:, par], seg_x)
     offsets[0] = 0.0
-    jr = np.zeros((N_SEGMENTS, 3))
-    for s in range(1, N_SEGMENTS):
-        jr[s] = jr[PARENTS[s]] + offsets[s]
-    ends_rest = {}
+    end_local = {}
     for leaf, traj in (ends or {}).items():
         s = SEGMENT_INDEX[leaf]
-        local = fit_local(seg_q[:, s], seg_x[:, s], np.asarray(traj, dtype=float))
-        ends_rest[leaf] = jr[s] + local
-    extra_rest = {}
+        end_local[leaf] = fit_local(seg_q[:, s], seg_x[:, s], np.asarray(traj, dtype=float))
+    extra_local = {}
     for pname, (segname, p) in (extra_points or {}).items():
         s = SEGMENT_INDEX[segname]
         p = np.asarray(p, dtype=float)
-        local = p if p.ndim == 1 else fit_local(seg_q[:, s], seg_x[:, s], p)
-        extra_rest[pname] = (segname, jr[s] + local)
+        extra_local[pname] = (segname, p if p.ndim == 1 else fit_local(seg_q[:, s], seg_x[:, s], p))
+    # rest pose of the source (all segment frames world-aligned) ...
+    jr0 = np.zeros((N_SEGMENTS, 3))
+    for s in range(1, N_SEGMENTS):
+        jr0[s] = jr0[PARENTS[s]] + offsets[s]
     if forward is None:
-        left = jr[SEGMENT_INDEX["thigh_l"]] - jr[SEGMENT_INDEX["thigh_r"]]
+        left = jr0[SEGMENT_INDEX["thigh_l"]] - jr0[SEGMENT_INDEX["thigh_r"]]
         left[2] = 0.0
         forward = np.cross(left, [0.0, 0.0, 1.0])
         if np.linalg.norm(forward) < 1e-9:
             forward = np.array([0.0, -1.0, 0.0])
     forward = np.asarray(forward, dtype=float)
-    body = BodyModel.from_rest(jr, None, ends_rest, forward=forward, extra_points=extra_rest,
+    forward = forward / np.linalg.norm(forward)
+    # ... brought into a canonical standing T-pose (limbs only), so that the
+    # surface points generated from the rest geometry land where they belong
+    # whatever pose the source skeleton was built in
+    rest_q = np.tile(Q.IDENTITY, (N_SEGMENTS, 1))
+    rest_info = {}
+    if canonical_rest:
+        rest_q, rest_info = canonical_rest_pose(offsets, end_local, forward, seg_q, seg_x, ends, times)
+    jr = np.zeros((N_SEGMENTS, 3))
+    for s in range(1, N_SEGMENTS):
+        jr[s] = jr[PARENTS[s]] + Q.rotate(rest_q[PARENTS[s]], offsets[s])
+    H = _height(jr, rest_q, end_local)
+    for k, v in flexion_points(seg_q, offsets, H).items():
+        extra_local.setdefault(k, v)
+    ends_rest = {k: jr[SEGMENT_INDEX[k]] + Q.rotate(rest_q[SEGMENT_INDEX[k]], v) for k, v in end_local.items()}
+    extra_rest = {k: (seg, jr[SEGMENT_INDEX[seg]] + Q.rotate(rest_q[SEGMENT_INDEX[seg]], v))
+                  for k, (seg, v) in extra_local.items()}
+    body = BodyModel.from_rest(jr, rest_q, ends_rest, forward=forward, extra_points=extra_rest,
                                name=name)
     pelvis = seg_x[:, 0]
     clip = Clip(
@@ -340,6 +359,7 @@ def reduce_to_body(
     # residual of the rigid 15-segment FK against the source joints
     fkj = clip.joints_world()
     err = np.linalg.norm(fkj - seg_x, axis=-1)  # (N, 15)
+    clip.meta.update(rest_info)
     clip.meta["segment_joints"] = {SEGMENTS[s]: names[sj[s]] for s in range(N_SEGMENTS)}
     clip.meta["fit_residual_m"] = {SEGMENTS[s]: float(np.sqrt(np.mean(err[:, s] ** 2)))
                                    for s in range(N_SEGMENTS)}
@@ -352,6 +372,150 @@ def reduce_to_body(
             res["end:" + leaf] = float(np.sqrt(np.mean(np.sum((pred - traj) ** 2, -1))))
         clip.meta["fit_residual_m"].update(res)
     return clip
+
+
+#: Ankle height above the sole as a fraction of standing height (Winter,
+#: Biomechanics and Motor Control of Human Movement, Fig. 4.1: 0.039 H).
+ANKLE_HEIGHT_FRACTION = 0.039
+
+
+def _swing(u, v):
+    return Q.from_two_vectors(np.asarray(u, float), np.asarray(v, float))
+
+
+def canonical_rest_pose(offsets, end_local, forward, seg_q=None, seg_x=None, ends=None, times=None):
+    """Rest orientations (15, 4) putting the limbs in a standing T-pose.
+
+    Each limb segment gets the minimal rotation (swing: its twist is kept)
+    taking its bone — origin to the next joint, or to its end site — from
+    the source rest direction to the canonical one: arms straight out to
+    the side, thighs and shanks straight down.  The trunk and head keep the
+    source orientation (upright in every format we read).
+
+    The feet are set flat: if the motion has flat-foot stance (ankle and
+    toe tip both slower than 0.15 m/s and within 3 cm of their lowest
+    height — ≥ 5 frames), the foot's rest orientation maps the world
+    vertical seen in the foot frame during stance onto the vertical
+    (data-driven: the sole is where it was on the floor); otherwise the
+    ankle–toe line is pitched down so that the toe tip is one ankle height
+    (``ANKLE_HEIGHT_FRACTION`` × height) below the ankle.  Either way the
+    foot is then turned about the vertical to point forward.
+
+    Returns ``(rest_q, info)`` with ``info["rest_foot"]`` = "stance" or
+    "anthropometric" per foot.
+    """
+    fwd = np.asarray(forward, float)
+    up = np.array([0.0, 0.0, 1.0])
+    left = np.cross(up, fwd)
+    rq = np.tile(Q.IDENTITY, (N_SEGMENTS, 1))
+    children = {s: [c for c in range(N_SEGMENTS) if PARENTS[c] == s] for s in range(N_SEGMENTS)}
+
+    def bone(s):
+        kids = children[s]
+        if kids:
+            return offsets[kids[0]]
+        return end_local.get(SEGMENTS[s])
+
+    for side, sx in (("l", 1.0), ("r", -1.0)):
+        for seg, target in ((f"upperarm_{side}", sx * left), (f"forearm_{side}", sx * left),
+                            (f"hand_{side}", sx * left), (f"thigh_{side}", -up), (f"shank_{side}", -up)):
+            b = bone(SEGMENT_INDEX[seg])
+            if b is not None and np.linalg.norm(b) > 1e-6:
+                rq[SEGMENT_INDEX[seg]] = _swing(b, target)
+    # height estimate for the anthropometric foot pitch
+    jr = np.zeros((N_SEGMENTS, 3))
+    for s in range(1, N_SEGMENTS):
+        jr[s] = jr[PARENTS[s]] + Q.rotate(rq[PARENTS[s]], offsets[s])
+    H = _height(jr, rq, end_local)
+    info = {"rest_foot": {}}
+    for side in ("l", "r"):
+        s = SEGMENT_INDEX[f"foot_{side}"]
+        toe = end_local.get(f"foot_{side}")
+        if toe is None or np.linalg.norm(toe) < 1e-6:
+            continue
+        q_foot = None
+        if seg_q is not None and ends is not None and f"foot_{side}" in ends and times is not None and len(times) > 5:
+            ank = seg_x[:, s]
+            tip = np.asarray(ends[f"foot_{side}"], float)
+            dt = np.gradient(np.asarray(times, float))
+            v_a = np.linalg.norm(np.gradient(ank, axis=0), axis=-1) / dt
+            v_t = np.linalg.norm(np.gradient(tip, axis=0), axis=-1) / dt
+            flat = (v_a < 0.15) & (v_t < 0.15) & (ank[:, 2] < ank[:, 2].min() + 0.03) & \
+                (tip[:, 2] < tip[:, 2].min() + 0.03)
+            if np.count_nonzero(flat) >= 5:
+                u = Q.rotate_inv(seg_q[flat, s], up).mean(axis=0)
+                q_foot = _swing(u, up)
+                info["rest_foot"][side] = "stance"
+        if q_foot is None:
+            L = np.linalg.norm(toe)
+            pitch = np.arcsin(np.clip(ANKLE_HEIGHT_FRACTION * H / L, 0.0, 0.9))
+            q_foot = _swing(toe, fwd * np.cos(pitch) - up * np.sin(pitch))
+            info["rest_foot"][side] = "anthropometric"
+        # turn about the vertical so that the toe points forward
+        t = Q.rotate(q_foot, toe)
+        yaw = np.arctan2(np.cross(t * [1, 1, 0], fwd)[2], np.dot(t[:2], fwd[:2]))
+        rq[s] = Q.mul(Q.from_axis_angle(up, yaw), q_foot)
+    return Q.normalize(rq), info
+
+
+def _height(jr, rq, end_local):
+    """Standing height (m) of a T-pose: head top (or head joint) to the
+    sole, one ankle height below the lowest ankle."""
+    h = SEGMENT_INDEX["head"]
+    top = jr[h, 2] + (Q.rotate(rq[h], end_local["head"])[2] if "head" in end_local else 0.0)
+    ankle_z = min(jr[SEGMENT_INDEX["foot_l"], 2], jr[SEGMENT_INDEX["foot_r"], 2])
+    return float((top - ankle_z) / (1.0 - ANKLE_HEIGHT_FRACTION))
+
+
+#: Hinge surface points: (point, distal segment, proximal segment, depth as a
+#: fraction of height — patella ~3 %, olecranon ~2 % in front of / behind
+#: the joint centre, as in :func:`core.body.standard_points`).
+_HINGES = (("knee_{s}", "shank_{s}", "thigh_{s}", 0.03), ("elbow_{s}", "forearm_{s}", "upperarm_{s}", 0.02))
+
+
+def flexion_points(seg_q, offsets, H, min_flexion_deg=20.0):
+    """Knee-cap and elbow-tip points from the motion's flexion plane.
+
+    For a hinge (knee, elbow) the proximal bone, seen from the distal
+    segment (direction joint → proximal joint, in the distal frame), swings
+    in the flexion plane; the kneecap / olecranon lie on the opposite side:
+    ``point = joint − depth·H·n̂``, ``n̂`` the mean over flexed frames
+    (> ``min_flexion_deg``) of that direction's component perpendicular to
+    the distal bone.  Independent of the source rest pose and the bone's
+    twist convention.  Returns ``{name: (segment, (3,) local)}`` for the
+    hinges with at least 5 flexed frames.
+    """
+    out = {}
+    if seg_q is None:
+        return out
+    children = {s: [c for c in range(N_SEGMENTS) if PARENTS[c] == s] for s in range(N_SEGMENTS)}
+    for side in ("l", "r"):
+        for pname, dist, prox, depth in _HINGES:
+            d, p = SEGMENT_INDEX[dist.format(s=side)], SEGMENT_INDEX[prox.format(s=side)]
+            if not children[d]:
+                continue
+            axis = offsets[children[d][0]]  # distal bone, distal frame
+            up_bone = -offsets[d]  # joint → proximal joint, proximal frame
+            if np.linalg.norm(axis) < 1e-6 or np.linalg.norm(up_bone) < 1e-6:
+                continue
+            axis = axis / np.linalg.norm(axis)
+            rel = Q.mul(Q.conj(seg_q[:, d]), seg_q[:, p])  # proximal → distal frame
+            u = Q.rotate(rel, up_bone / np.linalg.norm(up_bone))  # (N, 3) distal frame
+            flex = np.degrees(np.arccos(np.clip(-(u @ axis), -1.0, 1.0)))
+            sel = flex > min_flexion_deg
+            if np.count_nonzero(sel) < 5:
+                continue
+            perp = u[sel] - np.outer(u[sel] @ axis, axis)
+            n = perp.mean(axis=0)
+            if np.linalg.norm(n) < 1e-3:
+                continue
+            out[pname.format(s=side)] = (dist.format(s=side), -depth * H * n / np.linalg.norm(n))
+        # the acromion belongs to the shoulder girdle: fix the shoulder top to
+        # the chest, 2.5 % of height above the shoulder joint (the chest frame
+        # is upright at rest), independent of the upper arm's twist convention
+        ua = SEGMENT_INDEX[f"upperarm_{side}"]
+        out[f"shoulder_{side}"] = ("chest", offsets[ua] + [0.0, 0.0, 0.025 * H])
+    return out
 
 
 def world_from_local(parents, local_q, trans):

@@ -370,7 +370,4 @@ def _contact_geometry(char):
             tip = hand["attach"] + [0.0, -r, 0.0]
             ends[f"hand_{side}"] = M(tip)
             extra[f"palm_{side}"] = (f"hand_{side}", M(tip))
-        shoulder = body(f"{jside}_shoulder")
-        if shoulder is not None and shoulder["shape"] == "capsule":
-            extra[f"shoulder_{side}"] = (f"upperarm_{side}", M([0.0, shoulder["param"][0] / 2, 0.0]))
     return ends, extra
