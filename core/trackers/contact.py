@@ -94,7 +94,7 @@ class ContactTracker(Tracker):
 
     def __init__(self, body, rate, sigma_acc=0.5, sigma_bias=0.05, sigma_bias0=0.3, sigma_vel0=1.0,
                  r_vel=0.25, r_pos=0.01, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
-                 p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.06, floor_eps=1e-3,
+                 p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.12, floor_eps=0.01,
                  t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, **kw):
         self.sigma_acc = float(sigma_acc)
         self.sigma_bias = float(sigma_bias)

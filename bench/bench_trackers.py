@@ -1,0 +1,92 @@
+"""Tracker speed: batch over a 10-minute 15-device take, streaming per step.
+
+Targets (issue 4, section 5): the default tracker's batch run over 38,400
+frames (10 min at 64 Hz) < 2 s on the 2-core machine; its streaming step
+median < 0.5 ms (the live budget is 15.6 ms per frame).
+
+The take: a 10 s DeepMimic walk simulated under ``orient3`` noise, its
+posture and pelvis acceleration tiled to 38,400 frames (the trackers' cost
+does not depend on the motion's content beyond contact switches, which the
+walk has plenty of).  Without ../shared/data it falls back to a synthetic
+random-walk posture of the built-in body.
+
+    .venv/bin/python bench/bench_trackers.py [--frames 38400]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from core.body import BodyModel  # noqa: E402
+from core.trackers import TRACKERS, make_tracker  # noqa: E402
+
+
+def inputs(n):
+    try:
+        from core.evaluate import CLIPS, load_clip
+        from core.sim import simulate
+
+        spec = next(c for c in CLIPS if c.name == "dm_walk")
+        take = simulate(load_clip(spec), noise="orient3", seed=0)
+        t0 = time.perf_counter()
+        post = take.posture()
+        t_post = (time.perf_counter() - t0) / take.n_frames
+        acc = take.pelvis_acc_world()
+        body = take.body
+        reps = int(np.ceil(n / len(post)))
+        return body, np.tile(post, (reps, 1, 1))[:n], np.tile(acc, (reps, 1))[:n], t_post, "dm_walk orient3 (tiled)"
+    except Exception as exc:  # no reference data: synthetic
+        print(f"(no simulated take: {exc}; synthetic posture)")
+        body = BodyModel.builtin()
+        rng = np.random.default_rng(0)
+        post = body.rest_points()[None] + 0.05 * np.sin(np.arange(n)[:, None, None] / 20.0 + rng.random((1, body.n_points, 3)) * 6)
+        acc = rng.normal(0, 1, (n, 3))
+        return body, post, acc, float("nan"), "synthetic"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=38400)
+    ap.add_argument("--steps", type=int, default=3000, help="streaming steps timed")
+    args = ap.parse_args(argv)
+    body, post, acc, t_post, what = inputs(args.frames)
+    n = len(post)
+    print(f"input: {what}, {n} frames, {post.shape[1]} points")
+    if np.isfinite(t_post):
+        print(f"posture (BodyModel.fk) batch: {t_post * n:.3f} s for {n} frames")
+    dt = 1 / 64
+    for name in TRACKERS:
+        tr = make_tracker(name, body, 64.0)
+        tv = np.zeros((n, 3)) if name == "ict" else None
+        t0 = time.perf_counter()
+        tr.run(post, acc, dt, truth_vel=tv)
+        t_batch = time.perf_counter() - t0
+        line = f"{name:8s} batch {t_batch:6.3f} s ({1e6 * t_batch / n:6.1f} us/frame)"
+        if name == "contact":
+            t0 = time.perf_counter()
+            tr.run(post, acc, dt, smooth=True)
+            line += f"   batch+RTS {time.perf_counter() - t0:6.3f} s"
+        tr = make_tracker(name, body, 64.0)
+        m = min(args.steps, n)
+        times = np.empty(m)
+        kw = {}
+        for k in range(m):
+            if name == "ict":
+                kw = {"truth_vel": np.zeros(3)}
+            t0 = time.perf_counter()
+            tr.step(post[k], acc[k], dt, **kw)
+            times[k] = time.perf_counter() - t0
+        line += f"   step median {1e3 * np.median(times):.3f} ms, p99 {1e3 * np.percentile(times, 99):.3f} ms"
+        print(line)
+    print("targets: contact batch < 2 s for 38,400 frames; step median < 0.5 ms")
+
+
+if __name__ == "__main__":
+    main()
