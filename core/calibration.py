@@ -94,6 +94,31 @@ def heading_of(q_world):
     return 2.0 * np.arctan2(z, w)
 
 
+def body_forward(body: BodyModel):
+    """The direction the body faces in its rest pose (horizontal unit
+    vector): left (right hip → left hip) × up."""
+    j = body.rest_joints()
+    left = j[SEGMENT_INDEX["thigh_l"]] - j[SEGMENT_INDEX["thigh_r"]]
+    f = np.cross(left, [0.0, 0.0, 1.0])
+    f[2] = 0.0
+    return f / np.linalg.norm(f)
+
+
+def heading_from_sacrum(q_pelvis_dev, body: BodyModel):
+    """Performer facing (radians about +Z from the model's rest facing) from
+    a pelvis unit worn on the sacrum: its sensor z axis is the outward skin
+    normal, pointing backward, whatever the unit's turn about that normal
+    or small tilts (the placement of :mod:`core.sim.mounting`)."""
+    back = Q.rotate(Q.normalize(q_pelvis_dev), np.array([0.0, 0.0, 1.0]))
+    fwd = -np.array([back[0], back[1]])
+    if np.hypot(*fwd) < 0.2:
+        raise OrientInputError("calibration", "device 0 (pelvis)",
+                               "a pelvis unit whose outward normal (sensor z) points backward, roughly level",
+                               "normal pointing up or down")
+    m = body_forward(body)
+    return float(np.arctan2(m[0] * fwd[1] - m[1] * fwd[0], m[0] * fwd[0] + m[1] * fwd[1]))
+
+
 def still_spread(q_dev):
     """Largest angle (radians) between any device sample and that device's
     mean over the window; ``q_dev`` (M, 15, 4) → (15,)."""
@@ -119,10 +144,10 @@ def compute_mounts(
     body: the performer's body model.
     pose: ``"T"`` or ``"N"`` (see :func:`expected_segments`).
     heading: float radians, or ``"pelvis"``
-        The performer's facing.  ``"pelvis"`` takes the yaw of the pelvis
-        device as the facing (exact when the pelvis unit's mount has no yaw,
-        e.g. a unit worn square on the sacrum; any residual yaw of that
-        mount is then shared by every segment's calibration).
+        The performer's facing.  ``"pelvis"`` reads it from the pelvis unit
+        worn on the sacrum (:func:`heading_from_sacrum`: its outward normal,
+        sensor z, points backward); otherwise give the facing in radians
+        about +Z from the model's rest facing.
     valid: (M, 15) bool or None
         Samples actually received; held samples are ignored.
     still_limit_deg:
@@ -161,7 +186,7 @@ def compute_mounts(
     if isinstance(heading, str):
         if heading != "pelvis":
             raise OrientInputError(source, "heading", "a number of radians or 'pelvis'", heading)
-        h = float(heading_of(Q.mul(q_mean[SEGMENT_INDEX["pelvis"]], Q.conj(body.rest_quat[0]))))
+        h = heading_from_sacrum(q_mean[SEGMENT_INDEX["pelvis"]], body)
     else:
         h = float(heading)
     q_exp = expected_segments(body, pose, h)

@@ -67,8 +67,10 @@ def test_calibrated_take_reproduces_pose_and_motion():
     flex = Q.from_axis_angle(np.array([1.0, 0, 0]), ang)
     fa = SEGMENT_INDEX["forearm_l"]
     seg[n_still:, fa] = Q.mul(flex, seg_still[fa][None])
-    # the pelvis unit is worn square (identity mount), so heading='pelvis' is exact
-    mount[0] = Q.IDENTITY
+    # the pelvis unit on the sacrum: sensor x up, z out of the back (+Y for a
+    # body facing −Y), turned arbitrarily about its normal — heading='pelvis' is exact
+    sacrum = Q.from_matrix(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
+    mount[0] = Q.mul(sacrum, Q.from_axis_angle([0, 0, 1], 0.8))
     quat = Q.mul(seg, mount[None])
     n = n_still + n_move
     take = Take(64.0, np.arange(n), quat, np.ones((n, N_SEGMENTS), bool), np.zeros((n, 3)), np.ones(n, bool), body)
