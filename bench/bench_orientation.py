@@ -24,10 +24,13 @@ Prints, in one run:
    sensor-to-rigid-body rotation (estimated from gyro vs optical angular rates,
    a filter-independent Kabsch fit) and a constant full world rotation
    (Qualisys world → filter world) estimated by quaternion averaging of the
-   error.  A heading-only world alignment is not possible here: this
-   capture's Qualisys Z axis points down (≈ 172–176° from the filter's up),
-   so the full rotation is fitted; it also absorbs a constant inclination
-   offset shared by the whole 3.5 s.
+   error.  ``Rot[0..8]`` is read in the order (row- or column-major) whose
+   optical body rates are best explained by a constant rotation of the gyro
+   rates.  This capture's Qualisys Z axis points *down*: the accelerometer's
+   specific force rotated into the Qualisys world by the optical reference
+   (filter-independent) lies along −Z.  Two world alignments are reported:
+   full rotation (absorbs any constant inclination offset over the 3.5 s)
+   and heading-only about the Qualisys −Z axis (exposes it).
 3. Speed: 15 devices × 256 Hz × 60 s through ``run_filter``.
 """
 
@@ -52,7 +55,7 @@ BROAD_FILE = SHARED / "real_imu" / "broad" / "10_undisturbed_slow_translation_A.
 SWING_DIR = SHARED / "real_imu" / "orient3_swing"
 ENU_FROM_NWU = Q.from_axis_angle([0.0, 0.0, 1.0], math.pi / 2)
 G = 9.80665
-MADGWICK_GAIN = 0.05  # tuned on BROAD trial 10 with --tune-madgwick (grid 0.005 … 0.1; best of the grid)
+MADGWICK_GAIN = 0.04  # tuned on BROAD trial 10 with --tune-madgwick (grid 0.005 … 0.1; best of the grid)
 
 
 # --------------------------------------------------------------------- BROAD
@@ -242,10 +245,24 @@ def bench_swing():
         ang0 = float(np.degrees(np.sqrt(np.mean(ang[: int(rate)] ** 2))))
         # the Qualisys world's Z axis expressed in the filter's world (up = +Z)
         zq = Q.rotate(A_full, [0, 0, 1.0])
-        res[body] = out
-        print(f"  {body:<14} (IMU {dev:>2}): RMS {out:5.2f}° (first second {ang0:5.2f}°);  "
-              f"Rot[] read {label}, gyro-vs-optical rate residual {np.degrees(rate_res):.1f}°/s, "
-              f"Qualisys Z is {np.degrees(np.arccos(np.clip(zq[2], -1, 1))):.1f}° from filter up")
+        # filter-independent check of the optical vertical: the specific force
+        # (≈ up) rotated into the Qualisys world by the optical reference
+        f_q = Q.rotate(q_ref[ok], acc[ok]).mean(axis=0)
+        # heading-only alignment, taking the Qualisys world's −Z as up
+        flip = Q.from_axis_angle([1.0, 0, 0], math.pi)
+        e2 = Q.mul(q_est[ok], Q.conj(Q.mul(flip, q_ref[ok])))
+        yaw = 2 * np.arctan2(e2[:, 3], e2[:, 0])
+        A_head = Q.mul(Q.from_axis_angle([0, 0, 1.0], np.arctan2(np.mean(np.sin(yaw)),
+                                                                  np.mean(np.cos(yaw)))), flip)
+        ang_h = Q.angle_between(q_est[ok], Q.mul(A_head, q_ref[ok]))
+        out_h = float(np.degrees(np.sqrt(np.mean(ang_h ** 2))))
+        res[body] = dict(full=out, heading_only=out_h)
+        fz = np.degrees(np.arccos(np.clip(-f_q[2] / np.linalg.norm(f_q), -1, 1)))
+        print(f"  {body:<14} (IMU {dev:>2}): RMS {out:5.2f}° full world align "
+              f"(first second {ang0:5.2f}°), {out_h:5.2f}° heading-only align;  "
+              f"Rot[] read {label}, gyro-vs-optical rate residual {np.degrees(rate_res):.1f}°/s; "
+              f"Qualisys Z is {np.degrees(np.arccos(np.clip(zq[2], -1, 1))):.1f}° from filter up, "
+              f"mean specific force {fz:.1f}° from Qualisys −Z")
     return res
 
 

@@ -2,7 +2,7 @@
 
 Gyroscope integration fused with an accelerometer / magnetometer vector
 observation — the complementary approach the paper takes for its Orient-3
-devices (Young 2010, Section 3, after Bachmann [3]) — in a modern, explicit
+devices (Young 2010, Section 4 "Tracking theory", after Bachmann [3]) — in a modern, explicit
 complementary form in the spirit of Mahony and of VQF (Laidig & Seel 2023):
 
 1. **Gyro strapdown** into an *almost inertial* frame ``I``:
@@ -77,6 +77,7 @@ FLAG_REST = 64         #: rest detected: gyro bias being estimated
 #: Default parameters (units in the name's docstring in :class:`OrientationFilter`).
 DEFAULTS = dict(
     tau_acc=3.0,
+    start_average=True,
     tau_mag=15.0,
     gravity=9.80665,
     acc_gate=5.0,
@@ -179,6 +180,11 @@ class OrientationFilter:
     tau_acc : s
         Time constant of the accelerometer low-pass in the almost-inertial
         frame (3 s: tuned on BROAD trial 10, same as VQF's default).
+    start_average : bool
+        For the first ``tau_acc`` seconds after initialisation from the
+        accelerometer, use the running mean of the specific force in ``I``
+        instead of the low-pass (fast, unbiased start when switched on in
+        motion).  Not used when ``q0`` is given.
     tau_mag : s
         Time constant of the heading correction (9 s).
     gravity : m/s²
@@ -275,6 +281,9 @@ class OrientationFilter:
         self._z2 = [z.copy(), z.copy(), z.copy()]
         self._lp = [z.copy(), z.copy(), z.copy()]
         self._lp_ok = np.zeros(D, bool)
+        self._n_avg = np.zeros(D)
+        self._n_start = round(p["tau_acc"] * self.rate) if p["start_average"] else 0
+        self._avg_done = not p["start_average"]
         # rest detection low-passes (sensor frame) and timer
         self._glp = [z.copy(), z.copy(), z.copy()]
         self._alp = [z.copy(), z.copy(), z.copy()]
@@ -301,6 +310,7 @@ class OrientationFilter:
             self._z2[2][:] = (b2 - a2) * g
             self._z1[2][:] = (b1 + b2 - a1 - a2) * g
             self._lp_ok[:] = True
+            self._n_avg[:] = self._n_start  # no start-up averaging: q0 is trusted
         self.flags = np.zeros(D, np.uint8)
 
     @property
@@ -445,16 +455,42 @@ class OrientationFilter:
                     lp[i][fresh] = v[fresh]
                     z2[i][fresh] = (b2 - a2) * v[fresh]
                     z1[i][fresh] = (b1 + b2 - a1 - a2) * v[fresh]
+                self._n_avg[fresh] = 1
                 lp_ok |= fresh
+        # start-up: for the first tau_acc seconds the low-pass is the running
+        # mean of a_I since initialisation (the best gravity estimate when the
+        # device is switched on while moving), then the Butterworth takes over
+        # seamlessly from its steady state at that mean
+        avg = None
+        if not self._avg_done:
+            avg = gate & lp_ok & (self._n_avg < self._n_start)
+            if fresh is not None:
+                avg &= ~fresh
+            if avg.any():
+                n = self._n_avg[avg] + 1.0
+                for i, v in enumerate(aI):
+                    m_ = lp[i][avg] + (v[avg] - lp[i][avg]) / n
+                    lp[i][avg] = m_
+                    z2[i][avg] = (b2 - a2) * m_
+                    z1[i][avg] = (b1 + b2 - a1 - a2) * m_
+                self._n_avg[avg] = n
+            else:
+                avg = None
+            if lp_ok.all() and (self._n_avg >= self._n_start).all():
+                self._avg_done = True
         gate_all = bool(gate.all())
         for i, x in enumerate(aI):
             y = b0 * x + z1[i]
             n1 = b1 * x - a1 * y + z2[i]
             n2 = b2 * x - a2 * y
-            if gate_all and fresh is None:
+            if gate_all and fresh is None and avg is None:
                 lp[i], z1[i], z2[i] = y, n1, n2
             else:
-                upd = gate if fresh is None else gate & ~fresh
+                upd = gate
+                if fresh is not None:
+                    upd = upd & ~fresh
+                if avg is not None:
+                    upd = upd & ~avg
                 lp[i] = np.where(upd, y, lp[i])
                 z1[i] = np.where(upd, n1, z1[i])
                 z2[i] = np.where(upd, n2, z2[i])
@@ -527,7 +563,8 @@ class OrientationFilter:
             err = np.where(h, 0.0, err)
             self._head_init |= h
         dd = np.where(ok, self._k_mag * err, 0.0)
-        self._delta = self._delta + dd
+        # keep δ̂ in (−π, π] (the output only uses cos/sin of δ̂/2 up to sign)
+        self._delta = np.mod(self._delta + dd + math.pi, 2.0 * math.pi) - math.pi
 
         # ---- gyro bias during motion: the corrections' integral -------------
         if self._k_bmot:
@@ -538,11 +575,11 @@ class OrientationFilter:
             bmax = p["bias_max"]
             for i in range(3):
                 upd = b[i] - kb * c_s[i]
-                b[i] = np.clip(np.where(moving, upd, b[i]), -bmax, bmax)
+                b[i] = np.minimum(np.maximum(np.where(moving, upd, b[i]), -bmax), bmax)
         elif any_rest:
             bmax = p["bias_max"]
             for i in range(3):
-                b[i] = np.clip(b[i], -bmax, bmax)
+                b[i] = np.minimum(np.maximum(b[i], -bmax), bmax)
 
         # ---- output -----------------------------------------------------------
         hc = np.cos(0.5 * self._delta)

@@ -128,6 +128,27 @@ def test_linear_acceleration_guard():
     assert inc[-int(10 * rate):].max() < 0.5
 
 
+def test_switched_on_while_shaken_start_up_average():
+    """Initialised from a sample carrying 2 m/s² of linear acceleration
+    (≈ 11.5° tilt error): the start-up running mean in I removes it within
+    tau_acc = 3 s, much faster than the plain low-pass does."""
+    rate = 100.0
+    M = int(8 * rate)
+    t = np.arange(M) / rate
+    q_true = np.tile(Q.from_euler("xyz", [-20, 35, 10], degrees=True), (M, 1))
+    a_lin = np.stack([3.0 * np.sin(2 * np.pi * t), 2.0 * np.cos(2 * np.pi * t), 0 * t], -1)
+    acc = Q.rotate_inv(q_true, a_lin + [0, 0, G])
+    gyr = np.zeros((M, 3))
+    mag = Q.rotate_inv(q_true, M_WORLD)
+    k3 = int(3.0 * rate)
+    inc_avg = deg(inclination_error(run_filter(gyr, acc, mag, rate), q_true))
+    inc_lp = deg(inclination_error(run_filter(gyr, acc, mag, rate, start_average=False), q_true))
+    assert inc_avg[0] > 10 and inc_lp[0] > 10
+    assert inc_avg[k3:].max() < 1.0, inc_avg[k3:].max()  # hand-over transient of the low-pass
+    assert inc_avg[-int(2 * rate):].max() < 0.5
+    assert inc_lp[k3] > 3 * max(inc_avg[k3], 0.3)
+
+
 # ------------------------------------------------------------------ gyro bias
 def test_gyro_bias_estimated_at_rest():
     rate = 100.0
