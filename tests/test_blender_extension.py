@@ -75,8 +75,9 @@ PRELUDE = textwrap.dedent('''
     C = lambda name: importlib.import_module(PKG + ".core." + name)
     A = lambda name: importlib.import_module(PKG + ".orient_addon." + name)
 
-    def walk_take(seconds=6.0, noise="orient3", seed=1):
-        """A simulated walk: legs and arms swinging, pelvis moving 1 m/s."""
+    def walk_take(seconds=6.0, noise="orient3", seed=1, still=0.0):
+        """A simulated walk: legs and arms swinging, pelvis moving 1 m/s,
+        after ``still`` seconds standing in the T-pose."""
         Q, body_mod, clip_mod = C("quat"), C("body"), C("clip")
         body = body_mod.BodyModel.builtin()
         rate = 128.0
@@ -85,7 +86,7 @@ PRELUDE = textwrap.dedent('''
         n = len(t)
         q = np.tile(Q.IDENTITY, (n, 15, 1))
         w = 2 * np.pi * 0.9
-        ramp = np.clip(t / 1.0, 0, 1)
+        ramp = np.clip((t - still) / 1.0, 0, 1)
         for side, ph in (("l", 0.0), ("r", np.pi)):
             hip = 0.45 * ramp * np.sin(w * t + ph)
             knee = 0.5 * ramp * np.clip(np.sin(w * t + ph + 1.2), 0, None)
@@ -93,7 +94,7 @@ PRELUDE = textwrap.dedent('''
             q[:, S["shank_" + side]] = Q.from_axis_angle([1, 0, 0], hip - knee)
             q[:, S["foot_" + side]] = q[:, S["shank_" + side]]
             arm = Q.mul(Q.from_axis_angle([1, 0, 0], -0.3 * ramp * np.sin(w * t + ph)),
-                        Q.from_axis_angle([0, 1, 0], (1.2 if side == "l" else -1.2) * np.ones(n)))
+                        Q.from_axis_angle([0, 1, 0], (1.2 if side == "l" else -1.2) * ramp))
             for s in ("upperarm_", "forearm_", "hand_"):
                 q[:, S[s + side]] = arm
         pel = np.stack([np.zeros(n), -np.cumsum(ramp) / rate, 0.98 + 0.02 * np.sin(2 * w * t) * ramp], axis=1)
@@ -218,31 +219,36 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     res = run_blender('''
         import time
         live, keying, armature, bonemap = A("live"), A("keying"), A("armature"), A("bonemap")
-        take = walk_take(seconds=4.0, noise="ideal")
+        take = walk_take(seconds=4.0, noise="ideal", still=1.5)
         path = os.path.join(WORK, "served.otake")
         C("takefile").write_take(path, take)
         ob = armature.create_body_armature(bpy.context, take.body)
         solver = keying.BoneSolver(ob, bonemap.PRESETS["BUILTIN"], take.body.rest_quat)
         src, served = live.open_simulated_source(path, speed=1.0, loop=False)
         OUT["port"] = src.port
-        # the mounts as a calibration would have found them (the wire carries no calibration)
-        sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact",
-                                calibration=served.calibration)
+        # no calibration on the wire: the performer stands in a T-pose first
+        sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact")
+        sess.start_calibration("T", 1.0)
         sess.start(timers=False)          # no timers without a window: the test ticks
         rec = os.path.join(WORK, "live.otake")
-        sess.start_recording(rec)
         t_end = time.monotonic() + 8.0
         checks = []
         while time.monotonic() < t_end and sess.running:
             time.sleep(1 / 30)
-            if sess.tick() and sess.last_frame_index is not None and len(checks) < 40:
+            n_new = sess.tick()
+            if sess.calib_result is None:
+                continue
+            if sess.writer is None and sess.record_path is None:
+                sess.start_recording(rec)   # calibrated: record, the take carries the mounts
+                continue
+            if n_new and len(checks) < 40:
                 dg = bpy.context.evaluated_depsgraph_get()
                 ev = ob.evaluated_get(dg)
                 pb = ev.pose.bones["thigh_l"]
                 rest = ob.data.bones["thigh_l"].matrix_local.to_quaternion()
                 d = pb.matrix.to_quaternion() @ rest.inverted()
                 k = int(np.searchsorted(served.frame_index, sess.last_frame_index))
-                want = served.segment_quat()[k, 9]
+                want = served.truth.seg_quat[k, 9]   # the simulation's truth, not the take's mounts
                 checks.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], want))))
         status = dict(sess.status)
         sess.stop()
@@ -255,6 +261,9 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         back = C("takefile").read_take(rec)
         OUT["recorded"] = int(back.n_frames)
         OUT["served"] = int(served.n_frames)
+        OUT["calib"] = repr(sess.calib_result) if isinstance(sess.calib_result, Exception) else "ok"
+        OUT["mount_err_deg"] = float(np.degrees(C("quat").angle_between(back.calibration["mount"], served.calibration["mount"])).max())
+        OUT["thigh_moved_deg"] = float(np.degrees(C("quat").angle_between(served.truth.seg_quat[:, 9], served.truth.seg_quat[:1, 9])).max())
         OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
     ''', tmp_path, ext_zip)
     print("live:", {k: res[k] for k in ("applied", "ticks_ms", "status_live", "recorded", "served")},
@@ -265,4 +274,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert len(res["checks"]) >= 20 and max(res["checks"]) < 0.5, res["checks"]
     assert res["status_live"] == 15
     assert all(55 < r < 70 for r in res["status_rate"]), res["status_rate"]
-    assert res["recorded"] >= 0.8 * res["served"] and res["rec_match"]
+    assert res["calib"] == "ok"
+    assert res["mount_err_deg"] < 0.5, res["mount_err_deg"]
+    assert res["thigh_moved_deg"] > 20  # the checked segment really moves
+    assert res["recorded"] >= 0.4 * res["served"] and res["rec_match"]
