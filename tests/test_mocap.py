@@ -32,7 +32,7 @@ ROT3 = "CHANNELS 3 Zrotation Xrotation Yrotation"
 
 
 def humanoid_bvh(frames, root="ROOT Hips", root_channels="CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
-                 arm_channels=ROT3, extra_root=None, unit=1.0):
+                 arm_channels=ROT3, extra_root=None, unit=1.0, knee_channels=ROT3):
     """A small humanoid BVH (cm-sized numbers × unit).  ``frames``: rows of
     channel values (list of lists).  Joint order: see the text."""
     u = unit
@@ -50,7 +50,7 @@ def humanoid_bvh(frames, root="ROOT Hips", root_channels="CHANNELS 6 Xposition Y
     JOINT {side}Leg
     {{
       {o(0, -42, 0)}
-      {ROT3}
+      {knee_channels}
       JOINT {side}Foot
       {{
         {o(0, -40, 0)}
