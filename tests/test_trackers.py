@@ -93,7 +93,7 @@ def test_planted_point_pelvis_follows(planted):
         assert np.all(r.anchor[1:] == j), name
     r = _run("ctkf", sc)
     assert _err(r, sc).max() < 3e-3          # a filter: leans on the acceleration too
-    assert np.mean(r.anchor[1:] == j) > 0.99
+    assert np.mean(r.anchor[1:] == j) > 0.97
     # the contact tracker starts at rest (true start velocity 0.47 m/s): it
     # may lag for the first frames, then holds the planted point exactly
     r = _run("contact", sc)

@@ -1,0 +1,52 @@
+"""``orient track`` end to end on a written take (analytic jump scenario)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import trackers_synth as S
+from core import quat as Q
+from core.body import N_SEGMENTS
+from core.cli import main
+from core.take import GRAVITY, Take, Truth
+
+
+def _write(tmp_path, truth=True):
+    from core.takefile import write_take
+
+    sc = S.ballistic_jump()
+    n = len(sc["pos"])
+    quat = np.tile(Q.IDENTITY, (n, N_SEGMENTS, 1))
+    tr = Truth(times=sc["times"], pelvis_pos=sc["pos"], pelvis_vel=sc["vel"], seg_quat=quat,
+               contacts=sc["contacts"], point_names=sc["body"].point_names) if truth else None
+    take = Take(rate=64.0, frame_index=np.arange(n) + 1000, quat=quat, valid=np.ones((n, N_SEGMENTS), bool),
+                acc=sc["acc"] - GRAVITY, acc_valid=np.ones(n, bool), body=sc["body"],
+                header={"start_pos": [0.0, 0.0, 1.0]}, truth=tr)
+    path = tmp_path / "jump.otake"
+    write_take(path, take)
+    return path, sc
+
+
+def test_orient_track_csv(tmp_path):
+    path, sc = _write(tmp_path)
+    out = tmp_path / "track.csv"
+    cont = tmp_path / "contacts.csv"
+    assert main(["track", str(path), "--tracker", "int", "-o", str(out), "--contacts", str(cont)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "t,x,y,z"
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (len(sc["pos"]), 4)
+    np.testing.assert_allclose(data[:, 0], np.arange(len(data)) / 64.0, atol=1e-6)   # from the take's start
+    np.testing.assert_allclose(data[0, 1:], sc["pos"][0], atol=1e-6)                # truth start
+    assert cont.read_text().splitlines()[0].split(",")[0] == "t"
+    assert main(["track", str(path), "--tracker", "contact", "-o", str(out), "--contacts", str(cont)]) == 0
+    hdr = cont.read_text().splitlines()[0].split(",")
+    assert hdr[1:] == sc["body"].point_names
+
+
+def test_orient_track_ict_without_truth_is_a_clear_error(tmp_path, capsys):
+    path, _ = _write(tmp_path, truth=False)
+    rc = main(["track", str(path), "--tracker", "ict", "-o", str(tmp_path / "t.csv")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "truth" in err and "Traceback" not in err
