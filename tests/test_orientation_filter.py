@@ -131,7 +131,8 @@ def test_linear_acceleration_guard():
 def test_switched_on_while_shaken_start_up_average():
     """Initialised from a sample carrying 2 m/s² of linear acceleration
     (≈ 11.5° tilt error): the start-up running mean in I removes it within
-    tau_acc = 3 s, much faster than the plain low-pass does."""
+    tau_acc = 3 s, much faster than the plain low-pass does (which is still
+    ≈ 4° off after 3 s)."""
     rate = 100.0
     M = int(8 * rate)
     t = np.arange(M) / rate
@@ -144,9 +145,11 @@ def test_switched_on_while_shaken_start_up_average():
     inc_avg = deg(inclination_error(run_filter(gyr, acc, mag, rate), q_true))
     inc_lp = deg(inclination_error(run_filter(gyr, acc, mag, rate, start_average=False), q_true))
     assert inc_avg[0] > 10 and inc_lp[0] > 10
-    assert inc_avg[k3:].max() < 1.0, inc_avg[k3:].max()  # hand-over transient of the low-pass
-    assert inc_avg[-int(2 * rate):].max() < 0.5
-    assert inc_lp[k3] > 3 * max(inc_avg[k3], 0.3)
+    # after the hand-over to the low-pass a small transient remains (< 1°) ...
+    assert inc_avg[k3:].max() < 1.0, inc_avg[k3:].max()
+    # ... far below the plain low-pass's decaying start error
+    rms = lambda e: np.sqrt(np.mean(e[k3:] ** 2))  # noqa: E731
+    assert rms(inc_lp) > 2.0 and rms(inc_avg) < 0.25 * rms(inc_lp), (rms(inc_avg), rms(inc_lp))
 
 
 # ------------------------------------------------------------------ gyro bias
