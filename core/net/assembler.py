@@ -34,13 +34,14 @@ a recursive filter); decoding and value checks are vectorised per batch.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..body import N_SEGMENTS, SEGMENT_INDEX
 from .codec import Packets, fixed_to_acc, fixed_to_quat
-from .protocol import FRAME_MOD, FRAME_RATE, GYR_SCALE, MAG_SCALE, ACC_SCALE, Flag, PacketType
+from .protocol import ACC_SCALE, FRAME_MOD, FRAME_RATE, GYR_SCALE, MAG_SCALE, NO_VALUE, QUAT_NORM_TOL, QUAT_SCALE, SATURATED, Flag, PacketType
 
 PELVIS = SEGMENT_INDEX["pelvis"]
 _T_QUAT = int(PacketType.QUAT)
@@ -113,6 +114,21 @@ class DeviceStats:
     def loss(self) -> float:
         """Fraction of frames since first seen without a valid sample."""
         return 1.0 - self.frames_valid / self.frames_total if self.frames_total else 0.0
+
+
+def _check_values_scalar(rows):
+    """:func:`fixed_to_quat` and :func:`fixed_to_acc` for a few packets."""
+    q, qok, a, aok = [], [], [], []
+    for r in rows:
+        qi = r[0:4]
+        qf = [x * QUAT_SCALE for x in qi]
+        nrm = math.sqrt(sum(x * x for x in qf))
+        q.append(qf)
+        qok.append(NO_VALUE not in qi and abs(nrm - 1.0) <= QUAT_NORM_TOL)
+        ai = r[4:7]
+        a.append([x * ACC_SCALE for x in ai])
+        aok.append(all(x != NO_VALUE and abs(x) < SATURATED for x in ai))
+    return q, qok, a, aok
 
 
 class _Slot:
@@ -227,10 +243,13 @@ class FrameAssembler:
         seqs = pk.seq.tolist()
         flags = pk.flags.tolist()
         v = pk.values
-        q, qok = fixed_to_quat(v[:, 0:4])
-        a, aok = fixed_to_acc(v[:, 4:7])
-        qok = qok.tolist()
-        aok = aok.tolist()
+        if len(pk) <= 8:  # live reads: plain Python is cheaper than numpy's fixed cost
+            q, qok, a, aok = _check_values_scalar(v[:, 0:7].tolist())
+        else:
+            q, qok = fixed_to_quat(v[:, 0:4])
+            a, aok = fixed_to_acc(v[:, 4:7])
+            qok = qok.tolist()
+            aok = aok.tolist()
         for i, t in enumerate(types):
             if t not in (_T_QUAT, _T_QACC, _T_RAW, _T_STATUS, _T_END):
                 continue

@@ -16,6 +16,7 @@ at once (no per-packet Python loop).
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -296,7 +297,10 @@ class StreamDecoder:
         base = self._pos
         self._rem = buf[z[-1] + 1 :]
         self._pos = base + int(z[-1]) + 1
-        pk, bad_mask = decode_segments(arr, starts, lens, base)
+        if len(starts) <= SCALAR_MAX:
+            pk, bad_mask = decode_segments_scalar(buf, starts, lens, base)
+        else:
+            pk, bad_mask = decode_segments(arr, starts, lens, base)
         if bad_mask.any():
             # the very first segment of a stream joined mid-packet is not
             # damage, only a partial packet: still counted as garbage bytes
@@ -395,6 +399,69 @@ def decode_segments(arr: np.ndarray, starts: np.ndarray, lens: np.ndarray, base:
         listed=listed,
     )
     return pk, bad
+
+
+#: Batches of at most this many segments take the scalar path (lower
+#: latency for the live stream's one-packet reads; identical results).
+SCALAR_MAX = 8
+_I16X9 = struct.Struct("<9h")
+_HDR = struct.Struct("<BBHBB")
+
+
+def decode_segments_scalar(buf: bytes, starts, lens, base: int = 0):
+    """:func:`decode_segments` for a few segments, in plain Python (the
+    numpy version's fixed cost dominates for one packet).  Same results."""
+    n = len(starts)
+    bad = np.zeros(n, bool)
+    rows = []
+    listed = {}
+    for i in range(n):
+        L = int(lens[i])
+        if L == 0:
+            continue
+        if not (_MIN_ENC <= L <= _MAX_ENC):
+            bad[i] = True
+            continue
+        s0 = int(starts[i])
+        d = cobs.decode(buf[s0 : s0 + L])
+        if d is None or len(d) < HEADER_SIZE + CRC_SIZE or crc16(d[:-2]) != (d[-2] | (d[-1] << 8)):
+            bad[i] = True
+            continue
+        t, dev, f16, seq, fl = _HDR.unpack_from(d)
+        exp = int(_SIZE_LUT[t])
+        if exp == -2:
+            k = d[6]
+            exp = HEADER_SIZE + 1 + 3 * k + CRC_SIZE if k <= _MAX_LISTED else -1
+        if exp != len(d) or not (dev < MAX_DEVICES or dev == BASE_ID):
+            bad[i] = True
+            continue
+        v = [0] * N_VALUES
+        if t in _I16_INT:
+            k = PAYLOAD_SIZE[PacketType(t)] // 2
+            v[:k] = struct.unpack_from(f"<{k}h", d, HEADER_SIZE)
+        elif t == _T_STATUS:
+            v[0], v[1], v[2], v[3] = struct.unpack_from("<HBbB", d, HEADER_SIZE)
+        elif t in (_T_END, _T_RATE):
+            v[0] = d[6] | (d[7] << 8)
+        elif t == _T_ACK:
+            v[0], v[1] = d[6], d[7]
+        elif t == _T_LIST:
+            listed[len(rows)] = [tuple(d[7 + 3 * j : 10 + 3 * j]) for j in range(d[6])]
+        rows.append((t, dev, f16, seq, fl, v, base + s0))
+    if not rows:
+        return Packets.empty(), bad
+    cols = list(zip(*rows))
+    pk = Packets(
+        type=np.array(cols[0], np.int64), dev=np.array(cols[1], np.int64), frame16=np.array(cols[2], np.int64),
+        seq=np.array(cols[3], np.int64), flags=np.array(cols[4], np.int64), values=np.array(cols[5], np.int32).reshape(-1, N_VALUES),
+        offset=np.array(cols[6], np.int64), listed=listed,
+    )
+    return pk, bad
+
+
+_I16_INT = tuple(int(t) for t in _I16_TYPES)
+_T_STATUS, _T_END, _T_RATE, _T_ACK, _T_LIST = (int(PacketType.STATUS), int(PacketType.FRAME_END), int(PacketType.SET_RATE),
+                                                int(PacketType.ACK), int(PacketType.DEVICE_LIST))
 
 
 def decode_bytes(data: bytes, path="<stream>", strict=False) -> tuple[Packets, DecodeStats]:
