@@ -46,8 +46,8 @@ def test_consumer_preset_numbers_are_the_issue_minimum():
     assert c.mount_error_deg >= 1.0
     assert c.gyr.lsb <= 2 * c.gyr.range / 2**16 + 1e-15  # 16 bit
     o = PRESETS["orient3"]
-    assert o.raw_rate == 256.0 and o.gyr.noise_density == pytest.approx(0.1 * DEG)
-    assert o.acc.noise_density == pytest.approx(350e-6 * G0)
+    assert o.raw_rate == 256.0 and o.gyr.noise_density >= 0.1 * DEG  # ADXRS300 datasheet floor
+    assert o.acc.noise_density >= 350e-6 * G0  # MMA7260Q datasheet floor
     assert PRESETS["ideal"].gyr.is_ideal and not PRESETS["ideal"].use_filter
 
 

@@ -27,52 +27,60 @@ Presets
     The paper's Orient-3 device (Young, Ling & Arvind, IPSN 2010 / Orient-2,
     EmNets 2007): Freescale MMA7260Q accelerometer, Analog Devices ADXRS300
     gyroscopes (three single-axis parts), Honeywell HMC105x magnetoresistive
-    magnetometer, 12-bit ADC, ~256 Hz raw sampling.
-    Datasheet values used:
+    magnetometer, 12-bit ADC, ~256 Hz raw sampling.  Datasheet values first,
+    then **raised to what the real Orient-3 devices show** in the swing
+    capture (``../shared/data/real_imu/orient3_swing``, three devices; see
+    ``bench/bench_noise_presets.py``) wherever the real devices are worse:
 
-    * ADXRS300 (Rev. B): rate noise density 0.1 °/s/√Hz; range ±300 °/s;
-      sensitivity 5 mV/°/s (±8 % untrimmed) → a 12-bit 3.3 V ADC step of
-      0.81 mV is 0.16 °/s; linear-acceleration (g-) sensitivity 0.2 °/s/g.
-      Untrimmed null is ±60 °/s: the devices are bench-calibrated; the
-      residual after calibration (null drift with temperature, several °/s
-      over the part's range) is taken as ±0.5 °/s per axis, with a bias
-      random walk of 0.005 °/s/√s; residual scale 2 %; cross-axis 2 % (three
-      single-axis boards aligned to about ±1°).
-    * MMA7260Q (Rev. 5): noise density 350 µg/√Hz (typ.); g-select ranges
-      1.5/2/4/6 g — ±6 g assumed (200 mV/g → 4.0 mg per 12-bit step);
-      0 g offset ±0.2 g untrimmed, residual after calibration ±30 mg per
-      axis; sensitivity ±7.5 % untrimmed, residual 2 %; cross-axis ±5 %
-      (datasheet) — 2 % residual after the matrix calibration; bias random
-      walk 0.05 mg/√s (assumed).
-    * HMC1051/HMC1052 (HMC105x): resolution 120 µgauss (0.012 µT) at 10 Hz
-      bandwidth, far below the ADC step; with the bridge amplifier mapping
-      about ±100 µT onto 12 bits the step is 0.05 µT; noise taken as
-      0.1 µT RMS per sample (amplifier + ADC); residual hard iron after
-      calibration 0.5 µT; scale 2 %, cross-axis 2 %; range ±100 µT.
-    * Clock: MCU crystal ±50 ppm (assumed); mounting residual after a T-pose
+    * gyroscope (ADXRS300 Rev. B): datasheet rate noise 0.1 °/s/√Hz; the
+      devices' noise floor (Welch, 64–115 Hz) is 0.04–0.32 °/s/√Hz →
+      **0.33 °/s/√Hz**.  Range ±300 °/s; 5 mV/°/s on a 12-bit 3.3 V ADC →
+      0.16 °/s step; g-sensitivity 0.2 °/s/g (datasheet).  Untrimmed null
+      ±60 °/s; after the devices' calibration the gyro-vs-optical offsets
+      measured are 0.4–4.3 °/s → residual bias **±4.5 °/s** per axis, bias
+      random walk 0.005 °/s/√s (assumed).  Sensitivity ±8 % untrimmed;
+      measured residual scale error up to 4.6 % → **5 %**.  Cross-axis 2 %
+      (three single-axis boards aligned to about ±1°).
+    * accelerometer (MMA7260Q Rev. 5): datasheet noise 350 µg/√Hz; the
+      devices' floor is 700–1930 µg/√Hz → **2000 µg/√Hz**.  g-select
+      1.5/2/4/6 g — ±6 g assumed (200 mV/g → 4.0 mg per 12-bit step); 0 g
+      offset ±0.2 g untrimmed, residual after calibration ±30 mg per axis
+      (assumed; the swing capture has no still period to measure it);
+      sensitivity ±7.5 % untrimmed, residual 2 %; cross-axis ±5 % datasheet,
+      2 % after the matrix calibration; bias random walk 0.05 mg/√s.
+    * magnetometer (HMC1051/HMC1052): resolution 120 µgauss (0.012 µT) at
+      10 Hz, far below the ADC step (±100 µT on 12 bits → 0.05 µT); the
+      devices' per-sample noise is 0.2–0.8 µT (scaled to a 50 µT field) →
+      **0.8 µT RMS**; residual hard iron 0.5 µT; scale 2 %, cross-axis 2 %.
+    * clock ±50 ppm (crystal, assumed); mounting residual after a T-pose
       calibration 1° RMS per segment.
 
 ``consumer``
     A current MEMS 9-axis part of the TDK InvenSense ICM-20948 class (gyro +
     accelerometer, AKM AK09916 magnetometer die) after a still power-up
-    calibration.  ICM-20948 datasheet (DS-000189 rev 1.3) and AK09916:
+    calibration — the issue's minimum figures, raised where a real
+    consumer-class recording at rest is worse (BROAD's myon aktos-t, gaitmap's
+    NilsPod):
 
-    * gyroscope: rate noise 0.015 °/s/√Hz; residual bias after the still
-      calibration ±0.1 °/s per axis; bias random walk 0.001 °/s/√s (not
-      specified by the datasheet; ≈ 36 °/h after 100 s, above the class's
-      bias instability of a few °/h); sensitivity error 1 % (residual);
-      cross-axis ±2 % (datasheet); ±2000 °/s range, 16 bit (0.061 °/s).
-    * accelerometer: noise 230 µg/√Hz; offset ±25 mg per axis (tilts the
+    * gyroscope: rate noise 0.015 °/s/√Hz (ICM-20948; measured floors
+      0.007–0.014); residual bias after the still calibration ±0.1 °/s per
+      axis; bias random walk 0.001 °/s/√s (not specified by the datasheet;
+      ≈ 36 °/h after 100 s, above the class's bias instability of a few
+      °/h); sensitivity error 1 % (residual); cross-axis ±2 % (datasheet);
+      ±2000 °/s range, 16 bit (0.061 °/s).
+    * accelerometer: ICM-20948 230 µg/√Hz, but the BROAD IMU at rest shows
+      264–444 µg/√Hz → **450 µg/√Hz**; offset ±25 mg per axis (tilts the
       device filter's gravity estimate by ≈ 1.4°, which leaks into the
       pelvis acceleration as on real hardware); bias random walk
-      0.02 mg/√s (assumed); 1 % scale; cross-axis ±2 %; ±16 g range,
-      16 bit (0.49 mg).
-    * magnetometer (AK09916): 0.15 µT RMS noise per sample (its 0.15 µT/LSB
-      resolution); residual hard iron 0.3 µT after calibration (random
-      direction; ≈ 1° of heading in a 50 µT field at 70° inclination);
-      1 % scale and 1 % cross-axis (residual of a hard/soft-iron ellipsoid
-      calibration; not in the AK09916 datasheet; 1 % of the 47 µT vertical
-      field is already ≈ 1.6° of heading at 70° dip); ±4900 µT, 16 bit.
+      0.02 mg/√s (assumed); 1 % scale; cross-axis ±2 %; ±16 g, 16 bit
+      (0.49 mg).
+    * magnetometer: AK09916 0.15 µT (its resolution), but the BROAD IMU's
+      per-sample noise at rest is 0.67–0.70 µT → **0.7 µT RMS**; residual
+      hard iron 0.3 µT after calibration (random direction; ≈ 1° of heading
+      in a 50 µT field at 70° inclination); 1 % scale and 1 % cross-axis
+      (residual of a hard/soft-iron ellipsoid calibration; 1 % of the 47 µT
+      vertical field is already ≈ 1.6° of heading at 70° dip); ±4900 µT,
+      16 bit.
     * clock ±100 ppm (assumed, MCU-timed sampling), random sample phase;
       mounting residual after a T-pose calibration 1° RMS per segment.
 
@@ -216,26 +224,28 @@ IDEAL = NoisePreset(
 ORIENT3 = NoisePreset(
     name="orient3",
     raw_rate=256.0,
-    gyr=_gyro(0.1, 0.5, 0.005, 0.02, 0.02, 300.0, 600.0 / 4096 * 1.1),
-    acc=_accel(350.0, 30.0, 0.05, 0.02, 0.02, 6.0, 4.0),
-    mag=SensorSpec(noise_rms=0.1, bias=0.5, bias_is_vector=True, scale=0.02, cross_axis=0.02,
+    gyr=_gyro(0.33, 4.5, 0.005, 0.05, 0.02, 300.0, 600.0 / 4096 * 1.1),
+    acc=_accel(2000.0, 30.0, 0.05, 0.02, 0.02, 6.0, 4.0),
+    mag=SensorSpec(noise_rms=0.8, bias=0.5, bias_is_vector=True, scale=0.02, cross_axis=0.02,
                    range=100.0, lsb=200.0 / 4096),
     g_sensitivity=0.2 * DEG / G0,
     mount_error_deg=1.0,
     clock_ppm=50.0,
-    source="Orient-3: ADXRS300 (0.1 °/s/√Hz), MMA7260Q (350 µg/√Hz, ±6 g), HMC105x, 12-bit ADC, 256 Hz",
+    source="Orient-3: ADXRS300, MMA7260Q (±6 g), HMC105x, 12-bit ADC, 256 Hz; datasheet values raised "
+           "to the measured Orient-3 swing capture where the real devices are worse",
 )
 
 CONSUMER = NoisePreset(
     name="consumer",
     raw_rate=256.0,
     gyr=_gyro(0.015, 0.1, 0.001, 0.01, 0.02, 2000.0, 4000.0 / 65536),
-    acc=_accel(230.0, 25.0, 0.02, 0.01, 0.02, 16.0, 32000.0 / 65536),
-    mag=SensorSpec(noise_rms=0.15, bias=0.3, bias_is_vector=True, scale=0.01, cross_axis=0.01,
+    acc=_accel(450.0, 25.0, 0.02, 0.01, 0.02, 16.0, 32000.0 / 65536),
+    mag=SensorSpec(noise_rms=0.7, bias=0.3, bias_is_vector=True, scale=0.01, cross_axis=0.01,
                    range=4900.0, lsb=0.15),
     mount_error_deg=1.0,
     clock_ppm=100.0,
-    source="ICM-20948 class after still power-up calibration (0.015 °/s/√Hz, 230 µg/√Hz, AK09916 0.15 µT)",
+    source="ICM-20948 class after still power-up calibration (0.015 °/s/√Hz; 230 µg/√Hz and 0.15 µT "
+           "raised to 450 µg/√Hz and 0.7 µT measured on the BROAD myon aktos-t at rest)",
 )
 
 #: Preset name → :class:`NoisePreset`.
