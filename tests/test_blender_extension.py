@@ -101,6 +101,54 @@ PRELUDE = textwrap.dedent('''
         clip = clip_mod.Clip(t, pel, q, body, name="walk")
         return C("sim").simulate(clip, noise=noise, seed=seed, rate=64.0)
 
+    class CheckingLayout:
+        """Stands in for UILayout in a headless draw(): every prop, search,
+        operator and list it is asked to show must exist."""
+
+        def __init__(self, log):
+            self.log = log
+
+        def _sub(self, *a, **k):
+            return CheckingLayout(self.log)
+
+        row = column = box = split = grid_flow = column_flow = _sub
+
+        def prop(self, data, name, **k):
+            assert name in data.bl_rna.properties, (type(data).__name__, name)
+            self.log.append("prop:" + name)
+
+        def prop_search(self, data, name, sdata, sname, **k):
+            assert name in data.bl_rna.properties, name
+            assert sname in sdata.bl_rna.properties, sname
+            self.log.append("search:" + name)
+
+        def operator(self, idname, **k):
+            mod, op = idname.split(".")
+            assert hasattr(getattr(bpy.ops, mod), op), idname
+            assert getattr(getattr(bpy.ops, mod), op).poll is not None
+            self.log.append("op:" + idname)
+
+        def template_list(self, cls, _id, data, name, adata, aname, **k):
+            assert hasattr(bpy.types, cls), cls
+            assert name in data.bl_rna.properties and aname in adata.bl_rna.properties
+            self.log.append("list:" + name)
+
+        def label(self, **k):
+            self.log.append("label")
+
+        def separator(self, **k):
+            pass
+
+    def draw_panels(names):
+        log = []
+        for n in names:
+            cls = getattr(bpy.types, n)
+            fake = type("P", (), {})()
+            fake.layout = CheckingLayout(log)
+            if cls.poll(bpy.context):
+                cls.draw(fake, bpy.context)
+        return log
+
     def pelvis_heads(obj, frames):
         out = []
         sc = bpy.context.scene
@@ -178,6 +226,21 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         OUT["reopened_action"] = ob2.animation_data.action.name
         OUT["heads24_reopened"] = pelvis_heads(ob2, f24)
         OUT["actions_reopened"] = sorted(a.name for a in bpy.data.actions)
+        sc = bpy.context.scene
+        sc.orient.target = ob2
+        logs = {}
+        for src in ("LIVE", "TAKE", "SIM"):
+            sc.orient.source = src
+            logs[src] = draw_panels(["ORIENT_PT_main", "ORIENT_PT_target", "ORIENT_PT_calibration",
+                                     "ORIENT_PT_tracker", "ORIENT_PT_record"])
+        OUT["draw"] = logs
+        OUT["tracker_params"] = [p.name for p in sc.orient.tracker_params]
+        sc.orient.tracker = "ctkf"
+        OUT["ctkf_params"] = [p.name for p in sc.orient.tracker_params]
+        ob2.orient_map.preset = "MIXAMO"
+        OUT["mixamo_mapped"] = sum(1 for it in ob2.orient_map.items if it.bone)
+        ob2.orient_map.preset = "AUTO"
+        OUT["auto_mapped"] = sum(1 for it in ob2.orient_map.items if it.bone)
     ''', tmp_path, ext_zip)
     user = str(tmp_path / "user")
     assert res["ext_file"].startswith(user) and res["core_file"].startswith(user)
@@ -209,6 +272,15 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
     d_re = np.linalg.norm(np.array(res["heads24_reopened"]) - np.array(res["track24"]), axis=1)
     assert d_re.max() < 0.01
     assert res["actions_reopened"] == ["walk", "walk.001"]
+    draw = res["draw"]
+    assert "search:port" in draw["LIVE"] and "op:orient.connect" in draw["LIVE"]
+    assert "op:orient.import_take" in draw["TAKE"] and "prop:take_path" in draw["TAKE"]
+    assert "op:orient.simulate" in draw["SIM"]
+    for log in draw.values():
+        assert "list:items" in log and "op:orient.calibrate" in log and "op:orient.bake" in log
+        assert "op:orient.record" in log and "prop:tracker" in log
+    assert res["ctkf_params"] and "tau" in res["ctkf_params"]
+    assert res["mixamo_mapped"] < 5 and res["auto_mapped"] == 15  # only "head" matches case-blind
 
 
 def test_live_preview_through_simulated_network(ext_zip, tmp_path):
@@ -228,6 +300,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["port"] = src.port
         # no calibration on the wire: the performer stands in a T-pose first
         sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact")
+        live.set_current(sess)            # as orient.connect / orient.simulate do
         sess.start_calibration("T", 1.0)
         sess.start(timers=False)          # no timers without a window: the test ticks
         rec = os.path.join(WORK, "live.otake")
@@ -252,6 +325,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
                 checks.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], want))))
         status = dict(sess.status)
         sess.stop()
+        OUT["draw_live"] = draw_panels(["ORIENT_PT_main"])
         OUT["checks"] = checks
         OUT["applied"] = sess.applied
         OUT["ticks_ms"] = float(np.percentile(np.array(sess.tick_times) * 1e3, 95))
@@ -264,6 +338,26 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["calib"] = repr(sess.calib_result) if isinstance(sess.calib_result, Exception) else "ok"
         OUT["mount_err_deg"] = float(np.degrees(C("quat").angle_between(back.calibration["mount"], served.calibration["mount"])).max())
         OUT["thigh_moved_deg"] = float(np.degrees(C("quat").angle_between(served.truth.seg_quat[:, 9], served.truth.seg_quat[:1, 9])).max())
+        # the same through the operators (the glue the panel buttons call)
+        live.set_current(None)
+        sc = bpy.context.scene
+        sc.orient.target = ob
+        sc.orient.sim_take_path = path
+        sc.orient.record_dir = os.path.join(WORK, "takes")
+        assert bpy.ops.orient.simulate() == {"FINISHED"}
+        s2 = live.current()
+        OUT["op_session"] = s2 is not None and s2.running
+        time.sleep(0.5)
+        assert bpy.ops.orient.record() == {"FINISHED"}
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end:
+            time.sleep(1 / 30)
+            s2.tick()
+        assert bpy.ops.orient.stop_record() == {"FINISHED"}
+        assert bpy.ops.orient.disconnect() == {"FINISHED"}
+        OUT["op_applied"] = s2.applied
+        OUT["op_take_frames"] = int(C("takefile").read_take(sc.orient.take_path).n_frames)
+        OUT["op_after"] = live.current() is None
         OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
     ''', tmp_path, ext_zip)
     print("live:", {k: res[k] for k in ("applied", "ticks_ms", "status_live", "recorded", "served")},
@@ -273,7 +367,10 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert res["applied"] >= 30, res
     assert len(res["checks"]) >= 20 and max(res["checks"]) < 0.5, res["checks"]
     assert res["status_live"] == 15
+    assert "op:orient.disconnect" in res["draw_live"] and res["draw_live"].count("label") >= 16
     assert all(55 < r < 70 for r in res["status_rate"]), res["status_rate"]
+    assert res["op_session"] and res["op_after"] and res["op_applied"] > 10
+    assert 40 <= res["op_take_frames"] <= 130, res["op_take_frames"]  # ~1.5 s at 64 Hz
     assert res["calib"] == "ok"
     assert res["mount_err_deg"] < 0.5, res["mount_err_deg"]
     assert res["thigh_moved_deg"] > 20  # the checked segment really moves
