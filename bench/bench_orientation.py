@@ -1,6 +1,7 @@
 """Benchmark the device orientation filter (core.orientation_filter).
 
-    .venv/bin/python bench/bench_orientation.py [--tune-madgwick] [--skip-broad] [--skip-swing]
+    .venv/bin/python bench/bench_orientation.py [--tune-madgwick] [--ablation]
+                                                [--skip-broad] [--skip-swing] [--skip-speed]
 
 Prints, in one run:
 
@@ -107,6 +108,32 @@ def run_madgwick_broad(d, gain=MADGWICK_GAIN):
     m = Madgwick(gyr=d["imu_gyr"], acc=d["imu_acc"], mag=d["imu_mag"],
                  frequency=d["rate"], gain=gain, q0=q0)
     return Q.mul(ENU_FROM_NWU, m.Q)
+
+
+ABLATION = [
+    {},
+    {"tau_mag": 9.0},
+    {"tau_mag": 5.0},
+    {"tau_acc": 5.0},
+    {"acc_gate": 2.0},
+    {"tau_bias_motion": 0.0},
+    {"tau_bias_motion": 100.0},
+    {"bias_from_mag": 1.0},
+    {"start_average": False},
+]
+
+
+def bench_ablation():
+    """Our filter on BROAD trial 10 with one default changed at a time."""
+    if not BROAD_FILE.exists():
+        return
+    d = load_broad()
+    print("ablation on BROAD trial 10 (one default changed at a time):")
+    for change in ABLATION:
+        e = broad_errors(run_ours_broad(d, **change), d["opt_quat"], d["movement"])
+        label = ", ".join(f"{k}={v}" for k, v in change.items()) or "defaults"
+        print(f"  {label:<28} total {e['total']:.2f}°  heading {e['heading']:.2f}°  "
+              f"inclination {e['inclination']:.2f}°")
 
 
 def bench_broad(tune_madgwick=False):
@@ -285,12 +312,15 @@ def bench_speed(D=15, rate=256.0, seconds=60.0):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune-madgwick", action="store_true", help="print Madgwick's gain grid")
+    ap.add_argument("--ablation", action="store_true", help="our parameters, one at a time (slow)")
     ap.add_argument("--skip-broad", action="store_true")
     ap.add_argument("--skip-swing", action="store_true")
     ap.add_argument("--skip-speed", action="store_true")
     args = ap.parse_args(argv)
     if not args.skip_broad:
         bench_broad(args.tune_madgwick)
+    if args.ablation:
+        bench_ablation()
     if not args.skip_swing:
         bench_swing()
     if not args.skip_speed:
