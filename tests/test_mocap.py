@@ -446,6 +446,25 @@ def test_amc_errors(tmp_path):
         load_mocap(_lonely(tmp_path, lines))
 
 
+def test_asf_errors(tmp_path):
+    text = shared_path("cmu", "16.asf").read_text()
+    lines = text.splitlines()
+    ln = next(i for i, s in enumerate(lines) if s.strip().startswith("direction"))
+    bad = list(lines)
+    bad[ln] = "     direction 0.5 x 0.2"
+    (tmp_path / "16.asf").write_text("\n".join(bad) + "\n")
+    amc = tmp_path / "16_15.amc"
+    amc.write_text(shared_path("cmu", "16_15.amc").read_text())
+    with pytest.raises(OrientInputError, match=rf"16.asf: line {ln + 1}: expected 3 numbers for direction"):
+        load_mocap(amc)
+    bad = list(lines)
+    k = next(i for i, s in enumerate(lines) if s.strip().startswith("lfemur ltibia"))
+    bad[k] = "    lfemur ltibiaX"
+    (tmp_path / "16.asf").write_text("\n".join(bad) + "\n")
+    with pytest.raises(OrientInputError, match=rf"line {k + 1}: expected known bones as hierarchy children, found 'ltibiaX'"):
+        load_mocap(amc)
+
+
 def _lonely(tmp_path, lines):
     d = tmp_path / "empty"
     d.mkdir()

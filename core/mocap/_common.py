@@ -243,11 +243,12 @@ def is_added_tpose(rot_channels) -> bool:
 # --------------------------------------------------------------------------
 # reduction onto the 15-segment body
 
-def fit_local(seg_q, seg_x, pts):
+def fit_local(seg_R, seg_x, pts):
     """Least-squares constant local offset of world trajectories ``pts``
-    (N, K, 3) in a moving frame (``seg_q`` (N, K, 4), origin ``seg_x``
-    (N, K, 3)): ``mean_t R(t)ᵀ (p(t) − x(t))`` → (K, 3)."""
-    return np.mean(Q.rotate_inv(seg_q, pts - seg_x), axis=0)
+    (N, K, 3) or (N, 3) in a moving frame (rotation matrices ``seg_R``
+    (N, K, 3, 3) / (N, 3, 3), origin ``seg_x``): ``mean_t R(t)ᵀ (p(t) − x(t))``."""
+    d = np.asarray(pts, dtype=float) - seg_x
+    return np.einsum("...ji,...j->...i", seg_R, d).mean(axis=0)
 
 
 def reduce_to_body(
@@ -301,17 +302,18 @@ def reduce_to_body(
     seg_x = pos[:, sj]  # (N, 15, 3)
     seg_q = quat[:, sj]  # (N, 15, 4)
     par = np.array([max(p, 0) for p in PARENTS])
-    offsets = fit_local(seg_q[:, par], seg_x[:, par], seg_x)
+    seg_R = Q.to_matrix(seg_q)  # (N, 15, 3, 3)
+    offsets = fit_local(seg_R[:, par], seg_x[:, par], seg_x)
     offsets[0] = 0.0
     end_local = {}
     for leaf, traj in (ends or {}).items():
         s = SEGMENT_INDEX[leaf]
-        end_local[leaf] = fit_local(seg_q[:, s], seg_x[:, s], np.asarray(traj, dtype=float))
+        end_local[leaf] = fit_local(seg_R[:, s], seg_x[:, s], traj)
     extra_local = {}
     for pname, (segname, p) in (extra_points or {}).items():
         s = SEGMENT_INDEX[segname]
         p = np.asarray(p, dtype=float)
-        extra_local[pname] = (segname, p if p.ndim == 1 else fit_local(seg_q[:, s], seg_x[:, s], p))
+        extra_local[pname] = (segname, p if p.ndim == 1 else fit_local(seg_R[:, s], seg_x[:, s], p))
     # rest pose of the source (all segment frames world-aligned) ...
     jr0 = np.zeros((N_SEGMENTS, 3))
     for s in range(1, N_SEGMENTS):
@@ -364,7 +366,7 @@ def reduce_to_body(
     clip.meta["fit_residual_m"] = {SEGMENTS[s]: float(np.sqrt(np.mean(err[:, s] ** 2)))
                                    for s in range(N_SEGMENTS)}
     if ends:
-        R = Q.to_matrix(clip.seg_quat)
+        R = seg_R
         res = {}
         for leaf, traj in ends.items():
             s = SEGMENT_INDEX[leaf]

@@ -370,7 +370,12 @@ def read_bvh(path, scale=None, drop_tpose="auto", joint_map=None, name=None):
         t = extra[f"toe_{side}"]
         end_traj[f"foot_{side}"] = tip_of(t if t >= 0 else seg_joint[C.SEGMENT_INDEX[f"foot_{side}"]])
     n = pos.shape[0]
-    names_all = list(data.names) + [f"{data.names[p]}.end" for p in data.end_parent]
+    names_all = list(data.names)
+    for p in data.end_parent:  # "<parent>.end", "<parent>.end2", ... for several end sites
+        base, k = f"{data.names[p]}.end", 1
+        while (base if k == 1 else f"{base}{k}") in names_all:
+            k += 1
+        names_all.append(base if k == 1 else f"{base}{k}")
     joint_pos = np.concatenate([pos, ends], axis=1)
     stem = name or path.stem
     return C.reduce_to_body(
