@@ -178,6 +178,9 @@ def test_bad_values_flagged_and_held():
     tk.acc[21] = [np.nan, 0, 0]
     s, _ = build_schedule(tk)
     b, a = assemble(s.data)
+    b1, _ = assemble(s.data, chunk=1)  # the scalar path for small reads agrees
+    for f in ("frame_index", "quat", "valid", "acc", "acc_valid", "contact_bits"):
+        np.testing.assert_array_equal(getattr(b1, f), getattr(b, f))
     bad = [(10, 3), (11, 4), (12, 5), (13, 6)]
     for f, d in bad:
         assert not b.valid[f, d]

@@ -234,3 +234,27 @@ def test_budget_fits_the_radio():
     hand = slot(5) + 15 * slot(3 + 8 + 2) + 6 * 8 / 250e3 + slot(3 + 5 + 2)
     assert abs(b["frame_air_time_s"] - hand) < 1e-12
     assert b["serial_min_baud"] < 230400
+
+
+@given(st.integers(0, 2**32 - 1), st.lists(st.tuples(st.floats(0, 1), st.integers(0, 255)), max_size=20), st.binary(max_size=64))
+@FUZZ
+def test_scalar_and_vectorised_decoders_agree(seed, flips, junk):
+    from core.net.codec import decode_segments, decode_segments_scalar
+
+    data, _, _ = _random_stream(np.random.default_rng(seed), 30)
+    buf = bytearray(junk + data)
+    for p, v in flips:
+        buf[int(p * (len(buf) - 1))] = v
+    buf = bytes(buf)
+    arr = np.frombuffer(buf, np.uint8)
+    z = np.flatnonzero(arr == 0)
+    if len(z) == 0:
+        return
+    starts = np.concatenate([[0], z[:-1] + 1])
+    lens = z - starts
+    a, bad_a = decode_segments(arr, starts, lens, 7)
+    b, bad_b = decode_segments_scalar(buf, starts, lens, 7)
+    np.testing.assert_array_equal(bad_a, bad_b)
+    for f in ("type", "dev", "frame16", "seq", "flags", "values", "offset"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert a.listed == b.listed

@@ -72,6 +72,10 @@ class LiveTracker:
         (default: built-in body, identity mounts).
     start_pos: pelvis world position at the first frame, m.
     keep: most tracked frames queued for a consumer that does not drain.
+    reader_kw: passed to :class:`SerialReader` (``baudrate``, ``start``,
+        ``queue_frames`` — ``None`` keeps every assembled FrameBlock in
+        ``self.reader`` as well, so that :func:`core.net.capture.capture`
+        can record the same stream with ``reader=self.reader``).
     """
 
     def __init__(self, port, tracker="default", body=None, calibration=None, start_pos=(0.0, 0.0, 0.0), keep=4096, tracker_params=None, **reader_kw):
@@ -99,7 +103,8 @@ class LiveTracker:
         self._last_seg = None
         self._last_pos = np.full(3, np.nan)
         self.step_times = collections.deque(maxlen=4096)  # seconds of tracking work per frame
-        self.reader = SerialReader(port, on_block=self._on_block, queue_frames=keep, **reader_kw)
+        reader_kw.setdefault("queue_frames", keep)  # queue_frames=None: keep every FrameBlock too (capture + live)
+        self.reader = SerialReader(port, on_block=self._on_block, **reader_kw)
         self.rate = self.reader.assembler.rate
 
     # ------------------------------------------------------------ thread
