@@ -43,11 +43,12 @@ def target_bone_map(obj) -> dict:
     auto-detected (stored on the object so the user can edit it)."""
     from . import props
 
-    group = obj.orient_map
-    m = props.get_map(group) if len(group.items) else {}
+    group = getattr(obj, "orient_map", None)  # None when the add-on's properties are not registered
+    m = props.get_map(group) if group is not None and len(group.items) else {}
     if not m:
         _, m, _ = bonemap.detect([b.name for b in obj.data.bones])
-        props.set_map(group, m)
+        if group is not None:
+            props.set_map(group, m)
     return m
 
 
@@ -101,15 +102,22 @@ def import_take(context, filepath, tracker=None, tracker_params=None, frame_rate
         obj = armature.create_body_armature(context, take.body, name=f"Orient {take_name(filepath)}")
         from . import props
 
-        props.set_map(obj.orient_map, bonemap.PRESETS["BUILTIN"])
+        if hasattr(obj, "orient_map"):
+            props.set_map(obj.orient_map, bonemap.PRESETS["BUILTIN"])
     bmap = target_bone_map(obj)
     own_body = armature.body_of(obj)
-    seg_rest = own_body.rest_quat if own_body is not None else take.body.rest_quat
     step(0.5)
-    act = keying.key_motion(
-        obj, frames, q, p, bmap, name or take_name(filepath), seg_rest=seg_rest,
-        contact_prob=c, point_names=list(take.body.point_names) if c is not None else None,
-        progress=lambda f: step(0.5 + 0.5 * f))
+    names = list(take.body.point_names) if c is not None else None
+    if own_body is None:
+        # a rig of another shape (A-pose, other rolls and proportions): retarget
+        from . import retarget
+
+        act, _ = retarget.apply_retarget(obj, take.body, frames, q, p, name or take_name(filepath),
+                                         mapping=bmap, contact_prob=c, point_names=names)
+    else:
+        act = keying.key_motion(
+            obj, frames, q, p, bmap, name or take_name(filepath), seg_rest=own_body.rest_quat,
+            contact_prob=c, point_names=names, progress=lambda f: step(0.5 + 0.5 * f))
     act["orient_take"] = os.fspath(filepath)
     act["orient_tracker"] = str(tracker)
     if contact_markers and res.anchor is not None:

@@ -192,3 +192,37 @@ def test_two_takes_side_by_side_in_nla():
     assert stashed == {"take_a", "take_b"}
     assert all(t.mute for t in ob.animation_data.nla_tracks)
     assert a1.users >= 1 and a2.users >= 1
+
+
+def test_importer_retargets_onto_foreign_rig():
+    """orient_addon.importer on a rig that is not Orient's (A-pose arms, odd
+    rolls, extra bones): limbs point where the source segments point."""
+    pytest.importorskip("core.trackers")
+    from core.body import BodyModel
+    from core.take import Take
+    from orient_addon import importer
+
+    body = BodyModel.builtin()
+    n = 128
+    seg, _ = smooth_motion(n, seed=9)
+    f = np.array([0.0, 0.0, 9.80665])  # standing still: specific force = −g
+    acc = np.tile(f, (n, 1))
+    take = Take(64.0, np.arange(n), seg, np.ones((n, N_SEGMENTS), bool), acc, np.ones(n, bool), body)
+    ob = build_foreign_rig()
+    bpy.context.scene.render.fps = 64
+    res = importer.import_take(bpy.context, "/takes/mem_walk.otake", take=take, target=ob,
+                               frame_rate_mode="TAKE")
+    assert res.action.name == "mem_walk" and res.n_frames == n
+    rest_dirs = {"thigh_l": (0, 0, -1), "forearm_r": (-1, 0, 0), "upperarm_l": (1, 0, 0)}
+    bone = {"thigh_l": "mixamorig:LeftUpLeg", "forearm_r": "mixamorig:RightForeArm",
+            "upperarm_l": "mixamorig:LeftArm"}
+    worst = 0.0
+    for fr in (1, 64, 128):
+        ev = evaluate(ob, fr)
+        for s, d0 in rest_dirs.items():
+            pb = ev.pose.bones[bone[s]]
+            v = np.array(ev.matrix_world @ pb.tail) - np.array(ev.matrix_world @ pb.head)
+            want = Q.rotate(seg[fr - 1, SEGMENT_INDEX[s]], np.array(d0, float))
+            cos = np.dot(v, want) / np.linalg.norm(v)
+            worst = max(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1)))))
+    assert worst < 2.0, worst
