@@ -216,3 +216,40 @@ def test_recent_rate_and_loss():
     for d in range(15):
         r = np.flatnonzero(s.delivered[:, d])
         assert a.dev[d].seq_gaps == (r[-1] - r[0] + 1) - len(r)
+
+
+def test_raw_mode_device_fused_on_the_host():
+    """A device in raw 9-axis mode at rest with a known attitude: the host's
+    orientation filter (core.orientation_filter) recovers it; the raw
+    samples are passed on in physical units."""
+    from core import quat as Q
+    from core.net.assembler import raw_samples
+    from core.net.protocol import ACC_SCALE, GYR_SCALE, MAG_SCALE
+
+    of = pytest.importorskip("core.orientation_filter")
+    q_true = Q.from_euler("xyz", [0.3, -0.2, 0.0])  # tilted, facing magnetic north (+X)
+    f_world = np.array([0.0, 0.0, 9.80665])  # specific force at rest
+    m_world = np.array([20.0, 0.0, -40.0])  # µT: north and down
+    f = Q.rotate_inv(q_true, f_world)
+    m = Q.rotate_inv(q_true, m_world)
+    n = 128
+    vals = np.zeros((n, 9), int)
+    vals[:, 0:3] = 0
+    vals[:, 3:6] = np.rint(f / ACC_SCALE)
+    vals[:, 6:9] = np.rint(m / MAG_SCALE)
+    data, _ = encode_packets(np.full(n, int(PacketType.RAW9)), np.full(n, 4), np.arange(n), np.arange(n), 0, vals)
+    a = FrameAssembler(raw_filter=lambda dev: of.OrientationFilter(64.0))
+    pk, _ = decode_bytes(data)
+    b = FrameBlock.concat([a.feed(pk), a.flush()])
+    assert len(b) == n and b.valid[:, 4].all() and not b.valid[:, 5].any()
+    assert np.degrees(Q.angle_between(b.quat[-1, 4], q_true)) < 2.0
+    raw = raw_samples(b.raw, 0)
+    assert raw.valid[:, 4].all() and not raw.valid[:, 0].any()
+    np.testing.assert_allclose(raw.acc[:, 4], np.tile(f, (n, 1)), atol=ACC_SCALE)
+    np.testing.assert_allclose(raw.mag[:, 4], np.tile(m, (n, 1)), atol=MAG_SCALE)
+    np.testing.assert_allclose(raw.times, np.arange(n) / 64.0)
+    assert GYR_SCALE == pytest.approx(np.radians(1 / 16.4))
+    # without a host filter the raw device's quaternion is flagged, never invented
+    a2 = FrameAssembler()
+    b2 = FrameBlock.concat([a2.feed(pk), a2.flush()])
+    assert not b2.valid[:, 4].any() and len(b2.raw) == n

@@ -258,3 +258,21 @@ def test_scalar_and_vectorised_decoders_agree(seed, flips, junk):
     for f in ("type", "dev", "frame16", "seq", "flags", "values", "offset"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert a.listed == b.listed
+
+
+def test_protocol_doc_figures_match_the_budget():
+    from pathlib import Path
+
+    from core.net.protocol import air_packet_size, frame_air_time
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
+    b = bandwidth_budget(15, 64.0)
+    fmt = lambda x: f"{x:,.0f}".replace(",", " ")  # noqa: E731
+    assert f"**{fmt(b['frame_air_time_s'] * 1e6)} µs = {100 * b['utilisation']:.1f} % of the frame**" in doc
+    assert f"**{fmt(b['margin_s'] * 1e6)} µs" in doc
+    assert f"**{b['max_devices_at_rate']} devices at 64 Hz**" in doc
+    assert f"up to **{int(b['max_rate_hz'])} Hz**" in doc
+    extra = (air_packet_size(PacketType.RAW9) - air_packet_size(PacketType.QUAT)) * 8 / 250e3  # per raw slot
+    raw_fit = max(r for r in range(16) if frame_air_time(15) + r * extra <= 1 / 64)
+    assert f"up to **{raw_fit} of the 15 devices in raw" in doc
+    assert f"= {b['serial_bytes_per_frame']} bytes" in doc and f"{fmt(b['serial_min_baud'])} bit/s" in doc

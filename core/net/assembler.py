@@ -131,6 +131,26 @@ def _check_values_scalar(rows):
     return q, qok, a, aok
 
 
+def raw_samples(raw, first_frame, rate=FRAME_RATE, n_dev=N_SEGMENTS):
+    """``FrameBlock.raw`` tuples → :class:`core.take.RawSamples` (one row per
+    frame that carried raw samples; times from the TDMA counter relative to
+    ``first_frame``), or None if there are none."""
+    from ..take import RawSamples
+
+    if not raw:
+        return None
+    frames = np.array(sorted({r[0] for r in raw}), dtype=np.int64)
+    row = {int(f): i for i, f in enumerate(frames)}
+    m = len(frames)
+    gyr, acc, mag = (np.zeros((m, n_dev, 3)) for _ in range(3))
+    valid = np.zeros((m, n_dev), bool)
+    for f, d, g, a, mg in raw:
+        i = row[int(f)]
+        gyr[i, d], acc[i, d], mag[i, d] = g, a, mg
+        valid[i, d] = True
+    return RawSamples(rate=float(rate), times=(frames - first_frame) / float(rate), gyr=gyr, acc=acc, mag=mag, valid=valid)
+
+
 class _Slot:
     __slots__ = ("quat", "arrived", "valid", "acc", "acc_ok", "contact", "mask")
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..body import SEGMENTS, BodyModel
+from .assembler import raw_samples
 from .reader import PortVanishedError, SerialReader
 
 
@@ -105,6 +106,12 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
                 summ.last_frame = int(block.frame_index[-1])
                 summ.frames += len(block)
                 valid_count += block.valid.sum(axis=0)
+                if block.raw:  # raw 9-axis devices: their samples go in RAWS chunks as they come
+                    try:
+                        writer.write_raw(raw_samples(block.raw, summ.first_frame, rate))
+                    except OSError as exc:
+                        fault = _disk_fault(exc, path)
+                        break
             now = time.monotonic()
             if now - last_flush >= flush_s:
                 try:
