@@ -1,0 +1,635 @@
+"""A small synthetic performer: authored key poses → physically consistent clips.
+
+``perform(name, seed=0) -> Clip`` for ``"walk"``, ``"run"``, ``"roll"`` and
+``"handstand"`` on :meth:`core.body.BodyModel.builtin` (1.75 m).  These are
+the project's own sample motions (``sample_data/``), free of any licence.
+
+How a motion is made
+--------------------
+1. **Key poses.**  Each motion is a list of key times with joint angles per
+   segment (degrees: hip/knee/ankle flexion, shoulder flexion/abduction,
+   elbow flexion, trunk and head pitch, pelvis yaw/pitch/roll; see
+   :func:`local_pose`).  Each key pose becomes per-segment local rotations
+   (relative to the parent segment), interpolated with a C² quaternion
+   spline per segment (scipy ``RotationSpline``) and chained into world
+   orientations.
+2. **Contact schedule.**  The author says which limb touches the floor when
+   ("stances"), which of its points is the pivot (the lowest point: heel
+   after heel strike, toe after heel-off, palm for a hand), and the end
+   segment's world orientation during the stance (a foot rolls heel → flat
+   → toe with zero angular rate at flat, so the heel→toe pivot change keeps
+   the pelvis velocity continuous).
+3. **Root motion from the contacts** (:class:`_RootSolver`).  While a point
+   is the anchor, ``pelvis(t) = W − posture_point(t)`` with ``W`` the
+   point's fixed world position (set on the floor, z = 0, at touchdown, the
+   instant the point's height crosses zero); in flight the pelvis follows
+   the ballistic arc ``p0 + v0 τ + ½ g τ²`` (g = 9.80665 m/s²) from the
+   take-off position and velocity, and the landing instant is solved as the
+   moment the landing point reaches the floor on that arc; on a rounded back
+   (the roll) the trunk rolls without slipping on a sphere fixed in the
+   chest (``ċ = r ω × ẑ``).  A change of anchor is blended with a C²
+   smootherstep over the double-support time, so the pelvis velocity is
+   continuous.
+4. **Contacts held exactly** (two-bone IK).  During each stance the limb is
+   solved analytically (hip–knee–ankle or shoulder–elbow–wrist) so that its
+   pivot stays at ``W`` to machine precision whatever the blends did; the
+   IK correction fades out (and in) smoothly over the swing.
+
+Units: metres, seconds, degrees in the authoring tables only.  World Z-up;
+the performer faces −Y (the built-in body's front) and travels along −Y.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import RotationSpline
+
+from . import quat as Q
+from .body import N_SEGMENTS, PARENTS, SEGMENT_INDEX, BodyModel
+from .clip import Clip
+
+G = 9.80665
+UP = np.array([0.0, 0.0, 1.0])
+#: Output frame rate of the performer's clips, Hz.
+RATE = 200.0
+MOTIONS = ("walk", "run", "roll", "handstand")
+
+S = SEGMENT_INDEX
+LIMBS = {  # end segment -> (upper, lower, end)
+    "foot_l": ("thigh_l", "shank_l", "foot_l"),
+    "foot_r": ("thigh_r", "shank_r", "foot_r"),
+    "hand_l": ("upperarm_l", "forearm_l", "hand_l"),
+    "hand_r": ("upperarm_r", "forearm_r", "hand_r"),
+}
+
+
+# ============================================================ pose authoring
+def _rx(deg):
+    return Q.from_axis_angle([1.0, 0.0, 0.0], np.radians(deg))
+
+
+def _ry(deg):
+    return Q.from_axis_angle([0.0, 1.0, 0.0], np.radians(deg))
+
+
+def _rz(deg):
+    return Q.from_axis_angle([0.0, 0.0, 1.0], np.radians(deg))
+
+
+POSE_DEFAULTS = dict(
+    yaw=0.0, pitch=0.0, roll=0.0, chest=0.0, head=0.0,
+    hip_l=0.0, hip_r=0.0, abd_l=0.0, abd_r=0.0, knee_l=0.0, knee_r=0.0, ankle_l=0.0, ankle_r=0.0,
+    sh_l=0.0, sh_r=0.0, sh_abd_l=0.0, sh_abd_r=0.0, elbow_l=0.0, elbow_r=0.0, wrist_l=0.0, wrist_r=0.0,
+)
+
+
+def local_pose(**angles) -> np.ndarray:
+    """Local segment rotations (15, 4) from joint angles in degrees.
+
+    Signs (the body faces −Y, left on +X): ``pitch``/``chest``/``head``
+    > 0 lean forward; ``hip`` > 0 flexes (thigh forward); ``knee`` > 0
+    flexes; ``ankle`` > 0 dorsiflexes (toes up); ``abd`` > 0 abducts the
+    thigh; ``sh`` > 0 raises the arm forward from hanging (180 = overhead);
+    ``sh_abd`` > 0 raises it sideways (90 = T-pose); ``elbow`` > 0 flexes;
+    ``wrist`` > 0 extends (back of the hand up).  The pelvis rotation is
+    ``Rz(yaw) Rx(pitch) Ry(roll)``.
+    """
+    a = dict(POSE_DEFAULTS)
+    bad = set(angles) - set(a)
+    if bad:
+        raise KeyError(f"unknown pose angles {sorted(bad)}")
+    a.update(angles)
+    q = np.tile(Q.IDENTITY, (N_SEGMENTS, 1))
+    q[S["pelvis"]] = Q.mul(_rz(a["yaw"]), Q.mul(_rx(a["pitch"]), _ry(a["roll"])))
+    q[S["chest"]] = _rx(a["chest"])
+    q[S["head"]] = _rx(a["head"])
+    for side, sgn in (("l", 1.0), ("r", -1.0)):
+        q[S[f"thigh_{side}"]] = Q.mul(_rx(-a[f"hip_{side}"]), _ry(-sgn * a[f"abd_{side}"]))
+        q[S[f"shank_{side}"]] = _rx(a[f"knee_{side}"])
+        q[S[f"foot_{side}"]] = _rx(-a[f"ankle_{side}"])
+        q[S[f"upperarm_{side}"]] = Q.mul(_rx(-a[f"sh_{side}"]), _ry(sgn * (90.0 - a[f"sh_abd_{side}"])))
+        q[S[f"forearm_{side}"]] = _rz(-sgn * a[f"elbow_{side}"])
+        q[S[f"hand_{side}"]] = _rz(sgn * a[f"wrist_{side}"])
+    return q
+
+
+def chain(local) -> np.ndarray:
+    """World orientations (..., 15, 4) from local ones (parents first)."""
+    local = np.asarray(local, dtype=float)
+    out = np.empty_like(local)
+    for s in range(N_SEGMENTS):
+        p = PARENTS[s]
+        out[..., s, :] = local[..., s, :] if p < 0 else Q.mul(out[..., p, :], local[..., s, :])
+    return out
+
+
+class KeyedMotion:
+    """Key poses interpolated by a C² quaternion spline per segment."""
+
+    def __init__(self, times, poses):
+        self.times = np.asarray(times, dtype=float)
+        loc = np.stack([local_pose(**p) for p in poses])  # (K, 15, 4)
+        self.splines = [RotationSpline(self.times, Q.to_scipy(loc[:, s])) for s in range(N_SEGMENTS)]
+
+    def local(self, t):
+        t = np.clip(np.asarray(t, dtype=float), self.times[0], self.times[-1])
+        return np.stack([Q.from_scipy(sp(t)) for sp in self.splines], axis=1)
+
+    def world(self, t):
+        return chain(self.local(t))
+
+
+def smootherstep(x):
+    """C² ramp 0 → 1 on [0, 1] (6x⁵ − 15x⁴ + 10x³)."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (x * (6 * x - 15) + 10)
+
+
+def cycle_keys(table, period, n_cycles, t0=0.0, phase=0.0):
+    """Expand a cyclic key table ``{angle: [(percent, value), ...]}`` into
+    key times and poses over ``n_cycles`` (plus one key of margin at each
+    end); ``phase`` shifts the table (fraction of a cycle)."""
+    pct = sorted({p % 100 for v in table.values() for p, _ in v})
+    curves = {}
+    for k, pts in table.items():  # periodic C² curve through each angle's keys
+        d = {p % 100: v for p, v in pts}
+        xs = np.array(sorted(d), dtype=float)
+        ys = np.array([d[x] for x in xs])
+        if len(xs) == 1:
+            curves[k] = (lambda v: (lambda p: v))(ys[0])
+            continue
+        curves[k] = CubicSpline(np.append(xs, xs[0] + 100.0), np.append(ys, ys[0]), bc_type="periodic")
+    times, poses = [], []
+    for c in range(-1, n_cycles + 1):
+        for p in pct:
+            t = t0 + (c + p / 100.0 + phase) * period
+            times.append(t)
+            poses.append({k: float(f(p)) for k, f in curves.items()})
+    order = np.argsort(times)
+    return np.asarray(times)[order], [poses[i] for i in order]
+
+
+# ============================================================ contact schedule
+class Stance:
+    """One limb on the floor: ``pivots`` [(t_start, point name), ...] in
+    order, until ``t_off``; ``orient(t)`` the end segment's world
+    orientation during the stance (None: as authored)."""
+
+    def __init__(self, limb, pivots, t_off, orient=None):
+        self.limb = limb
+        self.pivots = [list(p) for p in pivots]
+        self.t_off = float(t_off)
+        self.orient = orient
+        self.W = [None] * len(self.pivots)
+        self.t_on_nominal = self.pivots[0][0]
+
+    @property
+    def t_on(self):
+        return self.pivots[0][0]
+
+    def pivot_at(self, t):
+        """Index of the active pivot at each time (−1 outside the stance)."""
+        t = np.asarray(t, dtype=float)
+        idx = np.full(t.shape, -1)
+        for i, (ts, _) in enumerate(self.pivots):
+            idx[t >= ts] = i
+        idx[(t < self.t_on) | (t > self.t_off)] = -1
+        return idx
+
+
+def foot_roll(stance_ref, yaw_deg, strike_deg, flat_frac, heel_off_frac, toe_off_deg, push=False):
+    """Foot world orientation during a stance: heel strike with the toes
+    ``strike_deg`` up, rolling to flat (zero rate) by ``flat_frac`` of the
+    stance, flat until ``heel_off_frac``, then heel rising to ``toe_off_deg``
+    at toe-off; heading ``yaw_deg``.  Pitch ramps are C² smootherstep."""
+
+    def orient(t):
+        st = stance_ref[0]
+        t_on = getattr(st, "t_on_nominal", st.t_on)
+        u = (np.asarray(t, dtype=float) - t_on) / (st.t_off - t_on)
+        a = -strike_deg * (1.0 - smootherstep(u / flat_frac))
+        x = np.clip((u - heel_off_frac) / (1.0 - heel_off_frac), 0.0, 1.0)
+        # push-off: the heel still rising fast at toe-off (x²), else come to rest (C²)
+        b = toe_off_deg * (x * x if push else smootherstep(x))
+        pitch = np.where(u < heel_off_frac, a, b)
+        return Q.mul(_rz(yaw_deg), Q.from_axis_angle([1.0, 0.0, 0.0], np.radians(pitch)))
+
+    return orient
+
+
+def hand_flat(side, yaw_deg=0.0, fingers=(0.0, -1.0, 0.0)):
+    """Hand world orientation flat on the floor, palm down, fingers along
+    ``fingers`` (world, horizontal), rotated by ``yaw_deg``."""
+    f = np.asarray(fingers, dtype=float)
+    f = f / np.linalg.norm(f)
+    x = f if side == "l" else -f  # the hand's local +X points to the fingers on the left, away on the right
+    z = UP
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=1)
+    q0 = Q.mul(_rz(yaw_deg), Q.from_matrix(R))
+
+    def orient(t):
+        return np.broadcast_to(q0, np.shape(t) + (4,)).copy()
+
+    return orient
+
+
+# ============================================================ root solver
+class _Anchor:
+    """One anchor of the pelvis: ("point", stance, pivot index) |
+    ("flight",) | ("rocker", segment, centre_local, radius); starting at
+    ``t`` and blended from the previous anchor over ``blend`` s."""
+
+    def __init__(self, kind, t, blend=0.0, stance=None, pivot=0, touchdown=False, search=(0.15, 0.15),
+                 seg=None, centre=None, radius=None):
+        self.kind, self.t, self.blend = kind, float(t), float(blend)
+        self.stance, self.pivot, self.touchdown, self.search = stance, pivot, touchdown, search
+        self.seg, self.centre, self.radius = seg, centre, radius
+        self.pre = 0.0          # s: window before touchdown over which the pelvis is lowered
+        self.delta = 0.0        # m: how far (the touchdown point's height at t)
+        self.blend_until = None
+
+    @property
+    def start(self):
+        return self.t - self.pre
+
+
+class _RootSolver:
+    """Pelvis path from the contact schedule (see the module docstring)."""
+
+    def __init__(self, body, motion, stances, anchors, p0_xy=(0.0, 0.0)):
+        self.body = body
+        self.motion = motion
+        self.stances = stances
+        self.anchors = anchors
+        self.p0_xy = np.asarray(p0_xy, dtype=float)
+        self._finalised = []
+        self.touchdown_shift = []
+        self.touchdown_miss = []
+
+    # posture used by the solver: authored, with stance end orientations
+    def seg_quat(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        q = self.motion.world(t)
+        for st in self.stances:
+            if st.orient is None:
+                continue
+            m = (t >= st.t_on) & (t <= st.t_off)
+            if np.any(m):
+                q[m, S[st.limb]] = st.orient(t[m])
+        return q
+
+    def point_rel(self, name, t):
+        """Posture (pelvis-relative, world axes) of one point at times t."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        i = self.body.point_index(name)
+        return self.body.fk(self.seg_quat(t))[:, i]
+
+    def centre_rel(self, a, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        q = self.seg_quat(t)
+        return self.body.joints(q)[:, a.seg] + Q.rotate(q[:, a.seg], a.centre)
+
+    # --------------------------------------------------------------- solve
+    def solve(self):
+        anchors = self.anchors
+        a0 = anchors[0]
+        assert a0.kind == "point" and a0.blend == 0.0 and not a0.touchdown
+        st = a0.stance
+        rel = self.point_rel(st.pivots[a0.pivot][1], [a0.t])[0]
+        self.p0_z = -rel[2]
+        st.W[a0.pivot] = np.array([self.p0_xy[0] + rel[0], self.p0_xy[1] + rel[1], 0.0])
+        for i in range(a0.pivot):
+            st.W[i] = st.W[a0.pivot]  # before the clip starts: never used
+        self._finalised = [a0]
+        for a in anchors[1:]:
+            self._prepare(a)
+            self._finalised.append(a)
+        return self
+
+    def _prepare(self, a):
+        prev_n = len(self._finalised)
+        if a.kind == "point":
+            st = a.stance
+            name = st.pivots[a.pivot][1]
+            if a.touchdown == "lower":
+                # touch down at the authored time: lower the pelvis (the planted
+                # trailing leg bends) over `pre` s so the point meets the floor
+                tp = np.array([a.t])
+                a.delta = float(self._eval(tp, prev_n)[0, 2] + self.point_rel(name, tp)[0, 2])
+                a.pre = min(a.pre_nominal, a.t - self._finalised[-1].t - 0.01)
+                self.touchdown_miss.append(a.delta)
+            elif a.touchdown:
+                lo = max(a.t - a.search[0], self._finalised[-1].t + 0.02)
+                t_nom = a.t
+                a.t = self._touchdown(name, lo, a.t + a.search[1], prev_n)
+                st.pivots[a.pivot][0] = a.t
+                self.touchdown_shift.append(a.t - t_nom)
+            if a.blend_until is not None:
+                a.blend = max(a.blend_until - a.t, 0.02)
+            if st.W[a.pivot] is None:
+                tp = st.pivots[a.pivot][0]
+                W = self._eval(np.array([tp]), prev_n, _pending=a)[0] + self.point_rel(name, [tp])[0]
+                if a.pivot == 0:
+                    W[2] = 0.0
+                st.W[a.pivot] = W
+        elif a.kind == "flight":
+            h = 1e-4  # one-sided (the stance posture ends at take-off)
+            p = self._eval(np.array([a.t - 2 * h, a.t - h, a.t]), prev_n)
+            a.p0, a.v0 = p[2], (3 * p[2] - 4 * p[1] + p[0]) / (2 * h)
+        elif a.kind == "rocker":
+            c0 = self._eval(np.array([a.t]), prev_n)[0] + self.centre_rel(a, [a.t])[0]
+            c0[2] = a.radius
+            tg = np.arange(a.t, self.motion.times[-1] + 0.01, 1e-3)
+            q = self.seg_quat(tg)[:, a.seg]
+            dq = np.gradient(q, tg, axis=0)
+            w = 2.0 * Q.mul(dq, Q.conj(q))[:, 1:]  # world angular velocity
+            v = a.radius * np.cross(w, UP)
+            c = c0 + np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(tg)[:, None], 0)])
+            a.grid, a.cpath = tg, c
+
+    def _touchdown(self, name, lo, hi, n_prev):
+        """First time in [lo, hi] when the point, carried by the previous
+        anchors, reaches the floor (z crosses 0 downwards); ``lo`` if it is
+        already on or below it there, ``hi`` if it never gets there."""
+        tt = np.arange(lo, hi, 5e-4)
+        z = self._eval(tt, n_prev)[:, 2] + self.point_rel(name, tt)[:, 2]
+        if z[0] <= 0.0:
+            self.touchdown_miss.append(float(z[0]))
+            return float(lo)
+        below = np.flatnonzero((z[1:] <= 0.0) & (z[:-1] > 0.0))
+        if len(below) == 0:  # closest approach: the height left is absorbed by the leg (IK)
+            k = int(np.argmin(z))
+            self.touchdown_miss.append(float(z[k]))
+            return float(tt[k])
+        k = below[0]
+        return float(tt[k] + (tt[k + 1] - tt[k]) * z[k] / (z[k] - z[k + 1]))
+
+    def _g(self, a, t):
+        """The anchor's own pelvis formula at times t."""
+        if a.kind == "point":
+            st = a.stance
+            return st.W[a.pivot] - self.point_rel(st.pivots[a.pivot][1], t)
+        if a.kind == "flight":
+            tau = (t - a.t)[:, None]
+            return a.p0 + a.v0 * tau + 0.5 * np.array([0.0, 0.0, -G]) * tau ** 2
+        if a.kind == "rocker":
+            c = np.stack([np.interp(t, a.grid, a.cpath[:, k]) for k in range(3)], axis=1)
+            return c - self.centre_rel(a, t)
+        raise ValueError(a.kind)
+
+    def _eval(self, t, n=None, _pending=None):
+        """Pelvis positions at times t using the first n finalised anchors
+        (plus ``_pending``, the anchor being prepared, if given)."""
+        anchors = list(self._finalised[: (len(self._finalised) if n is None else n)])
+        if _pending is not None:
+            anchors.append(_pending)
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((len(t), 3))
+        starts = np.array([a.start for a in anchors])
+        which = np.maximum(np.searchsorted(starts, t, side="right") - 1, 0)
+        for e in np.unique(which):
+            m = which == e
+            out[m] = self._formula(anchors, int(e), t[m])
+        return out
+
+    def _formula(self, anchors, e, t):
+        """Anchor e's pelvis formula: its own g, blended in from the previous
+        formula (lowered by ``delta`` over the ``pre`` window)."""
+        a = anchors[e]
+        known = not (a.kind == "point" and a.stance.W[a.pivot] is None)
+        if e == 0:
+            return self._g(a, t)
+        if known and np.all(t >= a.t + a.blend) and not (a.blend == 0 and np.any(t < a.t)):
+            return self._g(a, t)
+        prev = self._formula(anchors, e - 1, t)
+        if a.kind == "flight":
+            # unloading before take-off: blend the stance formula into the
+            # arc over `pre` s so the acceleration reaches -g continuously
+            s = smootherstep((t - a.start) / a.pre) if a.pre > 0 else (t >= a.t).astype(float)
+            return (1.0 - s[:, None]) * prev + s[:, None] * self._g(a, t)
+        if a.pre > 0.0:
+            prev = prev - a.delta * smootherstep((t - a.start) / a.pre)[:, None] * UP
+        if not known:
+            return prev  # W is being set from the pelvis at touchdown
+        g = self._g(a, t)
+        s = smootherstep((t - a.t) / a.blend) if a.blend > 0 else (t >= a.t).astype(float)
+        return (1.0 - s[:, None]) * prev + s[:, None] * g
+
+    def pelvis(self, t):
+        return self._eval(np.asarray(t, dtype=float))
+
+
+# ============================================================ contact IK
+def _two_bone(root, target, L1, L2, hint):
+    """Middle-joint positions (n, 3) for a two-bone chain root→target with
+    lengths L1, L2, bending towards ``hint``.  Also returns whether the
+    target was within reach."""
+    d = target - root
+    dist = np.linalg.norm(d, axis=1)
+    u = d / dist[:, None]
+    reach = dist <= L1 + L2 - 1e-9
+    dc = np.clip(dist, abs(L1 - L2) + 1e-9, L1 + L2 - 1e-9)
+    cos_a = np.clip((L1 ** 2 + dc ** 2 - L2 ** 2) / (2 * L1 * dc), -1.0, 1.0)
+    h = hint - root
+    hp = h - np.sum(h * u, axis=1, keepdims=True) * u
+    hp /= np.linalg.norm(hp, axis=1, keepdims=True)
+    mid = root + L1 * (cos_a[:, None] * u + np.sqrt(1.0 - cos_a ** 2)[:, None] * hp)
+    return mid, reach
+
+
+def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
+    """Hold every stance pivot at its world position by two-bone IK; the
+    correction fades over ``fade`` s before touchdown and after lift-off.
+    Returns the final world orientations (N, 15, 4) and the worst reach
+    shortfall (m)."""
+    q = q_auth.copy()
+    joints = body.joints(q_auth)
+    worst = 0.0
+    by_limb = {}
+    for st in solver.stances:
+        by_limb.setdefault(st.limb, []).append(st)
+    for limb, stances in by_limb.items():
+        up, lo, end = (S[n] for n in LIMBS[limb])
+        e_up = body.offsets[lo] / np.linalg.norm(body.offsets[lo])
+        e_lo = body.offsets[end] / np.linalg.norm(body.offsets[end])
+        L1, L2 = np.linalg.norm(body.offsets[lo]), np.linalg.norm(body.offsets[end])
+        front = Q.rotate(q_auth[:, 0], [0.0, -1.0, 0.0])
+        bias = front if limb.startswith("foot") else -Q.rotate(q_auth[:, S["chest"]], [0.0, -1.0, 0.0])
+        corr = np.tile(Q.IDENTITY, (len(times), 3, 1))
+        weight = np.zeros(len(times))
+        stance_mask = np.zeros(len(times), bool)
+        solved = {}
+        for st in stances:
+            m = (times >= st.t_on) & (times <= st.t_off)
+            if not np.any(m):
+                continue
+            idx = np.flatnonzero(m)
+            piv = st.pivot_at(times[idx])
+            q_end = st.orient(times[idx]) if st.orient is not None else q_auth[idx, end]
+            W = np.stack([st.W[i] for i in piv])
+            local = body.point_local[[body.point_index(st.pivots[i][1]) for i in piv]]
+            target = W - Q.rotate(q_end, local) - pelvis[idx]  # end-joint position rel. pelvis
+            root = joints[idx, up]
+            knee_auth = root + L1 * Q.rotate(q_auth[idx, up], e_up)
+            mid, reach = _two_bone(root, target, L1, L2, knee_auth + 0.1 * bias[idx])
+            if not reach.all():
+                k = int(np.argmin(reach))
+                if k >= 0.7 * len(idx) and reach[:k].all():
+                    # the leg is fully stretched: the limb lifts off here
+                    st.t_off = float(times[idx[k]]) - 1e-9
+                    idx, piv, q_end, W, local, target, root, knee_auth, mid, reach = (
+                        x[:k] for x in (idx, piv, q_end, W, local, target, root, knee_auth, mid, reach))
+            dist = np.linalg.norm(target - root, axis=1)
+            worst = max(worst, float(np.max(dist - (L1 + L2), initial=0.0)))
+            d_up = Q.rotate(q_auth[idx, up], e_up)
+            q_up = Q.mul(Q.from_two_vectors(d_up, mid - root), q_auth[idx, up])
+            d_lo = Q.rotate(q_auth[idx, lo], e_lo)
+            q_lo = Q.mul(Q.from_two_vectors(d_lo, target - mid), q_auth[idx, lo])
+            new = np.stack([q_up, q_lo, q_end], axis=1)
+            q[idx, up], q[idx, lo], q[idx, end] = q_up, q_lo, q_end
+            stance_mask[idx] = True
+            c = Q.mul(new, Q.conj(q_auth[idx][:, [up, lo, end]]))
+            solved[st] = (idx, c)
+        # fades: correction at the stance boundaries, scaled down over `fade` s
+        for st, (idx, c) in solved.items():
+            for k, t_b, sign in ((idx[0], st.t_on, -1.0), (idx[-1], st.t_off, 1.0)):
+                w = 1.0 - smootherstep(sign * (times - t_b) / fade)
+                m = (~stance_mask) & (sign * (times - t_b) > 0) & (w > weight)
+                if np.any(m):
+                    weight[m] = w[m]
+                    rv = Q.to_rotvec(c[0] if sign < 0 else c[-1])
+                    corr[m] = Q.from_rotvec(rv[None] * w[m][:, None, None])
+        m = (~stance_mask) & (weight > 0)
+        for j, s in enumerate((up, lo, end)):
+            q[m, s] = Q.mul(corr[m, j], q_auth[m, s])
+    return q, worst
+
+
+# ============================================================ the motions
+WALK = {  # percent of the right-leg cycle (0 = right heel strike) -> degrees
+    "hip_r": [(0, 22), (15, 11.8), (30, 1.6), (50, -12), (60, -6), (72, 15), (86, 25), (100, 22)],
+    "knee_r": [(0, 4), (15, 15), (40, 8), (50, 22), (60, 40), (73, 64), (88, 25), (100, 4)],
+    "ankle_r": [(0, 0), (60, -12), (70, 2), (82, 10), (92, 8)],
+    "sh_r": [(0, -14), (50, 16), (100, -14)],
+    "elbow_r": [(0, 12), (50, 28), (100, 12)],
+    "pitch": [(0, 5), (25, 4), (50, 5), (75, 4), (100, 5)],
+    "yaw": [(0, 4), (50, -4), (100, 4)],
+    "roll": [(0, 0), (25, 2.5), (50, 0), (75, -2.5)],
+    "abd_r": [(0, 0), (25, -2.5), (50, 0), (75, 2.5)],  # the legs stay plumb under the pelvis roll
+    "chest": [(0, 2), (25, 3), (50, 2), (75, 3), (100, 2)],
+}
+
+RUN = {
+    "hip_r": [(0, 22), (15, 10), (35, -14), (55, 5), (80, 45), (92, 36), (100, 22)],
+    "knee_r": [(0, 20), (14, 40), (30, 22), (35, 20), (42, 40), (55, 95), (70, 115), (88, 35), (100, 20)],
+    "ankle_r": [(0, 5), (35, -20), (60, 0), (85, 8), (100, 5)],
+    "sh_r": [(0, -30), (50, 35), (100, -30)],
+    "elbow_r": [(0, 85), (50, 100), (100, 85)],
+    "pitch": [(0, 10), (25, 11), (50, 10), (75, 11), (100, 10)],
+    "yaw": [(0, -5), (50, 5), (100, -5)],
+    "chest": [(0, 4), (100, 4)],
+}
+
+
+def _mirror(table):
+    """Left-side entries from the right-side ones, half a cycle later."""
+    out = dict(table)
+    for k, pts in table.items():
+        if k.endswith("_r"):
+            shifted = {}
+            for p, v in pts:
+                shifted.setdefault((p + 50) % 100, v)
+            out[k[:-1] + "l"] = sorted(shifted.items())
+    return out
+
+
+def _gait(body, table, period, n_cycles, stance_frac, strike_deg, flat_frac, heel_off_frac, toe_off_deg,
+          flight=False, blend=0.06, push=False, unload=0.08):
+    """A cyclic gait: right heel strike at 0 % of each cycle, left at 50 %.
+
+    Walking (``flight=False``): the next heel strike is blended in over the
+    double support (until the trailing toe-off).  Running: each stance ends
+    in a ballistic flight; the next foot lands when it reaches the floor on
+    the arc, and the landing is blended over ``blend`` s."""
+    times, poses = cycle_keys(_mirror(table), period, n_cycles)
+    for p in poses:  # gait tables give the thigh's angle from the vertical: add the pelvis tilt
+        for side in ("l", "r"):
+            p[f"hip_{side}"] = p.get(f"hip_{side}", 0.0) + p.get("pitch", 0.0)
+    motion = KeyedMotion(times, poses)
+    stances, anchors = [], []
+    for c in range(n_cycles):
+        for side, ph in (("r", 0.0), ("l", 0.5)):
+            t_on = (c + ph) * period
+            t_off = t_on + stance_frac * period
+            ref = [None]
+            orient = foot_roll(ref, 0.0, strike_deg, flat_frac, heel_off_frac, toe_off_deg, push)
+            t_sw = t_on + 0.5 * (flat_frac + heel_off_frac) * stance_frac * period
+            st = Stance(f"foot_{side}", [(t_on, f"heel_{side}"), (t_sw, f"toe_{side}")], t_off, orient)
+            ref[0] = st
+            stances.append(st)
+    for k, st in enumerate(stances):
+        if k == 0:
+            pass  # the clip starts at the first stance's foot-flat (other foot in mid-swing)
+        elif flight:
+            anchors.append(_Anchor("point", st.t_on, blend=blend, stance=st, pivot=0, touchdown=True,
+                                   search=(0.1, 0.1)))
+        else:
+            a = _Anchor("point", st.t_on, stance=st, pivot=0, touchdown="lower")
+            a.pre_nominal = 0.25
+            a.blend_until = stances[k - 1].t_off  # double support
+            anchors.append(a)
+        anchors.append(_Anchor("point", st.pivots[1][0], stance=st, pivot=1))
+        if flight and k < len(stances) - 1:
+            a = _Anchor("flight", st.t_off)
+            a.pre = unload
+            anchors.append(a)
+    # start and end at foot-flat of the first / last stance (the other foot swings)
+    return motion, stances, anchors, stances[-1].pivots[1][0]
+
+
+def _walk(body, seed):
+    T = 1.08
+    return _gait(body, WALK, T, 6, stance_frac=0.60, strike_deg=12.0, flat_frac=0.12, heel_off_frac=0.68,
+                 toe_off_deg=30.0)
+
+
+def _run(body, seed):
+    T = 0.72
+    return _gait(body, RUN, T, 6, stance_frac=0.36, strike_deg=6.0, flat_frac=0.15, heel_off_frac=0.45,
+                 toe_off_deg=32.0, flight=True, blend=0.10, push=True)
+
+
+BUILDERS = {"walk": _walk, "run": _run}
+
+
+def perform(name, seed=0, body=None) -> Clip:
+    """The synthetic performer's clip ``name`` (one of :data:`MOTIONS`).
+
+    Deterministic: the same name and seed always give the same clip.
+    ``seed`` is accepted for API symmetry (the sample motions use 0).
+    """
+    if name not in BUILDERS:
+        raise KeyError(f"unknown motion {name!r}; expected one of {', '.join(MOTIONS)}")
+    body = body or BodyModel.builtin()
+    motion, stances, anchors, t_end = BUILDERS[name](body, seed)
+    t0 = anchors[0].t
+    solver = _RootSolver(body, motion, stances, anchors).solve()
+    n = int(np.floor((t_end - t0) * RATE)) + 1
+    t = t0 + np.arange(n) / RATE
+    pelvis = solver.pelvis(t)
+    q_auth = solver.motion.world(t)
+    q, worst = _apply_ik(body, solver, t, pelvis, q_auth)
+    stances = [
+        {"limb": st.limb, "t_on": st.t_on - t0, "t_off": st.t_off - t0,
+         "pivots": [[max(ts - t0, 0.0), p] for ts, p in st.pivots],
+         "W": [None if w is None else np.asarray(w).tolist() for w in st.W]}
+        for st in solver.stances if st.t_off > t0
+    ]
+    flights = [[a.t - t0, nxt.t - t0] for a, nxt in zip(solver.anchors, solver.anchors[1:]) if a.kind == "flight"]
+    return Clip(times=t - t0, pelvis_pos=pelvis, seg_quat=q, body=body, name=name,
+                source=f"orient performer: {name} (seed {seed})", loop=False,
+                meta={"performer": name, "seed": seed, "rate": RATE, "gravity": G,
+                      "ik_reach_shortfall_m": worst, "touchdown_shift_s": solver.touchdown_shift,
+                      "touchdown_height_m": solver.touchdown_miss, "stances": stances, "flights": flights})
