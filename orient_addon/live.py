@@ -97,6 +97,126 @@ class TakeReplaySource:
         self.closed = True
 
 
+def _frames_of_block(block):
+    """A :class:`core.net.assembler.FrameBlock` as LiveFrames."""
+    return [LiveFrame(int(block.frame_index[i]), block.quat[i], block.valid[i], block.acc[i],
+                      bool(block.acc_valid[i]), block.contact_bits[i])
+            for i in range(len(block))]
+
+
+class NetSource:
+    """The base station through :class:`core.net.reader.SerialReader` (its
+    own thread decodes and assembles; :meth:`read` hands over the frames).
+
+    ``port``: device path or pyserial URL (a pty path for the simulated
+    network).  Errors opening it are :class:`OrientInputError` with the fix.
+    """
+
+    def __init__(self, port, rate=64.0, baudrate=921600, keep=None):
+        reader_mod = core_module("net.reader")
+        self.port = port
+        self.rate = float(rate)
+        self.reader = reader_mod.SerialReader(port, baudrate=baudrate, queue_frames=None)
+        self._keep = keep  # objects to close with the source (simulated base station)
+
+    def read(self, timeout=0.05):
+        r = self.reader
+        if not r.wait(timeout):
+            if r.error is not None:
+                raise r.error
+            if not r.alive:
+                raise EOFError("reader stopped")
+            return []
+        block = r.get()
+        if not len(block) and r.error is not None:
+            raise r.error
+        return _frames_of_block(block)
+
+    def status(self):
+        st = self.reader.stats()
+        seg_index = {n: i for i, n in enumerate(B.SEGMENTS)}
+        batt = {}
+        for seg, d in (st.get("status") or {}).items():
+            if isinstance(d, dict) and d.get("battery_mv") is not None:
+                batt[seg_index.get(seg, seg)] = float(d["battery_mv"])
+        return {
+            "live": int(np.sum(st["seen"])) if st.get("seen") is not None else None,
+            "rate_hz": np.asarray(st["rate_hz"], dtype=float).round(1).tolist(),
+            "loss": np.asarray(st["loss"], dtype=float).round(3).tolist(),
+            "battery_mv": batt,
+            "crc_errors": int(st.get("crc_errors", 0)),
+        }
+
+    def close(self):
+        self.reader.close()
+        if self._keep is not None:
+            self._keep.close()
+
+
+class SimulatedNetwork:
+    """A take served by :class:`core.net.basestation.BaseStation` on a
+    pseudo-terminal (POSIX only), in a thread of this process; the add-on
+    connects to the pty's device path like to real hardware."""
+
+    def __init__(self, take, speed=1.0, loop=True, **faults):
+        import os
+
+        if not hasattr(os, "openpty"):
+            raise OSError("the simulated network needs pseudo-terminals (Linux or macOS)")
+        bs_mod = core_module("net.basestation")
+        self.master, self.slave = os.openpty()
+        try:
+            import tty
+
+            tty.setraw(self.slave)
+        except (ImportError, OSError):
+            pass
+        os.set_blocking(self.master, False)
+        self.port = os.ttyname(self.slave)
+        import io
+
+        self.station = bs_mod.BaseStation(take, self.master, speed=speed, loop=loop, out=io.StringIO(), **faults)
+        self.thread = threading.Thread(target=self._serve, name="orient-sim-basestation", daemon=True)
+        self.error = None
+        self.thread.start()
+
+    def _serve(self):
+        try:
+            self.station.run()
+        except Exception as exc:  # reported by close()/the reader seeing the stream end
+            self.error = exc
+
+    def close(self):
+        import os
+
+        self.station.stop_requested = True
+        self.thread.join(timeout=2.0)
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def open_serial_source(port, rate=64.0):
+    """A :class:`NetSource` on a real port (raises OrientInputError)."""
+    return NetSource(port, rate)
+
+
+def open_simulated_source(path, speed=1.0, loop=True):
+    """Serve the take at ``path`` over a pty and connect to it: returns
+    (source, take)."""
+    takefile = core_module("takefile")
+    take = takefile.read_take(path)
+    sim = SimulatedNetwork(take, speed=speed, loop=loop)
+    try:
+        src = NetSource(sim.port, take.rate, keep=sim)
+    except Exception:
+        sim.close()
+        raise
+    return src, take
+
+
 class DeviceStats:
     """Per-device received rate (Hz) and loss over a sliding window of
     frames, from the frames' ``valid`` flags (reader thread)."""
@@ -146,7 +266,7 @@ class LiveSession:
     TIMER_INTERVAL = 1.0 / 60.0
 
     def __init__(self, source, body, rate, solver=None, tracker="contact", tracker_params=None,
-                 calibration=None, start_pos=(0.0, 0.0, 0.0), queue_size=256):
+                 calibration=None, start_pos=None, queue_size=256):
         self.source = source
         self.body = body
         self.rate = float(rate)
@@ -157,7 +277,9 @@ class LiveSession:
         self._mount_conj = Q.conj(np.asarray(self.calibration["mount"], dtype=float))
         self.tracker_name = tracker
         self.tracker_params = dict(tracker_params or {})
-        self.start_pos = np.asarray(start_pos, dtype=float)
+        # default start: standing, pelvis origin above the floor (z = 0) at its rest height
+        self.start_pos = (np.array([0.0, 0.0, standing_pelvis_height(body)]) if start_pos is None
+                          else np.asarray(start_pos, dtype=float))
         self.tracker = self._make_tracker()
         self.stats = DeviceStats(rate)
         self.status = {"state": "idle"}
@@ -221,7 +343,8 @@ class LiveSession:
         """Write every frame from now on to ``path`` (crash-safe take file,
         flushed at least every second by the writer)."""
         takefile = core_module("takefile")
-        hdr = {"source": "live", "recorded_with": "orient_mocap"}
+        hdr = {"source": "live", "recorded_with": "orient_mocap", "start_pos": self.start_pos.tolist(),
+               "calibrated": bool(self.calibration.get("method"))}
         hdr.update(header or {})
         w = takefile.TakeWriter(path, self.body, self.rate, calibration=self.calibration, header=hdr)
         with self._wlock:
@@ -349,6 +472,11 @@ class LiveSession:
         if self.tick():
             _redraw_viewports()
         return self.TIMER_INTERVAL
+
+
+def standing_pelvis_height(body):
+    """Height (m) of the pelvis origin above the soles in the rest pose."""
+    return float(-body.rest_points()[:, 2].min())
 
 
 def _redraw_viewports():

@@ -243,7 +243,8 @@ class ORIENT_OT_connect(Operator):
             self.report({"ERROR"}, f"{s.port}: cannot open ({exc.strerror or exc})")
             return {"CANCELLED"}
         B = core_module("body")
-        sess = _start_session(self, context, src, B.BodyModel.builtin(), src.rate)
+        body = armature.body_of(s.target) if s.target is not None else None
+        sess = _start_session(self, context, src, body or B.BodyModel.builtin(), src.rate)
         if sess is None:
             src.close()
             return {"CANCELLED"}
@@ -320,7 +321,11 @@ class ORIENT_OT_record(Operator):
             self.report({"ERROR"}, f"{folder}: cannot write ({exc.strerror or exc})")
             return {"CANCELLED"}
         st.take_path = path
-        self.report({"INFO"}, f"Orient: recording to {path}")
+        if not live.current().calibration.get("method"):
+            self.report({"WARNING"}, f"Orient: recording to {path} uncalibrated (identity mounts; "
+                                     "calibrate first, or recalibrate on import)")
+        else:
+            self.report({"INFO"}, f"Orient: recording to {path}")
         return {"FINISHED"}
 
 

@@ -324,7 +324,9 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
                 want = served.truth.seg_quat[k, 9]   # the simulation's truth, not the take's mounts
                 checks.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], want))))
         status = dict(sess.status)
+        OUT["timer_running"] = sess._timer()     # what bpy.app.timers would call
         sess.stop()
+        OUT["timer_after"] = sess._timer()
         OUT["draw_live"] = draw_panels(["ORIENT_PT_main"])
         OUT["checks"] = checks
         OUT["applied"] = sess.applied
@@ -371,6 +373,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert all(55 < r < 70 for r in res["status_rate"]), res["status_rate"]
     assert res["op_session"] and res["op_after"] and res["op_applied"] > 10
     assert 40 <= res["op_take_frames"] <= 130, res["op_take_frames"]  # ~1.5 s at 64 Hz
+    assert res["timer_running"] == pytest.approx(1 / 60) and res["timer_after"] is None
     assert res["calib"] == "ok"
     assert res["mount_err_deg"] < 0.5, res["mount_err_deg"]
     assert res["thigh_moved_deg"] > 20  # the checked segment really moves
