@@ -550,6 +550,35 @@ def test_deepmimic_tiling_continues_root_path(tmp_path, character):
         np.allclose(-q_sh, Q.from_axis_angle([0, -1, 0], 0.3), atol=1e-9)
 
 
+def _stance_skate(clip):
+    """Median horizontal speed (m/s) of the lowest body point while it is
+    within 2 cm of the floor."""
+    pw = clip.points_world()
+    z = pw[:, :, 2]
+    low = np.argmin(z, axis=1)[:-1]
+    i = np.arange(len(low))
+    v = np.linalg.norm(pw[i + 1, low, :2] - pw[i, low, :2], axis=-1) * clip.rate
+    return float(np.median(v[z[i, low] < z.min() + 0.02]))
+
+
+def test_deepmimic_tiled_walk_keeps_feet_planted(character):
+    """The walk does not close exactly (the last keyframe is up to 28° off
+    the first in single joints); the seam correction must not make the
+    planted foot slide (the trackers' truth)."""
+    path = shared_path("deepmimic", "humanoid3d_walk.txt")
+    raw = load_mocap(path, character=character)
+    tiled = load_mocap(path, character=character, duration=10.0)
+    assert max(tiled.meta["loop_closure_deg"].values()) > 20.0
+    assert _stance_skate(tiled) < 1.5 * _stance_skate(raw) + 0.005
+    # seams are smooth: no angular-rate spike beyond the clip's own peak
+    def peak_rate(c):
+        w = Q.to_rotvec(Q.mul(Q.conj(c.seg_quat[:-1]), c.seg_quat[1:])) * c.rate
+        return np.linalg.norm(w, axis=-1).max()
+    assert peak_rate(tiled) < 1.05 * peak_rate(raw)
+    # it walks straight on: ~0.98 m/s along +x
+    assert 9.0 < tiled.pelvis_pos[-1, 0] < 10.5 and abs(tiled.pelvis_pos[-1, 1]) < 0.6
+
+
 def test_deepmimic_tiling_with_yaw(tmp_path, character):
     # 90° of yaw per 1 s cycle while moving along the body's x: a square path
     p = _synthetic_dm(tmp_path, character, n=31, dt=1 / 30, v=0.0, yaw_rate=np.pi / 2)

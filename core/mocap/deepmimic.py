@@ -155,7 +155,7 @@ def procrustes_yaw(first_pos, last_pos):
     return float(np.arctan2(np.sum(a[:, 1] * b[:, 0] - a[:, 0] * b[:, 1]), np.sum(a * b)))
 
 
-def tile_cycles(times, root_pos, q_local, n_cycles, cycle_yaw=0.0):
+def tile_cycles(times, root_pos, q_local, n_cycles, cycle_yaw=0.0, contact_fk=None):
     """Repeat one wrap cycle ``n_cycles`` times (keyframes, Y-up).
 
     ``times`` (K,): the last keyframe is where the next cycle starts.  Cycle
@@ -170,20 +170,27 @@ def tile_cycles(times, root_pos, q_local, n_cycles, cycle_yaw=0.0):
     every joint rotation gets ``q_k ⊗ exp((t_k/T − ½) Δ)`` with
     ``Δ = log(q_lastᵀ q_target)`` (target: the first frame's rotation; for
     the root ``H`` times it), and the root position a linear ramp to
-    ``T(p_first)``.  Returns times, root positions, local rotations for
+    ``T(p_first)``.  Changing joint angles would make planted feet (hands,
+    knees) slide, so with ``contact_fk`` (root positions, local rotations →
+    world contact points (K, P, 3)) the root is moved to keep them where
+    they were (:func:`plant_correction`); the cycle's translation follows.
+    Returns times, root positions, local rotations for
     ``n_cycles·(K−1) + 1`` keyframes and the per-joint closure angles (rad).
     """
     K = len(times)
     period = times[-1] - times[0]
     H = C.axis_quat("Y", np.array(cycle_yaw))
-    p0h = root_pos[0] * [1.0, 0.0, 1.0]
-    peh = root_pos[-1] * [1.0, 0.0, 1.0]
     # ---- loop closure
     target = q_local[0].copy()
     target[0] = Q.mul(H, q_local[0, 0])
     delta = Q.to_rotvec(Q.mul(Q.conj(q_local[-1]), target))  # (J, 3)
     w = ((times - times[0]) / period - 0.5)[:, None, None]
-    q_local = Q.normalize(Q.mul(q_local, Q.from_rotvec(w * delta[None])))
+    q_new = Q.normalize(Q.mul(q_local, Q.from_rotvec(w * delta[None])))
+    if contact_fk is not None:
+        root_pos = root_pos + plant_correction(times, contact_fk(root_pos, q_local), contact_fk(root_pos, q_new))
+    q_local = q_new
+    p0h = root_pos[0] * [1.0, 0.0, 1.0]
+    peh = root_pos[-1] * [1.0, 0.0, 1.0]
     p_target = Q.rotate(H, root_pos[0] - p0h) + peh
     root_pos = root_pos + ((times - times[0]) / period)[:, None] * (p_target - root_pos[-1])
     # ---- tiling
@@ -201,6 +208,30 @@ def tile_cycles(times, root_pos, q_local, n_cycles, cycle_yaw=0.0):
         Hc = Q.mul(Hc, H)
     return (np.concatenate(out_t), np.concatenate(out_p), np.concatenate(out_q),
             np.linalg.norm(delta, axis=-1))
+
+
+def plant_correction(times, before, after, floor_band=0.02, slow=0.2):
+    """Horizontal root offsets (K, 3), Y-up, that keep the contact points
+    of ``before`` (K, P, 3) planted after a pose change gave ``after``.
+
+    The slip velocity the change adds to each point, ``d/dt (after −
+    before)``, is averaged with weights ``exp(−h/floor_band) ·
+    exp(−|v|/slow)`` (``h`` the point's height above the clip's lowest
+    point, ``v`` its original speed: points on the floor and still count),
+    negated and integrated from 0 — in flight the weights vanish and the
+    offset is held, so it stays continuous.
+    """
+    t = np.asarray(times, float)
+    y = before[..., 1]
+    h = y - y.min()
+    v = np.linalg.norm(np.gradient(before, t, axis=0), axis=-1)
+    w = np.exp(-h / floor_band) * np.exp(-v / slow)  # (K, P)
+    slip = np.gradient(after - before, t, axis=0)  # (K, P, 3)
+    u = np.einsum("kp,kpi->ki", w, slip) / (w.sum(axis=1, keepdims=True) + 1e-3)
+    u[:, 1] = 0.0
+    off = np.zeros_like(u)
+    off[1:] = -np.cumsum(0.5 * (u[1:] + u[:-1]) * np.diff(t)[:, None], axis=0)
+    return off
 
 
 def resample(times, root_pos, q_local, new_times):
@@ -282,7 +313,15 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
                     yaw = np.radians(float(cycle_yaw))
                 except (TypeError, ValueError):
                     raise OrientInputError(path, "option cycle_yaw", "degrees per cycle or 'fit'", cycle_yaw) from None
-            times, root_pos, q_local, closure = tile_cycles(times, root_pos, q_local, n_cycles, yaw)
+            points = _plant_points(char)
+
+            def contact_fk(rp, ql):
+                tr = np.broadcast_to(char["attach"], (len(rp),) + char["attach"].shape).copy()
+                tr[:, 0] = rp
+                P, W = C.world_from_local(char["parents"], ql, tr)
+                return np.concatenate([P[:, j, None] + Q.rotate(W[:, j, None], loc) for j, loc in points], axis=1)
+
+            times, root_pos, q_local, closure = tile_cycles(times, root_pos, q_local, n_cycles, yaw, contact_fk)
             meta["cycles"] = n_cycles
             meta["cycle_yaw_deg"] = float(np.degrees(yaw))
             meta["loop_closure_deg"] = {n: round(float(np.degrees(a)), 3) for n, a in zip(char["names"], closure)}
@@ -325,6 +364,27 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
         name=name or path.stem.replace("humanoid3d_", ""), source=f"deepmimic:{os.fspath(path)}",
         meta=meta, loop=loop, path=path,
     )
+
+
+def _plant_points(char):
+    """Points that can be planted on the floor, per joint: (joint index,
+    (k, 3) offsets in its frame, Y-up) — foot-box sole corners, hand-sphere
+    bottoms, knees."""
+    idx = {n: i for i, n in enumerate(char["names"])}
+    out = []
+    for side in ("left", "right"):
+        foot = char["bodies"].get(f"{side}_ankle")
+        if foot is not None and foot["shape"] == "box":
+            c, (sx, sy, sz) = foot["attach"], foot["param"]
+            corners = [[c[0] + a * sx / 2, c[1] - sy / 2, c[2] + b * sz / 2] for a in (-1, 1) for b in (-1, 1)]
+            out.append((idx[f"{side}_ankle"], np.array(corners)))
+        else:
+            out.append((idx[f"{side}_ankle"], np.zeros((1, 3))))
+        hand = char["bodies"].get(f"{side}_wrist")
+        r = hand["param"][0] / 2 if hand is not None and hand["shape"] == "sphere" else 0.0
+        out.append((idx[f"{side}_wrist"], np.array([[0.0, -r, 0.0]])))
+        out.append((idx[f"{side}_knee"], np.zeros((1, 3))))
+    return out
 
 
 def _contact_geometry(char):
