@@ -308,6 +308,9 @@ class FrameAssembler:
                     slot.contact[dev] = 1 if fl & Flag.CONTACT else 0
                 if t == _T_RAW:
                     good, quat = self._raw(dev, fa, v[i])
+                    if dev == PELVIS:  # a raw pelvis unit: its accelerometer sample is the frame's
+                        ra, rok = fixed_to_acc(v[i, 3:6])
+                        slot.acc, slot.acc_ok = ra, bool(rok) and not (flags[i] & Flag.ACC_SATURATED)
                 else:
                     good = qok[i] and not (fl & Flag.NOT_CONVERGED)
                     quat = q[i]

@@ -1,0 +1,88 @@
+"""Issue 8 §2 through the simulated network over a real pty: the default
+tracker on the walk and run performances keeps its final error within 1.5×
+of the lossless one at 10 % random loss, and no loss pattern (1/10/30 %
+random, one device silent 2 s, all devices silent 0.5 s, a device that
+vanishes and comes back, corruption + duplicates + reordering) makes it
+diverge.  The server runs in a thread (as in the add-on's simulated
+network); capture reads the pty with pyserial."""
+
+from __future__ import annotations
+
+import io
+import os
+import threading
+import tty
+
+import numpy as np
+import pytest
+
+pytest.importorskip("core.trackers")
+pytest.importorskip("core.performer")
+
+from core.net.basestation import SCENARIOS, BaseStation  # noqa: E402
+from core.net.capture import capture  # noqa: E402
+
+PATTERNS = {
+    "loss 1%": dict(loss=0.01),
+    "loss 10%": dict(loss=0.10),
+    "loss 30%": dict(loss=0.30),
+    "one silent 2 s": dict(bursts=SCENARIOS["one-silent"]),
+    "all silent 0.5 s": dict(bursts=SCENARIOS["all-silent"]),
+    "device vanishes": dict(bursts=SCENARIOS["vanish"]),
+    "corrupt+dup+reorder": dict(loss=0.05, corrupt=0.01, dup=0.02, jitter_ms=8.0),
+}
+
+
+@pytest.fixture(scope="module")
+def performances():
+    from core.performer import perform
+    from core.sim import simulate
+
+    return {name: simulate(perform(name), noise="orient3", seed=0) for name in ("walk", "run")}
+
+
+def through_pty(take, tmp_path, speed=16.0, **faults):
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    bs = BaseStation(take, master, speed=speed, seed=1, out=io.StringIO(), **faults)
+    th = threading.Thread(target=bs.run, daemon=True)
+    th.start()
+    try:
+        out = tmp_path / "cap.otake"
+        capture(os.ttyname(slave), out, duration=take.n_frames / take.rate, body=take.body, calibration=take.calibration)
+    finally:
+        bs.stop_requested = True
+        th.join(5)
+        os.close(master)
+        os.close(slave)
+    from core.takefile import read_take
+
+    got = read_take(out)
+    got.truth = take.truth
+    got.header = dict(take.header)
+    return got, bs._logs[0]
+
+
+def errors(take):
+    from core.trackers import track_take
+
+    r = track_take(take)
+    d = np.linalg.norm(r.pos - take.truth.pelvis_pos, axis=1)
+    return d[-1], d.max()
+
+
+@pytest.mark.parametrize("name", ["walk", "run"])
+def test_tracking_degrades_gracefully_under_loss(performances, tmp_path, name):
+    src = performances[name]
+    lossless, lossless_max = errors(src)
+    assert np.isfinite(lossless)
+    for label, faults in PATTERNS.items():
+        got, sched = through_pty(src, tmp_path, **faults)
+        assert got.n_frames == src.n_frames
+        np.testing.assert_array_equal(got.valid, sched.delivered)  # flagged exactly what was lost
+        final, worst = errors(got)
+        assert np.isfinite(final) and np.isfinite(worst), label
+        if label == "loss 10%":
+            assert final <= 1.5 * lossless + 0.05, (label, final, lossless)
+        assert worst <= 2.0 * lossless_max + 0.5, (label, worst, lossless_max)  # no divergence
