@@ -112,6 +112,39 @@ def main():
               f"{stats(times)}; {n_frames} frames drained = {n_frames / args.seconds:.1f} Hz; "
               f"{sess.applied} poses applied; error {sess.error!r}")
         print("under load, CPU time of the main thread per tick:", stats(cpu))
+
+        # 3) the base station in another process (`orient serve`), as with hardware:
+        #    only the serial reader and the session thread share Blender's GIL
+        import subprocess
+
+        proc = subprocess.Popen([sys.executable, "-m", "core", "serve", path, "--loop"], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            pty = proc.stdout.readline().strip()
+            src = live.NetSource(pty, served.rate)
+            sess = live.LiveSession(src, served.body, served.rate, solver, tracker="contact",
+                                    calibration=served.calibration)
+            sess.start(timers=False)
+            sess.start_recording(os.path.join(tmp, "rec2.otake"))
+            time.sleep(0.5)
+            sess.tick()
+            sess.tick_times.clear()
+            t_end = time.monotonic() + args.seconds
+            n_frames = 0
+            cpu = []
+            while time.monotonic() < t_end:
+                time.sleep(1 / 60)
+                c0 = time.thread_time()
+                n_frames += sess.tick()
+                cpu.append((time.thread_time() - c0) * 1e3)
+            times = np.array(sess.tick_times) * 1e3
+            sess.stop()
+        finally:
+            proc.terminate()
+            proc.wait(5)
+        print(f"base station in another process (orient serve on {pty}), {args.seconds:g} s: wall {stats(times)}; "
+              f"{n_frames / args.seconds:.1f} Hz drained; error {sess.error!r}")
+        print("  CPU time of the main thread per tick:", stats(cpu))
     print(f"machine load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
