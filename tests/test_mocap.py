@@ -715,3 +715,73 @@ def test_dispatch_and_errors(tmp_path, character):
     with pytest.raises(OrientInputError, match="only DeepMimic loops"):
         crop(c, 100.0)
     assert SEGMENTS[0] == "pelvis"
+
+
+# ------------------------------------------------------- joint-name matching
+def _tree(root, pelvis, spine, chest, neck, head, clav, up, fore, hand, fingers, hipj, thigh, shank, foot, toe):
+    """(names, parents, expected {segment: name}) of a humanoid rig whose
+    joint names follow a pattern with ``{S}`` = side word."""
+    names, parents = [], []
+
+    def add(n, p):
+        names.append(n)
+        parents.append(names.index(p) if p is not None else -1)
+        return n
+
+    top = add(root, None) if root else None
+    pel = add(pelvis, top)
+    prev = pel
+    for sp in spine:
+        prev = add(sp, prev)
+    ch = add(chest, prev)
+    nk = add(neck, ch)
+    add(head, nk)
+    exp = {"pelvis": pelvis, "chest": chest, "head": head}
+    for S, s in (("L", "l"), ("R", "r")):
+        side = {"L": ("Left", "L", "l"), "R": ("Right", "R", "r")}[S]
+        f = lambda t: t.format(S=side[0], s=side[1], c=side[2])  # noqa: E731
+        p = add(f(clav), ch) if clav else ch
+        u = add(f(up), p)
+        fa = add(f(fore), u)
+        h = add(f(hand), fa)
+        if fingers:
+            add(f(fingers), h)
+        q = add(f(hipj), pel) if hipj else pel
+        t = add(f(thigh), q)
+        sh = add(f(shank), t)
+        ft = add(f(foot), sh)
+        if toe:
+            add(f(toe), ft)
+        exp.update({f"upperarm_{s}": u, f"forearm_{s}": fa, f"hand_{s}": h, f"thigh_{s}": t,
+                    f"shank_{s}": sh, f"foot_{s}": ft})
+    return names, parents, exp
+
+
+RIGS = {
+    "mixamo": ("", "mixamorig:Hips", ["mixamorig:Spine", "mixamorig:Spine1"], "mixamorig:Spine2", "mixamorig:Neck",
+               "mixamorig:Head", "mixamorig:{S}Shoulder", "mixamorig:{S}Arm", "mixamorig:{S}ForeArm",
+               "mixamorig:{S}Hand", "mixamorig:{S}HandIndex1", None, "mixamorig:{S}UpLeg", "mixamorig:{S}Leg",
+               "mixamorig:{S}Foot", "mixamorig:{S}ToeBase"),
+    "biped": ("Bip01", "Bip01 Pelvis", ["Bip01 Spine", "Bip01 Spine1"], "Bip01 Spine2", "Bip01 Neck", "Bip01 Head",
+              "Bip01 {s} Clavicle", "Bip01 {s} UpperArm", "Bip01 {s} Forearm", "Bip01 {s} Hand",
+              "Bip01 {s} Finger0", None, "Bip01 {s} Thigh", "Bip01 {s} Calf", "Bip01 {s} Foot", "Bip01 {s} Toe0"),
+    "smpl": ("", "Pelvis", ["Spine1", "Spine2"], "Spine3", "Neck", "Head", "{s}_Collar", "{s}_Shoulder",
+             "{s}_Elbow", "{s}_Wrist", "{s}_Hand", None, "{s}_Hip", "{s}_Knee", "{s}_Ankle", "{s}_Foot"),
+    "cmu_asf": ("", "root", ["lowerback", "upperback"], "thorax", "lowerneck", "head", "{c}clavicle",
+                "{c}humerus", "{c}radius", "{c}wrist", "{c}hand", "{c}hipjoint", "{c}femur", "{c}tibia",
+                "{c}foot", "{c}toes"),
+    "xsens": ("", "Pelvis", ["L5", "L3", "T12"], "T8", "Neck", "Head", "{S}Shoulder", "{S}UpperArm",
+              "{S}ForeArm", "{S}Hand", None, None, "{S}UpperLeg", "{S}LowerLeg", "{S}Foot", "{S}Toe"),
+    "ground_root": ("Reference", "Hips", ["Spine"], "Chest", "Neck", "Head", "{S}Shoulder", "{S}Arm",
+                    "{S}ForeArm", "{S}Hand", None, "{c}HipJoint", "{S}UpLeg", "{S}Leg", "{S}Foot", None),
+}
+
+
+@pytest.mark.parametrize("rig", sorted(RIGS))
+def test_segment_matching_across_naming_schemes(rig):
+    from core.mocap._common import match_segments
+
+    names, parents, exp = _tree(*RIGS[rig])
+    seg, extra = match_segments(names, parents)
+    got = {s: names[j] for s, j in zip(SEGMENTS, seg)}
+    assert got == exp

@@ -52,7 +52,7 @@ _LIMB_WORDS = {
     "thigh": ("femur", "upleg", "thigh", "upperleg", "hip"),
     "shank": ("tibia", "leg", "shin", "lowerleg", "calf", "knee", "lowleg"),
     "foot": ("foot", "ankle"),
-    "toe": ("toes", "toe", "toebase", "ballfoot"),
+    "toe": ("toes", "toe", "toebase", "ballfoot", "toe0", "foot"),
     "finger": ("fingers", "handindex1", "fingerbase", "handend", "handtip", "middle1", "index1"),
 }
 #: Preference order inside a role: the first word that matches any joint wins
@@ -138,6 +138,19 @@ def match_segments(names, parents, path=None, joint_map=None):
         fa = seg[f"forearm_{side}"]
         if fa >= 0 and parents[fa] >= 0 and seg[f"upperarm_{side}"] != parents[fa]:
             seg[f"upperarm_{side}"] = parents[fa]
+        # the hand / foot is the joint that hangs from the forearm / shank:
+        # CMU lradius → lwrist (the palm bone; "lhand" is the finger bone),
+        # cgspeed LeftForeArm → LeftHand, SMPL L_Elbow → L_Wrist, L_Ankle
+        # before L_Foot (SMPL's toe)
+        for mid, role in ((fa, "hand"), (sh, "foot")):
+            if mid < 0:
+                continue
+            kids = [j for j, p in enumerate(parents) if p == mid]
+            pick = next((j for w in _LIMB_WORDS[role] for j in kids if split[j] == (side, w)), None)
+            if pick is None and len(kids) == 1:
+                pick = kids[0]
+            if pick is not None:
+                seg[f"{role}_{side}"] = pick
     head = -1
     for w in _HEAD_WORDS:
         if w in normed:
