@@ -48,6 +48,10 @@ def default_tracker():
 
 
 def _tracker_items(self, context):
+    """Enum items of the tracker choice (computed once: draw stays cheap)."""
+    cached = getattr(_tracker_items, "cache", None)
+    if cached:
+        return cached
     items = []
     for i, n in enumerate(tracker_names()):
         label, tip = TRACKER_LABELS.get(n, (n, f"Tracker '{n}'"))

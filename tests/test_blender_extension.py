@@ -164,7 +164,15 @@ PRELUDE = textwrap.dedent('''
 # ------------------------------------------------------------------ tests
 
 
+def sample_take():
+    """A take from sample_data/ when the repository has one (else None:
+    the test simulates a walk)."""
+    found = sorted(glob.glob(str(ROOT / "sample_data" / "*.otake")))
+    return found[0] if found else ""
+
+
 def test_install_enable_import_save_reopen(ext_zip, tmp_path):
+    sample = sample_take()
     res = run_blender('''
         OUT["ext_file"] = ext.__file__
         OUT["core_file"] = C("quat").__file__
@@ -177,9 +185,15 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         OUT["default_tracker"] = bpy.context.scene.orient.tracker
         OUT["in_import_menu"] = any(getattr(f, "__name__", "") == "menu_import"
                                     for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize())
-        take = walk_take()
-        path = os.path.join(WORK, "walk.otake")
-        C("takefile").write_take(path, take)
+        if len(sys.argv) > 3 and sys.argv[3]:
+            path = sys.argv[3]
+            take = C("takefile").read_take(path)
+        else:
+            take = walk_take()
+            path = os.path.join(WORK, "walk.otake")
+            C("takefile").write_take(path, take)
+        stem = os.path.splitext(os.path.basename(path))[0]
+        OUT["stem"] = stem
         # user errors: reports, no traceback
         errs = {}
         for name, p in (("missing", os.path.join(WORK, "nope.otake")), ("garbage", os.path.join(WORK, "bad.otake"))):
@@ -226,6 +240,7 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         OUT["reopened_action"] = ob2.animation_data.action.name
         OUT["heads24_reopened"] = pelvis_heads(ob2, f24)
         OUT["actions_reopened"] = sorted(a.name for a in bpy.data.actions)
+        OUT["action_users_reopened"] = [a.users for a in bpy.data.actions]
         sc = bpy.context.scene
         sc.orient.target = ob2
         logs = {}
@@ -241,8 +256,9 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         OUT["mixamo_mapped"] = sum(1 for it in ob2.orient_map.items if it.bone)
         ob2.orient_map.preset = "AUTO"
         OUT["auto_mapped"] = sum(1 for it in ob2.orient_map.items if it.bone)
-    ''', tmp_path, ext_zip)
+    ''', tmp_path, ext_zip, sample)
     user = str(tmp_path / "user")
+    stem = res["stem"]
     assert res["ext_file"].startswith(user) and res["core_file"].startswith(user)
     assert res["enabled"]
     assert len(res["panels"]) == 5
@@ -254,24 +270,25 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
     assert "nope.otake" in res["errors"]["missing"] and "Traceback" not in res["errors"]["missing"]
     assert "bad.otake" in res["errors"]["garbage"] and "Traceback" not in res["errors"]["garbage"]
     assert res["fps"] == [64, 1.0]
-    assert res["action"] == "walk"
+    assert res["action"] == stem
     assert res["range"] == [1.0, float(res["n_take"])]
     import numpy as np
 
     d = np.linalg.norm(np.array(res["heads"]) - np.array(res["track"]), axis=1)
     assert d.max() < 0.01, d
-    # the tracker really moved the pelvis (≈ 1 m/s for 6 s): not a trivial match
-    assert abs(res["track"][-1][1] - res["track"][0][1]) > 3.0
+    # the tracker really moved the pelvis: not a trivial match
+    assert np.linalg.norm(np.array(res["track"][-1]) - res["track"][0]) > (3.0 if not sample else 0.2)
     n24 = int(np.floor((res["n_take"] - 1) / 64.0 * 24 + 1e-9)) + 1
     assert res["range24"] == [1.0, float(n24)]
     d24 = np.linalg.norm(np.array(res["heads24"]) - np.array(res["track24"]), axis=1)
     assert d24.max() < 0.01, d24
     assert res["contact_props"]
-    assert res["nla"] == ["walk", "walk.001"]
-    assert res["reopened_action"] == "walk.001"
+    assert res["nla"] == [stem, stem + ".001"]
+    assert res["reopened_action"] == stem + ".001"
     d_re = np.linalg.norm(np.array(res["heads24_reopened"]) - np.array(res["track24"]), axis=1)
     assert d_re.max() < 0.01
-    assert res["actions_reopened"] == ["walk", "walk.001"]
+    assert res["actions_reopened"] == [stem, stem + ".001"]
+    assert all(u >= 1 for u in res["action_users_reopened"])  # both survive the save (NLA users)
     draw = res["draw"]
     assert "search:port" in draw["LIVE"] and "op:orient.connect" in draw["LIVE"]
     assert "op:orient.import_take" in draw["TAKE"] and "prop:take_path" in draw["TAKE"]
