@@ -285,3 +285,27 @@ def test_serve_rejects_bad_options(source):
     assert r.returncode == 2 and "--loss" in r.stderr and "probability" in r.stderr
     r = orient("serve", path, "--scenario", "foot:1")
     assert r.returncode == 2 and "--scenario" in r.stderr
+
+
+def test_disk_full_and_file_limit_reported_take_kept(source, tmp_path):
+    import resource
+
+    path, src = source
+    with served(path, "--speed", 4, "--loop") as (proc, pty):
+        r = orient("capture", pty, "-o", "/dev/full", "--quiet")
+    assert r.returncode == 1 and "disk is full" in r.stderr and "Traceback" not in r.stderr
+    # the disk fills up mid-take (a file-size limit: writes fail with EFBIG)
+    out = tmp_path / "limited.otake"
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
+
+    with served(path, "--speed", 4, "--loop") as (proc, pty):
+        r = subprocess.run(ORIENT + ["capture", pty, "-o", str(out), "--quiet", "--duration", "30"], capture_output=True, text=True,
+                           cwd=ROOT, preexec_fn=limit, timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert "writing the take failed" in r.stderr and "too large" in r.stderr and "Traceback" not in r.stderr
+    got = read_take(out)  # what fitted is readable
+    assert got.n_frames >= 64
+    np.testing.assert_array_equal(take_quat_int16(got), take_quat_int16(src)[np.arange(got.n_frames) % src.n_frames])

@@ -85,6 +85,11 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
     valid_count = np.zeros(len(SEGMENTS))
     try:
         writer = TakeWriter(path, body, rate, calibration=calibration, header=hdr)
+    except OSError as exc:
+        rd.close()
+        if isinstance(exc, (FileNotFoundError, IsADirectoryError, PermissionError)):
+            raise
+        raise CaptureError(str(_disk_fault(exc, path)).replace("; the take so far is kept", ""), None) from None
     except BaseException:
         rd.close()
         raise
@@ -175,6 +180,8 @@ def _head(block, k):
 def _disk_fault(exc, path):
     if getattr(exc, "errno", None) == errno.ENOSPC:
         why = "the disk is full (free some space)"
+    elif getattr(exc, "errno", None) == errno.EFBIG:
+        why = "the file is too large for this file system or the user's file-size limit"
     elif getattr(exc, "errno", None) == errno.EACCES:
         why = "permission denied (choose a folder you can write to)"
     else:
