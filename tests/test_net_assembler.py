@@ -253,3 +253,18 @@ def test_raw_mode_device_fused_on_the_host():
     a2 = FrameAssembler()
     b2 = FrameBlock.concat([a2.feed(pk), a2.flush()])
     assert not b2.valid[:, 4].any() and len(b2.raw) == n
+
+
+def test_source_take_with_missing_frames_and_invalid_samples():
+    """A take that itself lacks frames 50–59 and some samples: the base
+    station sends nothing for them, the host emits those frames invalid."""
+    tk = make_take(100, seed=9)
+    keep = np.r_[0:50, 60:100]
+    tk2 = type(tk)(rate=64.0, frame_index=tk.frame_index[keep], quat=tk.quat[keep], valid=tk.valid[keep].copy(), acc=tk.acc[keep],
+                   acc_valid=tk.acc_valid[keep], body=tk.body, contact_bits=tk.contact_bits[keep])
+    tk2.valid[5, 7] = False
+    s, _ = build_schedule(tk2)
+    b, _ = assemble(s.data)
+    np.testing.assert_array_equal(b.frame_index, np.arange(100))
+    assert not b.valid[50:60].any() and not b.valid[5, 7]
+    assert b.valid.sum() == 90 * 15 - 1
