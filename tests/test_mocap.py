@@ -393,7 +393,10 @@ def test_amc_and_bvh_are_the_same_take(cmu_bvh, cmu_amc):
     pa = cmu_amc.points_world()
     pb = cmu_bvh.points_world()
     assert cmu_amc.body.point_names == cmu_bvh.body.point_names
-    assert np.sqrt(np.mean(np.sum((pa[8:] - pb[8:]) ** 2, -1))) < 0.02
+    # every contact point (heels, knees, elbows, shoulders...) within 1 cm:
+    # the canonical rest pose removes the two files' different rest poses
+    per_point = np.sqrt(np.mean(np.sum((pa[8:] - pb[8:]) ** 2, -1), axis=0))
+    assert per_point.max() < 0.01, dict(zip(cmu_amc.body.point_names, per_point.round(4)))
 
 
 def test_cmu_reduction_residuals(cmu_bvh, cmu_amc):

@@ -57,7 +57,8 @@ def load_mocap(path, character=None, duration=None, scale=None, fmt=None, **opti
         "inch", "cmu"); default: detected (BVH) or from the ASF ``:units``.
     fmt: force a format ("bvh", "amc", "deepmimic", "mvnx").
     options: passed to the reader — BVH ``drop_tpose``, ``joint_map``;
-        AMC ``skeleton``, ``joint_map``; DeepMimic ``rate``, ``cycle_yaw``.
+        AMC ``skeleton``, ``joint_map``, ``rate`` (Hz, default 120 as in
+        the CMU database); DeepMimic ``rate``, ``cycle_yaw``.
 
     Every malformed input raises :class:`core.errors.OrientInputError`.
     """
@@ -67,7 +68,7 @@ def load_mocap(path, character=None, duration=None, scale=None, fmt=None, **opti
     if fmt is None:
         fmt = detect_format(path)
     fmt = {"asf": "amc", "asf/amc": "amc", "json": "deepmimic"}.get(str(fmt).lower(), str(fmt).lower())
-    allowed = {"bvh": {"drop_tpose", "joint_map", "name"}, "amc": {"skeleton", "joint_map", "name"},
+    allowed = {"bvh": {"drop_tpose", "joint_map", "name"}, "amc": {"skeleton", "joint_map", "name", "rate"},
                "deepmimic": {"rate", "cycle_yaw", "name"}, "mvnx": {"name"}}
     if fmt not in allowed:
         raise OrientInputError(path, "option fmt", "one of " + ", ".join(FORMATS), fmt)
@@ -75,6 +76,9 @@ def load_mocap(path, character=None, duration=None, scale=None, fmt=None, **opti
     if bad:
         raise OrientInputError(path, "options", f"options for {fmt}: " + ", ".join(sorted(allowed[fmt])),
                                ", ".join(sorted(bad)))
+    if scale is not None and fmt in ("deepmimic", "mvnx"):
+        raise OrientInputError(path, "option scale", "no scale for a metric format (scale applies to BVH and ASF/AMC)",
+                               scale)
     if fmt == "bvh":
         from .bvh import read_bvh
         clip = read_bvh(path, scale=scale, **options)

@@ -343,14 +343,15 @@ def amc_world(skel: ASFSkeleton, values):
     return start, W, end[:, leaves], leaves
 
 
-def read_amc(path, skeleton=None, scale=None, name=None, joint_map=None):
+def read_amc(path, skeleton=None, scale=None, name=None, joint_map=None, rate=120.0):
     """Read an AMC motion with its ASF skeleton into a :class:`Clip`.
 
     ``skeleton``: the ASF path or an :class:`ASFSkeleton`; default the
     ``.asf`` beside the AMC — ``16_15.amc`` → ``16.asf`` (CMU naming,
     subject_trial), else the only ``.asf`` in the folder.
     ``scale``: metres per ASF length unit (default from ``:units length``).
-    The CMU AMC files run at 120 Hz.
+    ``rate``: frames per second (AMC files do not say; the CMU database
+    records at 120 Hz).
     """
     path = Path(path)
     if skeleton is None:
@@ -358,7 +359,12 @@ def read_amc(path, skeleton=None, scale=None, name=None, joint_map=None):
     skel = skeleton if isinstance(skeleton, ASFSkeleton) else read_asf(skeleton)
     values, frame_numbers = read_amc_values(path, skel)
     sc = C.parse_scale(scale, path) or skel.length_unit_m
-    rate = 120.0
+    try:
+        rate = float(rate)
+    except (TypeError, ValueError):
+        rate = float("nan")
+    if not (rate > 0 and np.isfinite(rate)):
+        raise OrientInputError(path, "option rate", "a positive frame rate in Hz", rate)
     start, W, ends, leaves = amc_world(skel, values)
     pos, qw = C.yup_to_zup(start * sc, W)
     ends = C.yup_to_zup(ends * sc)
