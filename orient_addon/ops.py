@@ -7,8 +7,6 @@ traceback for them.  Long operations drive ``window_manager.progress_*`` and
 report their result in the status bar.
 """
 
-from __future__ import annotations
-
 import os
 import time
 

@@ -8,8 +8,6 @@
   .blend.
 """
 
-from __future__ import annotations
-
 import inspect
 
 import bpy
