@@ -143,6 +143,7 @@ def test_chunking_does_not_matter_and_midstream_start():
     dec2 = StreamDecoder()
     late = dec2.feed(data[start:])
     assert len(late) == 500 - 101
+    assert dec2.stats.partial_start and dec2.stats.damaged == 0  # a partial first packet is not damage
     np.testing.assert_array_equal(late.values, whole.values[101:])
 
 

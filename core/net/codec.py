@@ -119,7 +119,9 @@ class DecodeStats:
     crc_errors: segments of a plausible length whose CRC failed;
     framing_errors: segments of impossible length, bad COBS, unknown type
     or a length that does not match the type; garbage_bytes: bytes dropped
-    in damaged segments (and overlong runs without a delimiter).
+    in damaged segments (and overlong runs without a delimiter), and the
+    partial first packet of a stream joined mid-packet (``partial_start``;
+    not counted as an error).
     """
 
     bytes: int = 0
@@ -128,6 +130,7 @@ class DecodeStats:
     framing_errors: int = 0
     garbage_bytes: int = 0
     first_error_offset: int | None = None
+    partial_start: bool = False  # the stream was joined mid-packet
 
     @property
     def damaged(self) -> int:
@@ -269,11 +272,14 @@ class StreamDecoder:
     damaged segments are counted in :attr:`stats`.  A stream that starts
     mid-packet costs at most that first partial packet."""
 
-    def __init__(self):
+    def __init__(self, midstream=True):
+        """midstream: the stream may have been joined mid-packet (a serial
+        port opened while the base station streams), so a bad first segment
+        is a partial packet, not an error."""
         self._rem = b""
         self._pos = 0  # stream offset of self._rem[0]
         self.stats = DecodeStats()
-        self._started = False
+        self._started = not midstream
 
     def feed(self, data: bytes) -> Packets:
         if data:
@@ -302,14 +308,18 @@ class StreamDecoder:
         else:
             pk, bad_mask = decode_segments(arr, starts, lens, base)
         if bad_mask.any():
-            # the very first segment of a stream joined mid-packet is not
-            # damage, only a partial packet: still counted as garbage bytes
             nbad = lens[bad_mask]
             self.stats.garbage_bytes += int(nbad.sum())
+            if not self._started and bad_mask[0]:
+                # the first segment of a stream joined mid-packet is a partial
+                # packet, not damage: its bytes count as garbage only
+                bad_mask = bad_mask.copy()
+                bad_mask[0] = False
+                self.stats.partial_start = True
             plausible = (lens >= _MIN_ENC) & (lens <= _MAX_ENC) & bad_mask
             self.stats.crc_errors += int(plausible.sum())
             self.stats.framing_errors += int((bad_mask & ~plausible).sum())
-            if self.stats.first_error_offset is None:
+            if self.stats.first_error_offset is None and bad_mask.any():
                 self.stats.first_error_offset = int(base + starts[bad_mask][0])
         self._started = True
         self.stats.packets += len(pk)
@@ -471,7 +481,7 @@ def decode_bytes(data: bytes, path="<stream>", strict=False) -> tuple[Packets, D
     a damaged packet raises :class:`OrientInputError` naming its byte offset.
     A final segment without its delimiter counts as damage.
     """
-    dec = StreamDecoder()
+    dec = StreamDecoder(midstream=False)
     pk = dec.feed(data)
     if dec.pending:
         dec._drop(dec.pending, dec._pos)
