@@ -80,12 +80,12 @@ def draw_status(layout, sess):
         col.label(text=f"{n_live}/15 devices live, {st.get('frames', 0)} frames", icon="OUTLINER_DATA_LIGHTPROBE")
     rates = st.get("rate_hz")
     loss = st.get("loss")
-    batt = st.get("battery") or {}
+    batt = st.get("battery_mv") or {}
     if rates:
         grid = col.grid_flow(columns=3, even_columns=True, align=True)
         for d, (r, lo) in enumerate(zip(rates, loss)):
             b = batt.get(d) if isinstance(batt, dict) else None
-            extra = f" {int(b)}%" if b is not None else ""
+            extra = f" {b / 1000:.2f} V" if b is not None else ""
             grid.label(text=f"{d}: {r:.0f} Hz {100 * lo:.0f}%{extra}")
     res = sess.calib_result
     if res is not None:
