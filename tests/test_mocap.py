@@ -788,3 +788,63 @@ def test_segment_matching_across_naming_schemes(rig):
     seg, extra = match_segments(names, parents)
     got = {s: names[j] for s, j in zip(SEGMENTS, seg)}
     assert got == exp
+
+
+# --------------------------------------- independent references for the FK
+@pytest.mark.parametrize("seed", range(6))
+def test_bvh_rotation_orders_match_scipy_intrinsic_euler(seed):
+    """Any BVH channel order is the intrinsic Euler sequence of scipy."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    order = "".join(rng.permutation(list("XYZ")))
+    ang = rng.uniform(-180, 180, (4, 3))
+    off = rng.uniform(-5, 5, 3)
+    chans = " ".join(f"{a}rotation" for a in order)
+    text = (f"HIERARCHY\nROOT r\n{{\n OFFSET 0 0 0\n CHANNELS 3 {chans}\n End Site\n {{\n  OFFSET {off[0]} {off[1]} {off[2]}\n }}\n}}\n"
+            f"MOTION\nFrames: 4\nFrame Time: 0.01\n" + "".join(" ".join(map(str, a)) + "\n" for a in ang))
+    _, q, ends = bvh_world(parse_bvh(text))
+    ref = Rotation.from_euler(order, ang, degrees=True).apply(off)
+    assert np.allclose(ends[:, 0], ref, atol=1e-9)
+
+
+def test_asf_axis_and_dof_convention_by_hand(tmp_path):
+    """A bone whose local frame C is the global frame turned 90° about z:
+    its local x is the global y, so ``rx 90`` turns it about the global y.
+    Direction (1, 0, 0), length 2: end (2, 0, 0) → Ry90 (2, 0, 0) = (0, 0, −2)."""
+    from core.mocap.asf_amc import amc_world, read_amc_values, read_asf
+
+    asf = write(tmp_path, "t.asf", """:version 1.10
+:units
+  mass 1.0
+  length 1.0
+  angle deg
+:root
+   order TX TY TZ RX RY RZ
+   axis XYZ
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+  begin
+     id 1
+     name b
+     direction 1 0 0
+     length 2
+     axis 0 0 90 XYZ
+    dof rx
+  end
+:hierarchy
+  begin
+    root b
+  end
+""")
+    skel = read_asf(asf)
+    assert skel.length_unit_m == pytest.approx(0.0254)
+    amc = write(tmp_path, "t.amc", ":FULLY-SPECIFIED\n:DEGREES\n1\nroot 1 2 3 0 0 0\nb 90\n2\nroot 1 2 3 0 90 0\nb 0\n")
+    vals, numbers = read_amc_values(amc, skel)
+    assert numbers == [1, 2]
+    start, W, ends, leaves = amc_world(skel, vals)
+    assert np.allclose(start[:, 1], [[1, 2, 3], [1, 2, 3]])
+    assert np.allclose(ends[0, 0], np.add([1, 2, 3], [0, 0, -2]), atol=1e-9)
+    # frame 2: the root turned 90° about y carries the bone the same way
+    assert np.allclose(ends[1, 0], np.add([1, 2, 3], [0, 0, -2]), atol=1e-9)
