@@ -351,6 +351,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["ticks_ms"] = float(np.percentile(np.array(sess.tick_times) * 1e3, 95))
         OUT["status_live"] = status.get("live")
         OUT["status_rate"] = status.get("rate_hz")
+        OUT["battery"] = status.get("battery_mv")
         OUT["error"] = repr(sess.error) if sess.error else None
         back = C("takefile").read_take(rec)
         OUT["recorded"] = int(back.n_frames)
@@ -380,7 +381,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["op_after"] = live.current() is None
         OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
     ''', tmp_path, ext_zip)
-    print("live:", {k: res[k] for k in ("applied", "ticks_ms", "status_live", "recorded", "served")},
+    print("live:", {k: res[k] for k in ("applied", "ticks_ms", "status_live", "recorded", "served", "battery")},
           "max err deg", max(res["checks"]))
     assert res["error"] is None
     assert res["port"].startswith("/dev/")
@@ -389,6 +390,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert res["status_live"] == 15
     assert "op:orient.disconnect" in res["draw_live"] and res["draw_live"].count("label") >= 16
     assert all(55 < r < 70 for r in res["status_rate"]), res["status_rate"]
+    assert len(res["battery"]) == 15 and all(3000 < v < 4500 for v in res["battery"].values())  # mV
     assert res["op_session"] and res["op_after"] and res["op_applied"] > 10
     assert 40 <= res["op_take_frames"] <= 130, res["op_take_frames"]  # ~1.5 s at 64 Hz
     assert res["timer_running"] == pytest.approx(1 / 60) and res["timer_after"] is None
