@@ -255,6 +255,36 @@ def test_magnetic_disturbance_is_rejected():
     assert deg(Q.angle_between(q, q_true).max()) < 0.01
 
 
+def test_new_homogeneous_field_is_relearned():
+    """A permanent change of field norm (+30 %, e.g. another room) is first
+    rejected, then accepted after mag_new_time of steady field."""
+    rate = 50.0
+    M = int(40 * rate)
+    q_true = np.tile(Q.from_euler("xyz", [0, 10, 20], degrees=True), (M, 1))
+    gyr, acc, mag = ideal(q_true)
+    mag[int(5 * rate):] *= 1.3
+    q, flags = run_filter(gyr, acc, mag, rate, return_flags=True, mag_new_time=10.0)
+    dist = (flags & FLAG_MAG_DISTURBED) > 0
+    assert dist[int(5 * rate):int(14 * rate)].all()
+    assert not dist[int(16 * rate):].any()
+    assert deg(Q.angle_between(q, q_true).max()) < 0.01
+
+
+def test_q0_in_an_offset_world_is_consistent():
+    rate = 100.0
+    M = 300
+    q_true = np.tile(Q.from_euler("xyz", [15, -25, 100], degrees=True), (M, 1))
+    gyr, acc, mag = ideal(q_true)
+    h = math.radians(-70.0)
+    wa = Q.from_axis_angle([1.0, 1.0, 0.0], 0.3)
+    expect = Q.mul(wa, Q.mul(Q.from_axis_angle([0, 0, 1], h), q_true[0]))
+    # initialised from the data, and started from the matching q0: same answer
+    q_a = run_filter(gyr, acc, mag, rate, heading_offset=h, world_alignment=wa)
+    q_b = run_filter(gyr, acc, mag, rate, q0=expect, heading_offset=h, world_alignment=wa)
+    assert deg(Q.angle_between(q_a, expect).max()) < 1e-5
+    assert deg(Q.angle_between(q_b, expect).max()) < 1e-5
+
+
 # ------------------------------------------------------- streaming vs batch
 @pytest.mark.parametrize("D", [None, 3])
 def test_streaming_equals_batch(D):
