@@ -352,10 +352,52 @@ def main():
         worst_off = max(np.abs(r["offset"]).max() for r in res)
         worst_scale = max(np.abs(r["scale"]).max() for r in res)
         print(f"  measured worst: offset {worst_off / DEG:.2f} °/s, scale error {worst_scale * 100:.1f} %")
-        print(f"  orient3 preset: offset ±{o3.gyr.bias / DEG:.2f} °/s (ratio {o3.gyr.bias / worst_off:.2f}), "
+        print(f"  orient3 preset: turn-on offset ±{o3.gyr.turn_on_bias / DEG:.2f} °/s + residual "
+              f"±{o3.gyr.bias / DEG:.2f} °/s (ratio {(o3.gyr.turn_on_bias + o3.gyr.bias) / worst_off:.2f}), "
               f"scale ±{o3.gyr.scale * 100:.1f} % (ratio {o3.gyr.scale / worst_scale:.2f}), "
               f"cross-axis ±{o3.gyr.cross_axis * 100:.1f} %")
 
 
+def simulated_errors():
+    """Device-orientation and pelvis-acceleration error of simulated takes
+    of the CMU 16_15 walk (AMC) for every preset, 3 seeds."""
+    amc = DATA.parent / "cmu" / "16_15.amc"
+    if not amc.exists():
+        return
+    try:
+        from core.mocap.asf_amc import read_amc
+        from core.sim import simulate
+        from core.sim.trajectory import Trajectory
+        from core import quat as Q
+        from core.body import SEGMENT_INDEX
+    except ImportError as e:  # importer not there yet
+        print(f"(simulated-take errors skipped: {e})")
+        return
+    clip = read_amc(amc)
+    a_true = None
+    # the left arm of 16_15 jumps ~90° between frames 0 and 1 in the source:
+    # report it separately
+    arm = [SEGMENT_INDEX[s] for s in ("upperarm_l", "forearm_l", "hand_l")]
+    rest = [i for i in range(15) if i not in arm]
+    print()
+    print("Simulated takes of the CMU 16_15 walk (3.9 s), seeds 0-2: device filter output vs truth")
+    print(f"  {'preset':9s} {'seg RMS °':>9s} {'pelvis °':>8s} {'worst seg °':>11s} {'pelvis acc RMS m/s²':>20s}")
+    for name in PRESETS:
+        errs, accs = [], []
+        for seed in range(3):
+            take = simulate(clip, name, seed=seed)
+            if a_true is None:
+                a_true = Trajectory(clip).position(take.times, 2)
+            e = np.degrees(Q.angle_between(take.segment_quat(), take.truth.seg_quat))
+            errs.append(e)
+            accs.append(np.sqrt(np.mean((take.pelvis_acc_world() - a_true) ** 2)))
+        e = np.concatenate(errs)
+        per = np.sqrt(np.mean(e[:, rest] ** 2, axis=0))
+        print(f"  {name:9s} {np.sqrt(np.mean(e[:, rest] ** 2)):9.2f} {per[0]:8.2f} {per.max():11.2f} "
+              f"{np.mean(accs):20.3f}")
+    print("  (left arm excluded: its source orientation jumps ~90° at frame 1)")
+
+
 if __name__ == "__main__":
     main()
+    simulated_errors()

@@ -212,3 +212,29 @@ def test_truth_contacts_one_foot_lifted():
     assert not c[:, left].any()
     right = BODY.point_segment == SEGMENT_INDEX["foot_r"]
     assert c[:, right].any(axis=1).all()
+
+
+def test_still_powerup_calibration_removes_turn_on_offset():
+    """A large gyro turn-on offset is measured during the still warm-up and
+    removed before the filter: the device quaternions stay as good as
+    without it, and the header records the calibration (≈ the drawn
+    offset, rad/s)."""
+    pytest.importorskip("core.orientation_filter")
+    from core.sim.imu import draw_errors
+
+    clip = _standing_clip(seconds=6.0, yaw_rate=0.4, tilt=0.3)
+    base = PRESETS["ideal"].with_(name="cal", use_filter=True, warmup=5.0)
+    spec = SensorSpec(turn_on_bias=8.0 * DEG)
+    take = simulate(clip, base.with_(gyr=spec), seed=9)
+    ref = simulate(clip, base, seed=9)
+    e = np.degrees(Q.angle_between(take.segment_quat(), take.truth.seg_quat))
+    e0 = np.degrees(Q.angle_between(ref.segment_quat(), ref.truth.seg_quat))
+    assert np.sqrt(np.mean(e**2)) < np.sqrt(np.mean(e0**2)) + 0.2
+    drawn = draw_errors(spec, list(range(15)), 9, "gyr").turn_on
+    cal = np.asarray(take.header["sim"]["gyro_still_cal_rad_s"])
+    np.testing.assert_allclose(cal, drawn, atol=1e-9)
+    # without the calibration the same offset would wreck the orientation:
+    # the raw samples still carry it
+    raw = simulate(clip, base.with_(gyr=spec), seed=9, raw=True).raw
+    raw0 = simulate(clip, base, seed=9, raw=True).raw
+    np.testing.assert_allclose(raw.gyr - raw0.gyr, np.broadcast_to(drawn, raw.gyr.shape), atol=1e-12)

@@ -134,5 +134,7 @@ def test_orient3_not_kinder_than_the_orient3_devices():
     assert len(res) == 3
     for r in res:
         assert abs(r["lag"]) <= 3 and r["angle"] < 10  # the rigid bodies sit on the IMUs
-        assert o.gyr.bias >= np.abs(r["offset"]).max(), r
+        # offsets the swing capture shows (no still calibration in it) fit
+        # within what the preset puts on a device before its calibration
+        assert o.gyr.turn_on_bias + o.gyr.bias >= np.abs(r["offset"]).max(), r
         assert o.gyr.scale >= np.abs(r["scale"]).max(), r

@@ -8,7 +8,9 @@ Model of one triaxial sensor of device ``d`` at raw sample ``k``
 * ``S_d`` diagonal scale-factor error, ``C_d`` off-diagonal cross-axis
   sensitivity (zero diagonal), each element ``±`` the preset's fraction;
 * ``b_d`` constant residual offset (``±bias`` per axis, or for a hard-iron
-  magnetometer offset a vector of that magnitude in a random direction);
+  magnetometer offset a vector of that magnitude in a random direction),
+  plus a gyroscope turn-on offset that a still power-up calibration removes
+  (the residual then appears from the take's start);
 * ``β_d`` bias random walk, ``β_{k+1} = β_k + σ_rw √Δt · w_k``, ``w ~ N(0,1)``;
 * ``G_d f_k`` gyroscope linear-acceleration (g-) sensitivity, diagonal
   ``±g_sensitivity`` times the true specific force (gyroscopes only);
@@ -60,6 +62,7 @@ class SensorErrors:
     matrix: np.ndarray
     bias: np.ndarray
     g_sens: np.ndarray
+    turn_on: np.ndarray | None = None
 
 
 def draw_errors(spec: SensorSpec, devices, seed: int, kind: str, g_sensitivity: float = 0.0) -> SensorErrors:
@@ -69,6 +72,7 @@ def draw_errors(spec: SensorSpec, devices, seed: int, kind: str, g_sensitivity: 
     mat = np.tile(np.eye(3), (D, 1, 1))
     bias = np.zeros((D, 3))
     gs = np.zeros((D, 3))
+    on = np.zeros((D, 3))
     off = ~np.eye(3, dtype=bool)
     for i, d in enumerate(devices):
         # one parameter stream per (device, sensor kind)
@@ -84,20 +88,26 @@ def draw_errors(spec: SensorSpec, devices, seed: int, kind: str, g_sensitivity: 
             bias[i] = spec.bias * random_signs(rng, 3)
         if kind == "gyr":
             gs[i] = g_sensitivity * random_signs(rng, 3)
-    return SensorErrors(mat, bias, gs)
+        on[i] = spec.turn_on_bias * random_signs(rng, 3)
+    return SensorErrors(mat, bias, gs, on)
 
 
 def apply_errors(x, spec: SensorSpec, errors: SensorErrors, rate: float, devices, seed: int, kind: str,
-                 specific_force=None):
+                 specific_force=None, residual_from: int = 0):
     """Corrupt true signals ``x`` (M, D, 3) sampled at ``rate`` Hz.
 
     ``specific_force`` (M, D, 3), m/s², feeds the gyroscope g-sensitivity.
+    The residual ``bias`` applies from sample ``residual_from`` on (after a
+    still calibration window); the turn-on offset applies throughout.
     Returns the measured samples (M, D, 3) in the same units.  With an
     ideal spec the input is returned unchanged (a copy).
     """
     x = np.asarray(x, dtype=float)
     M, D, _ = x.shape
-    y = np.einsum("dij,mdj->mdi", errors.matrix, x) + errors.bias[None]
+    y = np.einsum("dij,mdj->mdi", errors.matrix, x)
+    if errors.turn_on is not None:
+        y += errors.turn_on[None]
+    y[residual_from:] += errors.bias[None]
     if specific_force is not None and np.any(errors.g_sens):
         y = y + errors.g_sens[None] * specific_force
     sigma = spec.noise_density * np.sqrt(rate / 2.0) + spec.noise_rms

@@ -36,9 +36,12 @@ Presets
       devices' noise floor (Welch, 64–115 Hz) is 0.04–0.32 °/s/√Hz →
       **0.33 °/s/√Hz**.  Range ±300 °/s; 5 mV/°/s on a 12-bit 3.3 V ADC →
       0.16 °/s step; g-sensitivity 0.2 °/s/g (datasheet).  Untrimmed null
-      ±60 °/s; after the devices' calibration the gyro-vs-optical offsets
-      measured are 0.4–4.3 °/s → residual bias **±4.5 °/s** per axis, bias
-      random walk 0.005 °/s/√s (assumed).  Sensitivity ±8 % untrimmed;
+      ±60 °/s; after the devices' bench calibration the swing capture (no
+      still gyro calibration in it) shows gyro-vs-optical offsets of
+      0.4–4.3 °/s → turn-on offset **±5 °/s** per axis, removed by the still
+      power-up calibration, leaving a residual of **±1 °/s** (the ADXRS300
+      null drifts by several °/s over temperature); bias random walk
+      0.005 °/s/√s (assumed).  Sensitivity ±8 % untrimmed;
       measured residual scale error up to 4.6 % → **5 %**.  Cross-axis 2 %
       (three single-axis boards aligned to about ±1°).
     * accelerometer (MMA7260Q Rev. 5): datasheet noise 350 µg/√Hz; the
@@ -63,8 +66,9 @@ Presets
     NilsPod):
 
     * gyroscope: rate noise 0.015 °/s/√Hz (ICM-20948; measured floors
-      0.007–0.014); residual bias after the still calibration ±0.1 °/s per
-      axis; bias random walk 0.001 °/s/√s (not specified by the datasheet;
+      0.007–0.014); turn-on offset ±5 °/s (the datasheet's initial ZRO
+      tolerance), removed by the still power-up calibration; residual bias
+      after it ±0.1 °/s per axis; bias random walk 0.001 °/s/√s (not specified by the datasheet;
       ≈ 36 °/h after 100 s, above the class's bias instability of a few
       °/h); sensitivity error 1 % (residual); cross-axis ±2 % (datasheet);
       ±2000 °/s range, 16 bit (0.061 °/s).
@@ -107,7 +111,13 @@ class SensorSpec:
         (used for magnetometers specified by RMS noise).
     bias: constant residual offset per axis, unit, drawn ``±bias`` (random
         sign); with ``bias_is_vector`` a vector of magnitude ``bias`` in a
-        random direction instead (hard iron).
+        random direction instead (hard iron).  For a gyroscope with a
+        ``turn_on_bias`` this is the residual a still power-up calibration
+        leaves: it appears once the take starts (after the warm-up).
+    turn_on_bias: gyroscope offset per axis present from power-up, unit,
+        drawn ``±``; the device measures it during the still warm-up and
+        subtracts it before its orientation filter (a still power-up
+        calibration).
     bias_rw: bias random walk, unit/√s (σ of the bias after 1 s).
     scale: scale-factor error per axis, fraction, drawn ``±scale``.
     cross_axis: cross-axis sensitivity per off-diagonal element, fraction,
@@ -120,6 +130,7 @@ class SensorSpec:
     noise_rms: float = 0.0
     bias: float = 0.0
     bias_is_vector: bool = False
+    turn_on_bias: float = 0.0
     bias_rw: float = 0.0
     scale: float = 0.0
     cross_axis: float = 0.0
@@ -129,7 +140,7 @@ class SensorSpec:
     @property
     def is_ideal(self) -> bool:
         return (self.noise_density == 0 and self.noise_rms == 0 and self.bias == 0
-                and self.bias_rw == 0 and self.scale == 0 and self.cross_axis == 0
+                and self.turn_on_bias == 0 and self.bias_rw == 0 and self.scale == 0 and self.cross_axis == 0
                 and math.isinf(self.range) and self.lsb == 0)
 
 
@@ -166,7 +177,8 @@ class NoisePreset:
         pelvis accelerometer 16 bit over ±``wire_acc_range``).
     wire_acc_range: ± range of the 16-bit wire accelerometer, m/s².
     warmup: seconds of still first pose run through the filter before the
-        take starts (the performer stands still for the T-pose).
+        take starts (the performer stands still for the T-pose); the device
+        also calibrates its gyro offset on it (see ``turn_on_bias``).
     field: :class:`MagneticField`.
     filter_params: keyword parameters for ``run_filter``.
     source: one line naming where the numbers come from.
@@ -201,9 +213,10 @@ class NoisePreset:
 
 
 def _gyro(noise_dps_rthz=0.0, bias_dps=0.0, rw_dps_rts=0.0, scale=0.0, cross=0.0, range_dps=math.inf,
-          lsb_dps=0.0) -> SensorSpec:
+          lsb_dps=0.0, turn_on_dps=0.0) -> SensorSpec:
     return SensorSpec(noise_density=noise_dps_rthz * DEG, bias=bias_dps * DEG, bias_rw=rw_dps_rts * DEG,
-                      scale=scale, cross_axis=cross, range=range_dps * DEG, lsb=lsb_dps * DEG)
+                      scale=scale, cross_axis=cross, range=range_dps * DEG, lsb=lsb_dps * DEG,
+                      turn_on_bias=turn_on_dps * DEG)
 
 
 def _accel(noise_ug_rthz=0.0, offset_mg=0.0, rw_mg_rts=0.0, scale=0.0, cross=0.0, range_g=math.inf,
@@ -224,7 +237,7 @@ IDEAL = NoisePreset(
 ORIENT3 = NoisePreset(
     name="orient3",
     raw_rate=256.0,
-    gyr=_gyro(0.33, 4.5, 0.005, 0.05, 0.02, 300.0, 600.0 / 4096 * 1.1),
+    gyr=_gyro(0.33, 1.0, 0.005, 0.05, 0.02, 300.0, 600.0 / 4096 * 1.1, turn_on_dps=5.0),
     acc=_accel(2000.0, 30.0, 0.05, 0.02, 0.02, 6.0, 4.0),
     mag=SensorSpec(noise_rms=0.8, bias=0.5, bias_is_vector=True, scale=0.02, cross_axis=0.02,
                    range=100.0, lsb=200.0 / 4096),
@@ -238,7 +251,7 @@ ORIENT3 = NoisePreset(
 CONSUMER = NoisePreset(
     name="consumer",
     raw_rate=256.0,
-    gyr=_gyro(0.015, 0.1, 0.001, 0.01, 0.02, 2000.0, 4000.0 / 65536),
+    gyr=_gyro(0.015, 0.1, 0.001, 0.01, 0.02, 2000.0, 4000.0 / 65536, turn_on_dps=5.0),
     acc=_accel(450.0, 25.0, 0.02, 0.01, 0.02, 16.0, 32000.0 / 65536),
     mag=SensorSpec(noise_rms=0.7, bias=0.3, bias_is_vector=True, scale=0.01, cross_axis=0.01,
                    range=4900.0, lsb=0.15),

@@ -19,7 +19,11 @@ filter's, over precomputed arrays):
      :class:`~core.sim.presets.MagneticField` (+X of the clip = true north).
 3. The preset's error model corrupts them (:mod:`~core.sim.imu`), after
    ``warmup`` s of the still first pose (the performer standing for the
-   T-pose while the device filters converge).
+   T-pose while the device filters converge).  During the warm-up each
+   device calibrates its gyro offset (mean of its still samples) and
+   subtracts it before its filter — a still power-up calibration; the
+   preset's residual gyro bias appears after it.  ``take.raw`` holds the
+   uncorrected sensor samples; the calibration is in the header.
 4. Each device runs :func:`core.orientation_filter.run_filter` at the
    nominal raw rate.  The filter's world has X along *magnetic* north; a
    fixed, known alignment ``Rz(−declination)`` takes it into the clip's
@@ -202,7 +206,8 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
     e_g = draw_errors(preset.gyr, devices, seed, "gyr", preset.g_sensitivity)
     e_a = draw_errors(preset.acc, devices, seed, "acc")
     e_m = draw_errors(preset.mag, devices, seed, "mag")
-    gyr_m = apply_errors(gyr, preset.gyr, e_g, fr, devices, seed, "gyr", specific_force=f_true)
+    gyr_m = apply_errors(gyr, preset.gyr, e_g, fr, devices, seed, "gyr", specific_force=f_true,
+                         residual_from=W)
     acc_m = apply_errors(acc, preset.acc, e_a, fr, devices, seed, "acc")
     mag_m = apply_errors(mag, preset.mag, e_m, fr, devices, seed, "mag")
     del gyr, acc, mag, f_true
@@ -211,11 +216,15 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
     if preset.use_filter:
         from ..orientation_filter import run_filter
 
-        q_f = run_filter(gyr_m, acc_m, mag_m, fr, **preset.filter_params)[W:]
+        # still power-up calibration: the device averages its gyro over the
+        # still warm-up and subtracts it before its filter
+        gyro_cal = gyr_m[:W].mean(axis=0) if W else np.zeros((D, 3))
+        q_f = run_filter(gyr_m - gyro_cal[None], acc_m, mag_m, fr, **preset.filter_params)[W:]
         q_dev = Q.mul(filter_to_world(preset.field), q_f)
         filter_note = "core.orientation_filter.run_filter (filter frame X = magnetic north) then Rz(-declination)"
     else:
         q_dev = q_true
+        gyro_cal = np.zeros((D, 3))
         filter_note = "bypassed: true sensor orientation (ideal)"
     gyr_m, acc_m, mag_m = gyr_m[W:], acc_m[W:], mag_m[W:]
 
@@ -293,6 +302,7 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
             "mount_true": q_mount.tolist(),
             "lever_arm_m": lever.tolist(),
             "clock_error_ppm": (eps * 1e6).tolist(),
+            "gyro_still_cal_rad_s": gyro_cal.tolist(),
             "clock_phase_s": phase.tolist(),
             "smoothing": {
                 "cutoff_hz": cutoff,
