@@ -305,7 +305,7 @@ def amc_world(skel: ASFSkeleton, values):
     start = np.zeros((n, J, 3))
     end = np.zeros((n, J, 3))
     rv = values.get("root", np.zeros((n, len(skel.root_order))))
-    root_t = np.tile(skel.root_position * 0.0, (n, 1))  # AMC root translation is absolute
+    root_t = np.zeros((n, 3))  # AMC root translation is absolute (the ASF rest position is not added)
     rot_angles, rot_order = [], ""
     for k, ch in enumerate(skel.root_order):
         if ch.startswith("T"):

@@ -102,7 +102,6 @@ def parse_bvh(text: str, path="<bvh>") -> BVHData:
             raise OrientInputError(path, f"line {ln}", what, tok)
         return v
 
-    pending_end = False
     while i < len(toks):
         ln, tok = toks[i]
         key = tok.upper()
@@ -133,7 +132,6 @@ def parse_bvh(text: str, path="<bvh>") -> BVHData:
             end_parent.append(stack[-1])
             end_offset.append(None)
             stack.append(-2)
-            pending_end = True
             i += 3
         elif key == "OFFSET":
             need(4, "OFFSET followed by 3 numbers")
@@ -174,7 +172,6 @@ def parse_bvh(text: str, path="<bvh>") -> BVHData:
             if top == -2:
                 if end_offset[-1] is None:
                     raise OrientInputError(path, f"line {ln}", "an OFFSET in the End Site", tok)
-                pending_end = False
             elif offsets[top] is None:
                 raise OrientInputError(path, f"line {ln}", f"an OFFSET in joint {names[top]}", tok)
             i += 1
