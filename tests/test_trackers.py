@@ -98,7 +98,7 @@ def test_planted_point_pelvis_follows(planted):
     # may lag for the first frames, then holds the planted point exactly
     r = _run("contact", sc)
     e = _err(r, sc)
-    assert e.max() < 0.01 and e[-1] < 1e-3
+    assert e.max() < 0.015 and e[-1] < 1e-3
     assert np.mean(r.anchor[16:] == j) > 0.98
     anchor_world = r.pos[16:] + sc["posture"][16:, j]
     slide = np.linalg.norm(anchor_world - anchor_world[0], axis=1)

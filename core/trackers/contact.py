@@ -92,10 +92,16 @@ _X, _V, _B, _A = 0, 1, 2, 3
 class ContactTracker(Tracker):
     name = "contact"
 
-    def __init__(self, body, rate, sigma_acc=0.5, sigma_bias=0.05, sigma_bias0=0.3, sigma_vel0=1.0,
-                 r_vel=0.25, r_pos=0.01, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
+    def __init__(self, body, rate, sigma_acc=0.5, sigma_bias=0.05, sigma_bias0=0.15, sigma_vel0=1.0,
+                 r_vel=0.25, r_pos=0.02, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
                  p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.12, floor_eps=0.01,
-                 t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, **kw):
+                 t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, vertical="lowest",
+                 r_lowz=0.02, lp_switch=0.005, **kw):
+        self.lp_switch = None if lp_switch is None else float(lp_switch)
+        if vertical not in ("lowest", "lock"):
+            raise ValueError("vertical must be 'lowest' or 'lock'")
+        self.vertical = vertical
+        self.r_lowz = float(r_lowz)
         self.sigma_acc = float(sigma_acc)
         self.sigma_bias = float(sigma_bias)
         self.sigma_bias0 = float(sigma_bias0)
@@ -244,6 +250,15 @@ class ContactTracker(Tracker):
             if lock >= 0 and probs[lock] < self.p_release:
                 lock = -1
             new_lock = False
+            if lock >= 0 and self.lp_switch is not None:
+                # Listing 1 inside the contact: a still-plausible point that
+                # is now clearly lower takes over (a rolling foot: heel → ball
+                # → toe), so the anchor is not dragged by a rising heel
+                z = posture[:, 2]
+                ok = (probs >= self.p_release) & (z < z[lock] - self.lp_switch)
+                if ok.any():
+                    i = int(np.argmin(np.where(ok, z, np.inf)))
+                    lock, new_lock = i, True
             if lock < 0:
                 i = int(np.argmax(L))
                 if probs[i] >= self.p_lock:
@@ -261,10 +276,15 @@ class ContactTracker(Tracker):
                     Ftot = T @ F
                     if rec is not None:
                         rec.append(Ftot, s, P)
-                    self._snap_floor(lock, prior)
+                    if self.vertical == "lock":
+                        self._snap_floor(lock, prior)
                 elif rec is not None:
                     rec.append(Ftot, s, P)
-                self._scalar_update(self._H_POS, posture[lock], self.r_pos ** 2)
+                if self.vertical == "lock":
+                    self._scalar_update(self._H_POS, posture[lock], self.r_pos ** 2)
+                else:
+                    self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
+                    self._lowest_height(posture)
                 anchor = lock
                 used = True
             else:
@@ -277,6 +297,8 @@ class ContactTracker(Tracker):
                     if b_contact >= 0.5:
                         anchor = int(np.argmax(beta))
                         used = True
+                        if self.vertical == "lowest" and prior[anchor] > 0.5:
+                            self._lowest_height(posture)
         elif rec is not None:
             rec.append(Ftot, s, P)
         self._t_free = 0.0 if used else self._t_free + dt
@@ -300,6 +322,21 @@ class ContactTracker(Tracker):
         Pc = IKH @ P @ IKH.transpose(0, 2, 1) + r2 * KK
         Pn = (1.0 - b_contact) * P + b_contact * Pc + np.maximum(spread, 0.0)[:, None, None] * KK
         P[:] = 0.5 * (Pn + Pn.transpose(0, 2, 1))
+
+    _H_Z = np.array([1.0, 0.0, 0.0, 0.0])
+
+    def _lowest_height(self, posture):
+        """Vertical from the posture while in contact: the body's lowest
+        point is on the nearest learned floor level (Listing 1's
+        ``aPos.height = 0`` as a measurement): ``x_z = L − min_j p_jz``
+        (noise ``r_lowz``); skipped when the nearest level is further than
+        ``floor_tol`` (a new level is being learned)."""
+        zmin = float(posture[:, 2].min())
+        h = self._s[2, _X] + zmin
+        fl = self._floors
+        L = min(fl, key=lambda f: abs(h - f))
+        if abs(h - L) <= self.floor_tol:
+            self._scalar_update(self._H_Z, np.array([L - zmin]), self.r_lowz ** 2, axes=slice(2, 3))
 
     def _new_floor(self, posture, prior, Lv, dh, dt):
         """Learn a floor level where the lowest point has looked stationary
