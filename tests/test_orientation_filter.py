@@ -18,7 +18,7 @@ from core.orientation_filter import (
     FLAG_ACC_INVALID, FLAG_GYR_INVALID, FLAG_MAG_DISTURBED, FLAG_MAG_INVALID,
     FLAG_REST, FLAG_UNINITIALISED, OrientationFilter, run_filter,
 )
-from tests.conftest import shared_path
+from conftest import shared_path
 
 G = 9.80665
 # 50 µT field, 60° dip (northern hemisphere: points down), north = world +X
