@@ -220,6 +220,18 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         OUT["frames"] = frames
         OUT["track"] = tr.pos[[f - 1 for f in frames]].tolist()
         OUT["heads"] = pelvis_heads(ob, frames)
+        # the stored mounting calibration is applied: bones follow take.segment_quat()
+        segq = take.segment_quat()
+        errs = []
+        for f in frames[1:]:
+            bpy.context.scene.frame_set(f)
+            ev = ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            for s_i, bn in ((9, "thigh_l"), (7, "forearm_r"), (2, "head")):
+                d = (ev.matrix_world @ ev.pose.bones[bn].matrix).to_quaternion() @ \
+                    (ob.matrix_world @ ob.data.bones[bn].matrix_local).to_quaternion().inverted()
+                errs.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], segq[f - 1, s_i]))))
+        OUT["seg_err_deg"] = max(errs)
+        OUT["mount_angle_deg"] = float(np.degrees(C("quat").angle_between(take.calibration["mount"], C("quat").IDENTITY)).max())
         OUT["contact_props"] = sorted(k for k in ob.keys() if k.startswith("contact_"))[:3]
         # 2) same take, resampled to a 24 fps scene, onto the same armature
         sc.render.fps, sc.render.fps_base = 24, 1.0
@@ -256,6 +268,26 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         OUT["mixamo_mapped"] = sum(1 for it in ob2.orient_map.items if it.bone)
         ob2.orient_map.preset = "AUTO"
         OUT["auto_mapped"] = sum(1 for it in ob2.orient_map.items if it.bone)
+        # recalibrate on import: a take whose stored mounts are wrong (identity),
+        # starting with 1 s in a T-pose
+        t2 = walk_take(seconds=3.0, noise="ideal", still=1.2)
+        truth_seg = t2.truth.seg_quat
+        t2.calibration = {"mount": np.tile(C("quat").IDENTITY, (15, 1))}
+        p2 = os.path.join(WORK, "uncalibrated.otake")
+        C("takefile").write_take(p2, t2)
+        sc.orient.target = None
+        sc.orient.frame_rate_mode = "TAKE"
+        assert bpy.ops.orient.import_take(filepath=p2, recalibrate="T") == {"FINISHED"}
+        ob3 = sc.orient.target
+        errs = []
+        for f in (10, 100, 150, 190):
+            sc.frame_set(f)
+            ev = ob3.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            for s_i, bn in ((9, "thigh_l"), (4, "forearm_l"), (12, "thigh_r")):
+                d = (ev.matrix_world @ ev.pose.bones[bn].matrix).to_quaternion() @ \
+                    (ob3.matrix_world @ ob3.data.bones[bn].matrix_local).to_quaternion().inverted()
+                errs.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], truth_seg[f - 1, s_i]))))
+        OUT["recal_err_deg"] = max(errs)
     ''', tmp_path, ext_zip, sample)
     user = str(tmp_path / "user")
     stem = res["stem"]
@@ -284,6 +316,7 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
     d24 = np.linalg.norm(np.array(res["heads24"]) - np.array(res["track24"]), axis=1)
     assert d24.max() < 0.01, d24
     assert res["contact_props"]
+    assert res["seg_err_deg"] < 0.1 and res["mount_angle_deg"] > 10  # mounts matter, and were applied
     assert res["nla"] == [stem, stem + ".001"]
     assert res["reopened_action"] == stem + ".001"
     d_re = np.linalg.norm(np.array(res["heads24_reopened"]) - np.array(res["track24"]), axis=1)
@@ -298,6 +331,7 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         assert "list:items" in log and "op:orient.calibrate" in log and "op:orient.bake" in log
         assert "op:orient.record" in log and "prop:tracker" in log
     assert res["ctkf_params"] and "tau" in res["ctkf_params"]
+    assert res["recal_err_deg"] < 1.0, res["recal_err_deg"]
     assert res["mixamo_mapped"] < 5 and res["auto_mapped"] == 15  # only "head" matches case-blind
 
 
