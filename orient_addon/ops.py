@@ -380,13 +380,26 @@ def menu_import(self, context):
     self.layout.operator(ORIENT_OT_import_take.bl_idname, text="Orient Take (.otake)")
 
 
+@bpy.app.handlers.persistent
+def _stop_live_on_load(*_args):
+    """A new .blend is being loaded: the target armature is going away, so
+    stop the live session (closing the port and any recording)."""
+    sess = live.current()
+    if sess is not None:
+        live.set_current(None)
+        sess.stop()
+
+
 def register():
     for c in CLASSES:
         bpy.utils.register_class(c)
     bpy.types.TOPBAR_MT_file_import.append(menu_import)
+    bpy.app.handlers.load_pre.append(_stop_live_on_load)
 
 
 def unregister():
+    if _stop_live_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_stop_live_on_load)
     bpy.types.TOPBAR_MT_file_import.remove(menu_import)
     sess = live.current()
     if sess is not None:

@@ -410,8 +410,13 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
             s2.tick()
         assert bpy.ops.orient.stop_record() == {"FINISHED"}
         assert bpy.ops.orient.disconnect() == {"FINISHED"}
+        op_take_path = sc.orient.take_path
+        assert bpy.ops.orient.simulate() == {"FINISHED"}
+        s3 = live.current()
+        bpy.ops.wm.read_homefile(use_empty=True)        # loading a file stops the session
+        OUT["stopped_on_load"] = live.current() is None and not s3.running
         OUT["op_applied"] = s2.applied
-        OUT["op_take_frames"] = int(C("takefile").read_take(sc.orient.take_path).n_frames)
+        OUT["op_take_frames"] = int(C("takefile").read_take(op_take_path).n_frames)
         OUT["op_after"] = live.current() is None
         OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
     ''', tmp_path, ext_zip)
@@ -425,6 +430,7 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert "op:orient.disconnect" in res["draw_live"] and res["draw_live"].count("label") >= 16
     assert all(55 < r < 70 for r in res["status_rate"]), res["status_rate"]
     assert len(res["battery"]) == 15 and all(3000 < v < 4500 for v in res["battery"].values())  # mV
+    assert res["stopped_on_load"]
     assert res["op_session"] and res["op_after"] and res["op_applied"] > 10
     assert 40 <= res["op_take_frames"] <= 130, res["op_take_frames"]  # ~1.5 s at 64 Hz
     assert res["timer_running"] == pytest.approx(1 / 60) and res["timer_after"] is None
