@@ -159,6 +159,8 @@ class ContactTracker(Tracker):
         self._I4 = np.eye(4)
         L0 = math.exp(-0.5 * self.gate ** 2)
         self._L0 = L0
+        self._H_LOCK = np.array([self._H_POS, self._H_POS, self._H_Z])
+        self._R_LOCK = np.array([self.r_pos ** 2, self.r_pos ** 2, self.r_lowz ** 2])
 
     # ------------------------------------------------------- primitives
     def _scalar_update(self, h, z, r2, axes=slice(None)):
@@ -170,8 +172,18 @@ class ContactTracker(Tracker):
         K = Ph / S[:, None]
         self._s[axes] = s + K * (z - s @ h)[:, None]
         IKH = self._I4 - K[:, :, None] * h[None, None, :]
-        P = IKH @ P @ IKH.transpose(0, 2, 1) + r2 * (K[:, :, None] * K[:, None, :])
-        self._P[axes] = 0.5 * (P + P.transpose(0, 2, 1))
+        self._P[axes] = IKH @ P @ IKH.transpose(0, 2, 1) + r2 * (K[:, :, None] * K[:, None, :])
+
+    def _update3(self, H, z, r2):
+        """One scalar measurement per axis, all three axes at once:
+        ``z_a = H_a · s_a + noise(r2_a)`` with H (3, 4); Joseph form."""
+        P = self._P
+        Ph = (P @ H[:, :, None])[:, :, 0]            # (3, 4)
+        S = (Ph * H).sum(axis=1) + r2                 # (3,)
+        K = Ph / S[:, None]
+        self._s += K * (z - (self._s * H).sum(axis=1))[:, None]
+        IKH = self._I4 - K[:, :, None] * H[:, None, :]
+        P[...] = IKH @ P @ IKH.transpose(0, 2, 1) + r2[:, None, None] * (K[:, :, None] * K[:, None, :])
 
     _H_POS = np.array([-1.0, 0.0, 0.0, 1.0])    # p_j = A − x
     _H_FLOOR = np.array([0.0, 0.0, 0.0, 1.0])   # A_z = floor level
@@ -213,15 +225,17 @@ class ContactTracker(Tracker):
             return StepResult(s[:, _X].copy(), np.zeros(npts), -1)
         if self._cache_dt != dt:
             self._F, self._Q, self._Qr = self._model(dt)
+            self._FT = self._F.T.copy()
+            self._KFT = np.kron(self._F, self._F).T.copy()     # row-major vec(F P Fᵀ)
+            self._cu = np.array([0.5 * dt * dt, dt, 0.0, 0.0])
             self._cache_dt = dt
         F = self._F
         abar = 0.5 * (self._a_prev + a)
         self._a_prev = a
-        # ---- predict
-        s[:, _X] += s[:, _V] * dt + (abar - s[:, _B]) * (0.5 * dt * dt)
-        s[:, _V] += (abar - s[:, _B]) * dt
+        # ---- predict: x += v dt + (ā − b) dt²/2, v += (ā − b) dt
+        s[...] = s @ self._FT + abar[:, None] * self._cu
         Q = self._Q if self._t_free <= self.t_lockout else self._Q + self._Qr
-        P[:] = F @ P @ F.T + Q
+        P[...] = (P.reshape(3, 16) @ self._KFT).reshape(3, 4, 4) + Q
         Ftot = F
         probs = np.zeros(npts)
         anchor = -1
@@ -283,8 +297,12 @@ class ContactTracker(Tracker):
                 if self.vertical == "lock":
                     self._scalar_update(self._H_POS, posture[lock], self.r_pos ** 2)
                 else:
-                    self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
-                    self._lowest_height(posture)
+                    zl = self._lowest_z(posture)
+                    if zl is None:
+                        self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
+                    else:
+                        self._update3(self._H_LOCK, np.array([posture[lock, 0], posture[lock, 1], zl]),
+                                      self._R_LOCK)
                 anchor = lock
                 used = True
             else:
@@ -298,9 +316,12 @@ class ContactTracker(Tracker):
                         anchor = int(np.argmax(beta))
                         used = True
                         if self.vertical == "lowest" and prior[anchor] > 0.5:
-                            self._lowest_height(posture)
+                            zl = self._lowest_z(posture)
+                            if zl is not None:
+                                self._scalar_update(self._H_Z, np.array([zl]), self.r_lowz ** 2, axes=slice(2, 3))
         elif rec is not None:
             rec.append(Ftot, s, P)
+        P[...] = 0.5 * (P + P.transpose(0, 2, 1))
         self._t_free = 0.0 if used else self._t_free + dt
         if rec is not None:
             rec.post(s, P, not used)
@@ -325,18 +346,17 @@ class ContactTracker(Tracker):
 
     _H_Z = np.array([1.0, 0.0, 0.0, 0.0])
 
-    def _lowest_height(self, posture):
+    def _lowest_z(self, posture):
         """Vertical from the posture while in contact: the body's lowest
         point is on the nearest learned floor level (Listing 1's
         ``aPos.height = 0`` as a measurement): ``x_z = L − min_j p_jz``
-        (noise ``r_lowz``); skipped when the nearest level is further than
+        (noise ``r_lowz``).  ``None`` when the nearest level is further than
         ``floor_tol`` (a new level is being learned)."""
         zmin = float(posture[:, 2].min())
-        h = self._s[2, _X] + zmin
+        h = float(self._s[2, _X]) + zmin
         fl = self._floors
-        L = min(fl, key=lambda f: abs(h - f))
-        if abs(h - L) <= self.floor_tol:
-            self._scalar_update(self._H_Z, np.array([L - zmin]), self.r_lowz ** 2, axes=slice(2, 3))
+        L = fl[0] if len(fl) == 1 else min(fl, key=lambda f: abs(h - f))
+        return L - zmin if abs(h - L) <= self.floor_tol else None
 
     def _new_floor(self, posture, prior, Lv, dh, dt):
         """Learn a floor level where the lowest point has looked stationary
