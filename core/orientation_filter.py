@@ -296,6 +296,8 @@ class OrientationFilter:
         self._mrej_t = z.copy()
         self._mcand_norm = z.copy()
         self._mcand_dip = z.copy()
+        self._all_init = self._all_rlp = self._all_lp_ok = False
+        self._all_mref = self._all_head = False
         if self._q0 is not None:
             q0 = Q.normalize(np.broadcast_to(self._q0, (D, 4)))
             qi = Q.mul(Q.conj(self._align), q0)
@@ -311,6 +313,7 @@ class OrientationFilter:
             self._z1[2][:] = (b1 + b2 - a1 - a2) * g
             self._lp_ok[:] = True
             self._n_avg[:] = self._n_start  # no start-up averaging: q0 is trusted
+            self._all_init = self._all_lp_ok = self._all_head = True
         self.flags = np.zeros(D, np.uint8)
 
     @property
@@ -359,20 +362,27 @@ class OrientationFilter:
         av = np.isfinite(an) & (an > 1e-3 * p["gravity"])
         mn = np.sqrt(mx * mx + my * my + mz * mz)
         mv = np.isfinite(mn) & (mn > 1e-12)
-        if not gv.all():
-            flags |= np.where(gv, 0, FLAG_GYR_INVALID).astype(np.uint8)
-            gx, gy, gz = (np.where(gv, c, 0.0) for c in (gx, gy, gz))
-        if not av.all():
-            flags |= np.where(av, 0, FLAG_ACC_INVALID).astype(np.uint8)
-            ax, ay, az = (np.where(av, c, 0.0) for c in (ax, ay, az))
-            an = np.where(av, an, 0.0)
-        if not mv.all():
-            flags |= np.where(mv, 0, FLAG_MAG_INVALID).astype(np.uint8)
-            mx, my, mz = (np.where(mv, c, 0.0) for c in (mx, my, mz))
-            mn = np.where(mv, mn, 1.0)
+        gate = av & (np.abs(an - p["gravity"]) <= p["acc_gate"])
+        # one reduction in the common case (everything valid and not gated)
+        all_ok = bool((gv & gate & mv).all())
+        gv_all = all_ok
+        if not all_ok:
+            gv_all = bool(gv.all())
+            if not gv_all:
+                flags |= np.where(gv, 0, FLAG_GYR_INVALID).astype(np.uint8)
+                gx, gy, gz = (np.where(gv, c, 0.0) for c in (gx, gy, gz))
+            if not av.all():
+                flags |= np.where(av, 0, FLAG_ACC_INVALID).astype(np.uint8)
+                ax, ay, az = (np.where(av, c, 0.0) for c in (ax, ay, az))
+                an = np.where(av, an, 0.0)
+            if not mv.all():
+                flags |= np.where(mv, 0, FLAG_MAG_INVALID).astype(np.uint8)
+                mx, my, mz = (np.where(mv, c, 0.0) for c in (mx, my, mz))
+                mn = np.where(mv, mn, 1.0)
+            flags |= np.where(av & ~gate, FLAG_ACC_GATED, 0).astype(np.uint8)
 
         # ---- initialisation from the first valid acc (+ mag) sample -------
-        if not self._init.all():
+        if not self._all_init:
             new = ~self._init & av
             if new.any():
                 idx = np.nonzero(new)[0]
@@ -386,22 +396,25 @@ class OrientationFilter:
             waiting = ~self._init
             if waiting.any():
                 flags |= np.where(waiting, FLAG_UNINITIALISED, 0).astype(np.uint8)
+            else:
+                self._all_init = True
         else:
             waiting = None
             just_init = None
 
         # ---- rest detection and bias at rest --------------------------------
         glp, alp = self._glp, self._alp
-        if not self._rlp_init.all():
+        if not self._all_rlp:
             first = ~self._rlp_init & gv & av
             for c, v in zip(glp, (gx, gy, gz)):
                 c[first] = v[first]
             for c, v in zip(alp, (ax, ay, az)):
                 c[first] = v[first]
             self._rlp_init |= first
+            self._all_rlp = bool(self._rlp_init.all())
         k = self._k_rlp
         use = gv & av
-        ok_all = bool(use.all())
+        ok_all = all_ok or bool(use.all())
         for c, v in zip(glp, (gx, gy, gz)):
             c += (k * (v - c)) if ok_all else np.where(use, k * (v - c), 0.0)
         for c, v in zip(alp, (ax, ay, az)):
@@ -422,7 +435,7 @@ class OrientationFilter:
 
         # ---- gyro strapdown into I ------------------------------------------
         wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
-        if not gv.all():
+        if not gv_all:
             wx, wy, wz = (np.where(gv, c, 0.0) for c in (wx, wy, wz))
         ang = np.sqrt(wx * wx + wy * wy + wz * wz) * dt
         half = 0.5 * ang
@@ -440,14 +453,11 @@ class OrientationFilter:
 
         # ---- inclination: low-pass of the specific force in I ---------------
         aI = _rot(qI, (ax, ay, az))
-        gate = av & (np.abs(an - p["gravity"]) <= p["acc_gate"])
-        if not gate.all():
-            flags |= np.where(av & ~gate, FLAG_ACC_GATED, 0).astype(np.uint8)
         (b0, b1, b2), (a1, a2) = self._b, self._a
         z1, z2, lp = self._z1, self._z2, self._lp
         fresh = None
         lp_ok = self._lp_ok
-        if not lp_ok.all():
+        if not self._all_lp_ok:
             fresh = gate & ~lp_ok
             if fresh.any():
                 # steady-state start: the filter output equals the first sample
@@ -457,6 +467,7 @@ class OrientationFilter:
                     z1[i][fresh] = (b1 + b2 - a1 - a2) * v[fresh]
                 self._n_avg[fresh] = 1
                 lp_ok |= fresh
+            self._all_lp_ok = bool(lp_ok.all())
         # start-up: for the first tau_acc seconds the low-pass is the running
         # mean of a_I since initialisation (the best gravity estimate when the
         # device is switched on while moving), then the Butterworth takes over
@@ -476,9 +487,9 @@ class OrientationFilter:
                 self._n_avg[avg] = n
             else:
                 avg = None
-            if lp_ok.all() and (self._n_avg >= self._n_start).all():
+            if self._all_lp_ok and (self._n_avg >= self._n_start).all():
                 self._avg_done = True
-        gate_all = bool(gate.all())
+        gate_all = all_ok or bool(gate.all())
         for i, x in enumerate(aI):
             y = b0 * x + z1[i]
             n1 = b1 * x - a1 * y + z2[i]
@@ -524,13 +535,14 @@ class OrientationFilter:
         if waiting is not None:
             muse &= self._init
         # references
-        if not self._mref_init.all():
+        if not self._all_mref:
             f = muse & ~self._mref_init
             self._mnorm[f] = mn[f]
             self._mdip[f] = dip[f]
             self._mcand_norm[f] = mn[f]
             self._mcand_dip[f] = dip[f]
             self._mref_init |= f
+            self._all_mref = bool(self._mref_init.all())
         ok = muse & (np.abs(mn - self._mnorm) <= p["mag_norm_tol"] * self._mnorm) \
             & (np.abs(dip - self._mdip) <= p["mag_dip_tol"])
         dist = muse & ~ok
@@ -557,11 +569,12 @@ class OrientationFilter:
         else:
             self._mrej_t = np.zeros(D)
         err = np.mod(dmeas - self._delta + math.pi, 2.0 * math.pi) - math.pi
-        if not self._head_init.all():
+        if not self._all_head:
             h = muse & ~self._head_init
             self._delta = np.where(h, dmeas, self._delta)
             err = np.where(h, 0.0, err)
             self._head_init |= h
+            self._all_head = bool(self._head_init.all())
         dd = np.where(ok, self._k_mag * err, 0.0)
         # keep δ̂ in (−π, π] (the output only uses cos/sin of δ̂/2 up to sign)
         self._delta = np.mod(self._delta + dd + math.pi, 2.0 * math.pi) - math.pi
