@@ -20,10 +20,12 @@ Per file, in a fresh empty scene (``read_factory_settings(use_empty=True)``):
 5. outputs are written: ``.blend`` (Action assigned, slot assigned, frame
    range set), ``.fbx`` (:mod:`.export` preset), ``.bvh``.
 
-``--jobs N`` runs N worker processes, each converting one file in its own
-interpreter (bpy is not fork-safe): the same Python with ``-m`` for the
-``bpy`` module, or Blender's own binary with ``-b --factory-startup`` when
-running inside Blender.  A worker prints one ``ORIENT_RESULT {json}`` line.
+``--jobs N`` runs N worker processes (spawned, never forked: bpy is not
+fork-safe) — the same Python for the ``bpy`` module, or Blender's own
+binary with ``-b --factory-startup`` when running inside Blender.  Each
+worker converts one file at a time, in a fresh scene, as the parent hands
+them out (one JSON line on its stdin per file, one ``ORIENT_RESULT {json}``
+line back); a worker that crashes fails only the file it was on.
 """
 
 from __future__ import annotations
@@ -108,6 +110,7 @@ class FileResult:
     outputs: list = field(default_factory=list)
     seconds: float = 0.0
     error: str = ""
+    timings: dict = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------ inputs
@@ -288,14 +291,17 @@ def _metadata(obj, take, path, kind, tracker, opts, res):
                                          (hasattr(v, "__len__") and len(v) < 64)})
 
 
-def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None):
+def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None, timings=None):
     """Build the keyed scene for one input (steps 1–4 of the module
     docstring) in the current scene; returns ``(armature, take, tracker,
     n_frames)``."""
     from . import importer
 
+    t0 = time.perf_counter()
+    timings = {} if timings is None else timings
     if take is None:
         take, kind = load_take(path, opts)
+    timings["load"] = time.perf_counter() - t0
     if take.n_frames < 2:
         raise OrientInputError(path, None, "a take with at least 2 frames", take.n_frames)
     name = importer.take_name(path)
@@ -329,10 +335,11 @@ def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None):
     scene.frame_end = int(frames_end)
     scene.frame_set(1)
     _metadata(obj, take, path, kind, tracker, opts, res)
+    timings["track+key"] = time.perf_counter() - t0 - timings["load"]
     return obj, take, tracker, n
 
 
-def write_outputs(context, obj, stem, opts: ConvertOptions) -> list:
+def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None) -> list:
     """Write the requested formats into ``opts.outdir``; returns the paths.
     The .blend is written first (the exports restore any temporary change
     they make, but the saved file must not depend on that)."""
@@ -344,6 +351,7 @@ def write_outputs(context, obj, stem, opts: ConvertOptions) -> list:
     scene = context.scene
     context.view_layer.objects.active = obj
     for fmt in opts.formats:
+        t0 = time.perf_counter()
         p = os.path.join(opts.outdir, f"{stem}.{fmt}")
         if fmt == "blend":
             bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(p), check_existing=False, compress=False)
@@ -352,6 +360,8 @@ def write_outputs(context, obj, stem, opts: ConvertOptions) -> list:
         elif fmt == "bvh":
             export.export_bvh(context, obj, p, scene.frame_start, scene.frame_end)
         outs.append(p)
+        if timings is not None:
+            timings[fmt] = time.perf_counter() - t0
     return outs
 
 
@@ -362,10 +372,11 @@ def convert_file(path, opts: ConvertOptions) -> FileResult:
     r = FileResult(file=os.fspath(path))
     try:
         context = _new_scene()
-        obj, take, tracker, n = convert_scene(context, path, opts)
+        r.timings["scene"] = time.perf_counter() - t0
+        obj, take, tracker, n = convert_scene(context, path, opts, timings=r.timings)
         r.frames, r.duration, r.tracker = int(n), float(take.duration), str(tracker)
         stem = Path(path).stem
-        r.outputs = write_outputs(context, obj, stem, opts)
+        r.outputs = write_outputs(context, obj, stem, opts, r.timings)
         r.ok = True
     except OrientInputError as exc:
         r.error = str(exc)
@@ -376,9 +387,11 @@ def convert_file(path, opts: ConvertOptions) -> FileResult:
 
 
 # ------------------------------------------------------------------ workers
-def _worker_command(path, opts: ConvertOptions):
-    """Argv of a worker process converting ``path`` (see module docstring)."""
-    payload = json.dumps({"path": os.fspath(path), "opts": asdict(opts)})
+def _worker_command(opts: ConvertOptions):
+    """Argv of a worker process (see the module docstring): it reads one
+    JSON request ``{"path": ...}`` per line on stdin and answers each with
+    one ``ORIENT_RESULT {json}`` line on stdout, until stdin closes."""
+    payload = json.dumps(asdict(opts))
     pkg = __package__                                   # "orient_addon" or "<...>.orient_mocap.orient_addon"
     here = Path(__file__).resolve().parent              # .../orient_addon
     root = here.parent                                  # repository / extension root
@@ -387,7 +400,7 @@ def _worker_command(path, opts: ConvertOptions):
     else:
         top, mod = str(root), "orient_addon.convert"
     code = ("import sys, importlib; sys.path.insert(0, %r); "
-            "importlib.import_module(%r).worker_main(%r)" % (top, mod, payload))
+            "importlib.import_module(%r).worker_loop(%r)" % (top, mod, payload))
     bpy = sys.modules.get("bpy")                        # inside Blender: its own binary runs workers
     binary = (getattr(bpy.app, "binary_path", "") or "") if bpy is not None else ""
     if binary and os.path.basename(binary).lower().startswith("blender"):
@@ -395,40 +408,79 @@ def _worker_command(path, opts: ConvertOptions):
     return [sys.executable, "-c", code]
 
 
-def worker_main(payload: str):
-    """Entry point of a worker: convert one file, print one result line."""
-    d = json.loads(payload)
-    opts = ConvertOptions(**d["opts"])
-    try:
-        r = convert_file(d["path"], opts)
-    except Exception as exc:  # a bug: report it on the line, keep the traceback on stderr
-        import traceback
+def worker_loop(opts_json: str):
+    """A worker: convert the files named on stdin, one result line each."""
+    opts = ConvertOptions(**json.loads(opts_json))
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        path = json.loads(line)["path"]
+        try:
+            r = convert_file(path, opts)
+        except Exception as exc:  # a bug: report it on the line, keep the traceback on stderr
+            import traceback
 
-        traceback.print_exc()
-        r = FileResult(file=d["path"], error=f"internal error: {type(exc).__name__}: {exc}")
-    sys.stdout.write(RESULT_TAG + json.dumps(asdict(r)) + "\n")
-    sys.stdout.flush()
+            traceback.print_exc()
+            r = FileResult(file=path, error=f"internal error: {type(exc).__name__}: {exc}")
+        sys.stdout.write(RESULT_TAG + json.dumps(asdict(r)) + "\n")
+        sys.stdout.flush()
 
 
-def _parse_worker(path, proc_out: str, proc_err: str, code: int) -> FileResult:
-    for line in reversed(proc_out.splitlines()):
-        if line.startswith(RESULT_TAG):
-            return FileResult(**json.loads(line[len(RESULT_TAG):]))
-    tail = (proc_err.strip().splitlines() or ["no output"])[-1]
-    return FileResult(file=os.fspath(path), error=f"worker exited with status {code}: {tail}")
+class _Worker:
+    def __init__(self, opts):
+        import tempfile
+
+        self.err = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(_worker_command(opts), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self.err, bufsize=0, env=_worker_env())
+        self.job = None          # (index, path, t0)
+        self.buf = b""
+
+    def lines(self):
+        """Complete lines now readable (unbuffered os.read, so that select()
+        never waits on data already pulled into a Python buffer); None at
+        EOF."""
+        chunk = os.read(self.proc.stdout.fileno(), 65536)
+        if not chunk:
+            return None
+        self.buf += chunk
+        *done, self.buf = self.buf.split(b"\n")
+        return [ln.decode("utf-8", "replace") for ln in done]
+
+    def send(self, i, path):
+        self.job = (i, path, time.perf_counter())
+        self.proc.stdin.write((json.dumps({"path": os.fspath(path)}) + "\n").encode())
+        self.proc.stdin.flush()
+
+    def close(self):
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+
+    def failure(self):
+        code = self.proc.wait()
+        self.err.seek(0)
+        tail = [ln for ln in self.err.read().strip().splitlines() if ln.strip()]
+        return f"worker exited with status {code}: {tail[-1] if tail else 'no output'}"
 
 
 def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
-    """Convert every input; ``jobs`` > 1 runs that many worker processes at
-    a time.  ``log(line)`` receives one progress line per finished file.
-    Returns the :class:`FileResult` list in input order."""
+    """Convert every input; ``jobs`` > 1 runs that many worker processes,
+    each converting one file at a time (a process per worker, not per file,
+    so interpreter and bpy start-up are paid once per worker; a crashed
+    worker fails only its current file and is replaced).  ``log(line)``
+    gets one progress line per finished file.  Returns the
+    :class:`FileResult` list in input order."""
+    import selectors
+
     log = log or (lambda s: print(s, flush=True))
     files = expand_inputs(inputs)
     total = len(files)
     results = [None] * total
     done = 0
 
-    def report(i, r):
+    def report(r):
         nonlocal done
         done += 1
         state = "ok" if r.ok else "FAILED"
@@ -438,32 +490,54 @@ def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
     if jobs <= 1 or total == 1:
         for i, f in enumerate(files):
             results[i] = convert_file(f, opts)
-            report(i, results[i])
+            report(results[i])
         return results
     pending = list(enumerate(files))
-    running = {}
-    while pending or running:
-        while pending and len(running) < jobs:
-            i, f = pending.pop(0)
-            t0 = time.perf_counter()
-            proc = subprocess.Popen(_worker_command(f, opts), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                    text=True, env=_worker_env())
-            running[i] = (f, proc, t0)
-        finished = []
-        for i, (f, proc, t0) in running.items():
-            if proc.poll() is not None:
-                finished.append(i)
-        if not finished:
-            time.sleep(0.02)
-            continue
-        for i in finished:
-            f, proc, t0 = running.pop(i)
-            out, err = proc.communicate()
-            r = _parse_worker(f, out, err, proc.returncode)
-            if not r.seconds:
-                r.seconds = time.perf_counter() - t0
-            results[i] = r
-            report(i, r)
+    sel = selectors.DefaultSelector()
+
+    def start():
+        w = _Worker(opts)
+        sel.register(w.proc.stdout, selectors.EVENT_READ, w)
+        i, f = pending.pop(0)
+        w.send(i, f)
+
+    try:
+        for _ in range(min(jobs, total)):
+            start()
+        while sel.get_map():
+            for key, _ in sel.select(timeout=1.0):
+                w = key.data
+                lines = w.lines()
+                if lines is None:                         # EOF: the worker ended
+                    sel.unregister(w.proc.stdout)
+                    if w.job is not None:                 # ... in the middle of a file
+                        i, f, t0 = w.job
+                        results[i] = FileResult(file=os.fspath(f), error=f"{f}: {w.failure()}",
+                                                seconds=time.perf_counter() - t0)
+                        report(results[i])
+                        if pending:
+                            start()
+                    else:
+                        w.proc.wait()
+                    w.err.close()
+                    continue
+                for line in lines:
+                    if not line.startswith(RESULT_TAG) or w.job is None:
+                        continue                          # Blender's own chatter
+                    i, f, t0 = w.job
+                    w.job = None
+                    results[i] = FileResult(**json.loads(line[len(RESULT_TAG):]))
+                    report(results[i])
+                    if pending:
+                        j, g = pending.pop(0)
+                        w.send(j, g)
+                    else:
+                        w.close()
+    finally:
+        for key in list(sel.get_map().values()):
+            key.data.close()
+            key.data.proc.kill()
+        sel.close()
     return results
 
 

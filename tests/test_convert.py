@@ -193,14 +193,17 @@ def test_mocap_input_is_simulated_then_converted(tmp_path, shared):
     assert (out / "16_15.fbx").stat().st_size > 10000
 
 
-def test_bad_options_are_one_line(tmp_path):
+def test_bad_options_are_one_line(tmp_path, capsys):
+    """Through the project's command line in-process (core.cli.main)."""
+    from core.cli import main
+
     for args, word in ((["--format", "obj"], "--format"), (["--preset", "godot"], "--preset"),
-                       (["--fps", "fast"], "--fps"), (["--rig", "robot"], "--rig")):
-        p = _run(ORIENT + ["convert", str(tmp_path / "x.otake"), "-o", str(tmp_path)] + args)
-        assert p.returncode == 2
-        assert p.stderr.count("\n") == 1 and word in p.stderr, p.stderr
-    p = _run(ORIENT + ["convert", str(tmp_path / "nothing*.otake"), "-o", str(tmp_path)])
-    assert p.returncode == 2 and "no match" in p.stderr
+                       (["--fps", "fast"], "--fps"), (["--rig", "robot"], "--rig"), (["--jobs", "0"], "--jobs")):
+        assert main(["convert", str(tmp_path / "x.otake"), "-o", str(tmp_path)] + args) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and word in err, err
+    assert main(["convert", str(tmp_path / "nothing*.otake"), "-o", str(tmp_path)]) == 2
+    assert "no match" in capsys.readouterr().err
 
 
 def test_without_bpy_one_clear_line(tmp_path):

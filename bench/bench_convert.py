@@ -1,0 +1,207 @@
+"""Benchmark: batch conversion of one-minute takes vs Blender's BVH import.
+
+    .venv/bin/python bench/bench_convert.py            # quick: 4 takes
+    .venv/bin/python bench/bench_convert.py --full     # issue 7: 20 one-minute takes
+
+What is measured (issue 7 §3), in one run:
+
+A. ``orient convert`` of N one-minute takes (64 Hz, 3840 frames, 15
+   segments) to ``.blend`` and ``.fbx`` with ``--jobs 2`` (the real batch
+   path: worker processes, each starting Python + bpy, fresh scene, read,
+   track with the default tracker, key, save, FBX export).  Wall clock, and
+   per file (inside the worker) with a breakdown by phase.
+B. Blender's own BVH importer (``bpy.ops.import_anim.bvh``) on the same
+   motions — the BVH of each converted take, same length, rate and
+   skeleton — also in 2 worker processes, each file into a fresh empty
+   scene.  Wall clock, and per file.
+
+Figures: seconds per minute of capture for A and B, and the ratios A/B.
+
+Takes are simulated (untimed, "orient3" noise) from a smooth analytic
+one-minute whole-body motion (no reference data needed; the recorded clips
+in ../shared/data are all shorter than a minute and not all loop);
+``--distinct`` simulations (default 4) are copied to fill N files (the
+conversion work per file does not depend on the noise draw).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from core import quat as Q  # noqa: E402
+from core.body import PARENTS, BodyModel  # noqa: E402
+from core.clip import Clip  # noqa: E402
+
+
+
+def analytic_clip(seconds=60.0, rate=60.0, seed=0):
+    """A smooth whole-body motion (sums of sinusoids per joint, the pelvis
+    walking forward at 1.1 m/s and bobbing), on the built-in body."""
+    body = BodyModel.builtin()
+    rng = np.random.default_rng(seed)
+    n = int(seconds * rate) + 1
+    t = np.arange(n) / rate
+    amp = rng.uniform(0.2, 0.6, (1, 15, 3))
+    freq = rng.uniform(0.4, 1.8, (1, 15, 3))
+    ph = rng.uniform(0, 2 * np.pi, (1, 15, 3))
+    local = Q.from_rotvec(amp * np.sin(2 * np.pi * freq * t[:, None, None] + ph))
+    world = np.empty_like(local)
+    for s in range(15):
+        world[:, s] = local[:, s] if PARENTS[s] < 0 else Q.mul(world[:, PARENTS[s]], local[:, s])
+    sole = body.rest_points()[:, 2].min()
+    pel = np.stack([0.2 * np.sin(0.3 * t), 1.1 * t, -sole + 0.03 * np.sin(4 * np.pi * t)], 1)
+    return Clip(t, pel, world, body, name="analytic_minute", source="bench analytic motion")
+
+
+def minute_clip(seed):
+    return analytic_clip(seed=seed), "analytic whole-body motion, 60 s"
+
+
+def make_takes(d: Path, n: int, distinct: int):
+    from core.sim import simulate
+    from core.takefile import write_take
+
+    takes = d / "takes"
+    takes.mkdir()
+    clip, what = minute_clip(0)
+    made = []
+    for k in range(min(distinct, n)):
+        take = simulate(clip, noise="orient3", seed=k, duration=min(60.0, clip.duration))
+        p = takes / f"take_{k:02d}.otake"
+        write_take(p, take)
+        made.append(p)
+    for k in range(len(made), n):
+        p = takes / f"take_{k:02d}.otake"
+        shutil.copyfile(made[k % len(made)], p)
+    return sorted(takes.glob("*.otake")), what
+
+
+BVH_WORKER = r"""
+import json, sys, time
+import bpy
+files = json.loads(sys.argv[1])
+out = []
+for f in files:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    t0 = time.perf_counter()
+    bpy.ops.import_anim.bvh(filepath=f, frame_start=1, use_fps_scale=False, update_scene_fps=True,
+                            update_scene_duration=True)
+    out.append(time.perf_counter() - t0)
+print("BVH_TIMES " + json.dumps(out), flush=True)
+"""
+
+
+def bvh_import_bench(bvhs, jobs=2):
+    """Blender's BVH importer in ``jobs`` processes (files split evenly);
+    returns (wall seconds, per-file seconds)."""
+    chunks = [bvhs[i::jobs] for i in range(jobs)]
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-c", BVH_WORKER, json.dumps([str(b) for b in c])],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+             for c in chunks if c]
+    times = []
+    for p in procs:
+        out, err = p.communicate()
+        line = [ln for ln in out.splitlines() if ln.startswith("BVH_TIMES ")]
+        if p.returncode or not line:
+            raise RuntimeError(f"BVH import worker failed: {err.strip().splitlines()[-1:] or out[-200:]}")
+        times += json.loads(line[0][len("BVH_TIMES "):])
+    return time.perf_counter() - t0, times
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--takes", type=int, default=4, help="number of one-minute takes (default 4)")
+    ap.add_argument("--full", action="store_true", help="the issue's figure: 20 takes")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--distinct", type=int, default=4, help="distinct simulations copied to fill the takes")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
+    a = ap.parse_args(argv)
+    n = 20 if a.full else a.takes
+    from orient_addon import convert
+
+    d = Path(tempfile.mkdtemp(prefix="orient_bench_convert_"))
+    try:
+        t = time.perf_counter()
+        takes, what = make_takes(d, n, a.distinct)
+        from core.takefile import read_take
+
+        durations = {}
+        for p in takes[: min(a.distinct, n)]:
+            durations[p.name] = read_take(p).duration
+        dur = statistics.mean(durations.values())
+        minutes = n * dur / 60.0
+        print(f"setup: {n} takes of {dur:.1f} s ({what}), simulated in {time.perf_counter() - t:.1f} s")
+
+        # equivalent BVH files (untimed): the converted motions themselves
+        bvh_dir = d / "bvh"
+        distinct = takes[: min(a.distinct, n)]
+        res = convert.run_batch([str(p) for p in distinct],
+                                convert.ConvertOptions(outdir=str(bvh_dir), formats="bvh"), jobs=a.jobs,
+                                log=lambda s: None)
+        assert all(r.ok for r in res), [r.error for r in res]
+        src = sorted(bvh_dir.glob("*.bvh"))
+        bvhs = []
+        for k in range(n):
+            p = bvh_dir / f"m_{k:02d}.bvh"
+            shutil.copyfile(src[k % len(src)], p)
+            bvhs.append(p)
+        frames = next((int(ln.split(":")[1]) for ln in open(src[0]) if ln.startswith("Frames:")), 0)
+
+        # A: orient convert, --jobs N, .blend + .fbx
+        out = d / "out"
+        t0 = time.perf_counter()
+        results = convert.run_batch([str(p) for p in takes],
+                                    convert.ConvertOptions(outdir=str(out), formats="blend,fbx"), jobs=a.jobs,
+                                    log=lambda s: None)
+        wall_a = time.perf_counter() - t0
+        bad = [r for r in results if not r.ok]
+        if bad:
+            print("conversion failures:", [r.error for r in bad])
+            return 1
+        per_a = [r.seconds for r in results]
+        phases = {}
+        for r in results:
+            for k, v in r.timings.items():
+                phases.setdefault(k, []).append(v)
+
+        # B: Blender's BVH importer, same motions, same number of processes
+        wall_b, per_b = bvh_import_bench(bvhs, a.jobs)
+
+        print(f"\n{n} takes, {minutes:.1f} min of capture, {results[0].frames} frames each at 64 Hz, "
+              f"--jobs {a.jobs}  (BVH: {frames} frames, 15 joints)")
+        print(f"A  orient convert (.blend + .fbx)  wall {wall_a:7.1f} s   {wall_a / minutes:6.2f} s per capture-minute   "
+              f"per file {statistics.mean(per_a):.2f} s (in worker)")
+        print("   per-file phases (mean s): " + ", ".join(f"{k} {statistics.mean(v):.2f}" for k, v in phases.items()))
+        print(f"B  Blender BVH import              wall {wall_b:7.1f} s   {wall_b / minutes:6.2f} s per capture-minute   "
+              f"per file {statistics.mean(per_b):.2f} s (operator only)")
+        print(f"ratio A/B: wall {wall_a / wall_b:.2f}, per file {statistics.mean(per_a) / statistics.mean(per_b):.2f}"
+              f"   (< 1 means converting a take is faster than Blender importing the equivalent BVH)")
+        no_fbx = statistics.mean([sum(v for k, v in r.timings.items() if k != "fbx") for r in results])
+        print(f"   without the FBX export (Blender's exporter bakes every frame in Python): per file "
+              f"{no_fbx:.2f} s, ratio {no_fbx / statistics.mean(per_b):.2f}")
+        return 0
+    finally:
+        if a.keep:
+            print(f"kept {d}")
+        else:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
