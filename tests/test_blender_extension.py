@@ -288,6 +288,19 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
                     (ob3.matrix_world @ ob3.data.bones[bn].matrix_local).to_quaternion().inverted()
                 errs.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], truth_seg[f - 1, s_i]))))
         OUT["recal_err_deg"] = max(errs)
+        # the remaining panel buttons
+        OUT["refresh"] = list(bpy.ops.orient.refresh_ports())
+        OUT["n_ports"] = len(bpy.context.window_manager.orient_ports)
+        OUT["create"] = list(bpy.ops.orient.create_armature(height=1.6))
+        made = sc.orient.target
+        OUT["created_bones"] = [b.name for b in made.data.bones]
+        OUT["created_roots"] = [b.name for b in made.data.bones if b.parent is None]
+        top = max(b.tail_local[2] for b in made.data.bones)
+        OUT["created_height"] = float(top)
+        for it in made.orient_map.items:
+            it.bone = ""
+        OUT["detect"] = list(bpy.ops.orient.bonemap_detect())
+        OUT["detected"] = sum(1 for it in made.orient_map.items if it.bone)
     ''', tmp_path, ext_zip, sample)
     user = str(tmp_path / "user")
     stem = res["stem"]
@@ -332,6 +345,10 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
         assert "op:orient.record" in log and "prop:tracker" in log
     assert res["ctkf_params"] and "tau" in res["ctkf_params"]
     assert res["recal_err_deg"] < 1.0, res["recal_err_deg"]
+    assert res["refresh"] == ["FINISHED"] and res["create"] == ["FINISHED"] and res["detect"] == ["FINISHED"]
+    assert len(res["created_bones"]) == 15 and res["created_roots"] == ["pelvis"]
+    assert abs(res["created_height"] - 1.6) < 0.01  # head top at the requested height, soles on z = 0
+    assert res["detected"] == 15
     assert res["mixamo_mapped"] < 5 and res["auto_mapped"] == 15  # only "head" matches case-blind
 
 
