@@ -78,6 +78,24 @@ def broad_errors(q_imu, q_opt, movement):
     return dict(total=rmse(total), heading=rmse(heading), inclination=rmse(incl))
 
 
+def refit_alignment(q_imu, q_opt, movement, iters=5):
+    """Re-estimate, from the data, a constant IMU-to-marker rotation B (full)
+    and a world rotation A (heading only) such that q_imu ≈ A ⊗ q_opt ⊗ B,
+    by alternating quaternion means over the movement samples; returns the
+    re-aligned reference A ⊗ q_opt ⊗ B.  BROAD's files are already aligned;
+    this only checks that no residual constant misalignment is hiding in the
+    errors (it can only lower them)."""
+    ok = movement & np.all(np.isfinite(q_opt), axis=1)
+    A = Q.IDENTITY.copy()
+    B = Q.IDENTITY.copy()
+    for _ in range(iters):
+        B = quat_average(Q.mul(Q.conj(Q.mul(A, q_opt[ok])), q_imu[ok]))
+        e = Q.mul(q_imu[ok], Q.conj(Q.mul(q_opt[ok], B)))
+        yaw = 2 * np.arctan2(e[:, 3], e[:, 0])
+        A = Q.from_axis_angle([0, 0, 1.0], np.arctan2(np.mean(np.sin(yaw)), np.mean(np.cos(yaw))))
+    return Q.mul(A, Q.mul(q_opt, B))
+
+
 def load_broad(path=BROAD_FILE):
     import h5py
 
@@ -145,21 +163,28 @@ def bench_broad(tune_madgwick=False):
     print(f"BROAD {BROAD_FILE.name}: {n} samples at {d['rate']:.1f} Hz "
           f"({n / d['rate']:.0f} s, {d['movement'].mean() * 100:.0f} % movement)")
     res = {}
+    estimates = {}
     t = time.perf_counter()
-    res["ours"] = broad_errors(run_ours_broad(d), d["opt_quat"], d["movement"])
+    estimates["ours"] = run_ours_broad(d)
     t_ours = time.perf_counter() - t
     t = time.perf_counter()
-    res["VQF"] = broad_errors(run_vqf_broad(d), d["opt_quat"], d["movement"])
+    estimates["VQF"] = run_vqf_broad(d)
     t_vqf = time.perf_counter() - t
     if tune_madgwick:
         for gain in (0.005, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1):
             e = broad_errors(run_madgwick_broad(d, gain), d["opt_quat"], d["movement"])
             print(f"  Madgwick gain {gain:<6} total {e['total']:.2f}°")
     t = time.perf_counter()
-    res[f"Madgwick β={MADGWICK_GAIN}"] = broad_errors(run_madgwick_broad(d), d["opt_quat"], d["movement"])
+    estimates[f"Madgwick β={MADGWICK_GAIN}"] = run_madgwick_broad(d)
     t_mad = time.perf_counter() - t
-    print(f"  {'filter':<16}{'total':>8}{'heading':>9}{'inclin.':>9}   (RMSE, degrees)")
+    for name, q in estimates.items():
+        res[name] = broad_errors(q, d["opt_quat"], d["movement"])
+    print(f"  {'filter':<16}{'total':>8}{'heading':>9}{'inclin.':>9}   (RMSE, degrees; BROAD's alignment)")
     for name, e in res.items():
+        print(f"  {name:<16}{e['total']:8.2f}{e['heading']:9.2f}{e['inclination']:9.2f}")
+    print("  with a constant alignment re-fitted per filter (IMU-to-marker full, world heading-only):")
+    for name, q in estimates.items():
+        e = broad_errors(q, refit_alignment(q, d["opt_quat"], d["movement"]), d["movement"])
         print(f"  {name:<16}{e['total']:8.2f}{e['heading']:9.2f}{e['inclination']:9.2f}")
     ratio = res["ours"]["total"] / res["VQF"]["total"]
     print(f"  ours / VQF total RMSE = {ratio:.2f}  (goal ≤ 1.25)   "
