@@ -214,9 +214,9 @@ class Trajectory:
                 cache[s] = self.segment_state(s, t)
             return cache[s]
 
-        pos = self.position(t, 0)
-        vel = self.position(t, 1)
-        acc = self.position(t, 2)
+        if "pelvis" not in cache:
+            cache["pelvis"] = (self.position(t, 0), self.position(t, 1), self.position(t, 2))
+        pos, vel, acc = cache["pelvis"]
         chain = ancestors(seg)
         for parent, child in zip(chain[:-1], chain[1:]):
             _, R, w, a = state(parent)
