@@ -92,7 +92,9 @@ def main(argv=None):
     print(f"validity flags equal to what the server delivered: {flags_ok} "
           f"(loss {100 * (1 - got.valid.mean()):.2f} %, server dropped {100 * lg['dropped'][:n].mean():.2f} %, damaged {100 * lg['damaged'][:n].mean():.2f} %)")
     print(f"resident memory: {rss_early:.1f} MB early → {rss_late:.1f} MB late ({100 * (rss_late / rss_early - 1):+.2f} %)")
-    print(f"tracking time per frame: {st_early * 1e3:.3f} ms early → {st_late * 1e3:.3f} ms late")
+    quarters = [np.median(c[:, 3]) * 1e3 for c in np.array_split(steady, 4)]
+    print(f"tracking time per frame: {st_early * 1e3:.3f} ms early → {st_late * 1e3:.3f} ms late "
+          f"(by quarter: {', '.join(f'{x:.3f}' for x in quarters)} ms)")
     print(f"reader stats: {summ.stats['crc_errors']} crc errors, {summ.stats['late']} late, {summ.stats['duplicates']} duplicates, "
           f"{summ.stats['outliers']} outliers, {summ.stats['discontinuities']} discontinuities")
     ok = frames_ok and flags_ok and abs(rss_late / rss_early - 1) < 0.05 and st_late < 1.5 * st_early + 2e-4

@@ -287,8 +287,17 @@ class StreamDecoder:
         buf = self._rem + bytes(data)
         if not buf:
             return Packets.empty()
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        z = np.flatnonzero(arr == 0)
+        if len(buf) <= 1024:  # a live read: finding the zeros in Python is cheaper
+            zl = []
+            i = buf.find(0)
+            while i >= 0:
+                zl.append(i)
+                i = buf.find(0, i + 1)
+            z = np.array(zl, dtype=np.int64)
+            arr = None
+        else:
+            arr = np.frombuffer(buf, dtype=np.uint8)
+            z = np.flatnonzero(arr == 0)
         if len(z) == 0:
             if len(buf) > MAX_PENDING:
                 self._drop(len(buf), self._pos)
@@ -306,7 +315,7 @@ class StreamDecoder:
         if len(starts) <= SCALAR_MAX:
             pk, bad_mask = decode_segments_scalar(buf, starts, lens, base)
         else:
-            pk, bad_mask = decode_segments(arr, starts, lens, base)
+            pk, bad_mask = decode_segments(np.frombuffer(buf, dtype=np.uint8) if arr is None else arr, starts, lens, base)
         if bad_mask.any():
             nbad = lens[bad_mask]
             self.stats.garbage_bytes += int(nbad.sum())

@@ -99,6 +99,7 @@ class LiveTracker:
         self._lock = threading.Lock()
         self.keep = keep
         self.dropped = 0
+        self._qn = 0
         self._last_frame = None
         self._last_seg = None
         self._last_pos = np.full(3, np.nan)
@@ -146,9 +147,9 @@ class LiveTracker:
         lb = LiveBlock(block.frame_index, seg, block.valid, pos, anchor, probs, block.done_time, np.full(k, now))
         with self._lock:
             self._q.append(lb)
-            n = sum(len(b) for b in self._q)
-            while n > self.keep and len(self._q) > 1:
-                n -= len(self._q.popleft())
+            self._qn += k
+            while self._qn > self.keep and len(self._q) > 1:
+                self._qn -= len(self._q.popleft())
                 self.dropped += 1
 
     # ---------------------------------------------------------- consumer
@@ -157,6 +158,7 @@ class LiveTracker:
         with self._lock:
             out = list(self._q)
             self._q.clear()
+            self._qn = 0
         return out
 
     def latest_position(self):
