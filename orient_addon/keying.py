@@ -300,25 +300,40 @@ def write_channels(act, slot, frames, channels, progress=None):
     return act
 
 
+def _stash(ad, act, slot, frame_start):
+    track = ad.nla_tracks.new()
+    track.name = STASH_TRACK
+    strip = track.strips.new(act.name, int(round(frame_start)), act)
+    if slot is not None and getattr(strip, "action_slot", None) != slot:
+        try:
+            strip.action_slot = slot
+        except (AttributeError, TypeError, RuntimeError):
+            pass
+    track.mute = True
+    return track
+
+
+def _in_nla(ad, act):
+    return any(st.action == act for tr in ad.nla_tracks for st in tr.strips)
+
+
 def assign_action(obj, act, slot, stash: bool = True, frame_start: float = 1.0):
     """Make ``act`` the object's active Action (slot assigned on 4.4+) and,
     if ``stash``, also put it on its own muted NLA track named like
-    Blender's stash so every imported take stays reachable."""
+    Blender's stash so every imported take stays reachable.  An active
+    Action it replaces is stashed the same way if no NLA strip holds it
+    (as Blender does when a new Action replaces one), so it is never lost
+    on save."""
     ad = obj.animation_data or obj.animation_data_create()
+    prev = ad.action
+    if stash and prev is not None and prev != act and not _in_nla(ad, prev):
+        prev_slot = getattr(ad, "action_slot", None)
+        _stash(ad, prev, prev_slot, prev.frame_range[0])
     ad.action = act
     if slot is not None:
         ad.action_slot = slot
     if stash:
-        track = ad.nla_tracks.new()
-        track.name = STASH_TRACK
-        strip = track.strips.new(act.name, int(round(frame_start)), act)
-        if slot is not None and getattr(strip, "action_slot", None) != slot:
-            try:
-                strip.action_slot = slot
-            except (AttributeError, TypeError, RuntimeError):
-                pass
-        track.mute = True
-        track.lock = False
+        _stash(ad, act, slot, frame_start)
     return ad
 
 

@@ -226,3 +226,15 @@ def test_importer_retargets_onto_foreign_rig():
             cos = np.dot(v, want) / np.linalg.norm(v)
             worst = max(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1)))))
     assert worst < 2.0, worst
+
+
+def test_users_own_action_is_stashed_not_lost():
+    ob = armature.create_body_armature(bpy.context)
+    ob.pose.bones["chest"].rotation_quaternion = (0.9, 0.1, 0.0, 0.0)
+    ob.pose.bones["chest"].keyframe_insert("rotation_quaternion", frame=1)
+    mine = ob.animation_data.action
+    seg, pel = smooth_motion(20)
+    keying.key_motion(ob, 1 + np.arange(20), seg, pel, bonemap.PRESETS["BUILTIN"], "take")
+    assert ob.animation_data.action.name == "take"
+    stashed = [s.action for t in ob.animation_data.nla_tracks for s in t.strips]
+    assert mine in stashed and mine.users >= 1
