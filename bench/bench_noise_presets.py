@@ -259,7 +259,23 @@ def gyro_vs_optical():
         rms, lag, colmaj, A, a, b = best
         scale = np.array([np.polyfit(b[:, i], a[:, i], 1) for i in range(3)])
         resid = a - (b * scale[:, 0] + scale[:, 1])
-        results.append(dict(body=body, dev=dev, lag=lag, colmaj=colmaj, n=len(a),
+        # the orient3 gyro model applied to the optical rates (as "truth"),
+        # analysed the same way: residual after scale+offset, simulated
+        from core.sim.imu import apply_errors, draw_errors
+
+        o3 = PRESETS["orient3"]
+        w_true, _ = optical_body_rates(rot9, fs, colmaj)
+        w_true = lowpass(w_true, fs, 20.0) @ A.T  # sensor axes, optical noise reduced
+        sims = []
+        for seed in range(5):
+            e = draw_errors(o3.gyr, [dev], seed, "gyr", o3.g_sensitivity)
+            y = apply_errors(w_true[:, None], o3.gyr, e, fs, [dev], seed, "gyr",
+                             specific_force=acc[:, None])[:, 0]
+            ya, yb = lowpass(y, fs), lowpass(w_true, fs)
+            sc = np.array([np.polyfit(yb[:, i], ya[:, i], 1) for i in range(3)])
+            sims.append(np.sqrt(np.mean((ya - (yb * sc[:, 0] + sc[:, 1])) ** 2, axis=0)))
+        sim_resid = np.mean(sims, axis=0)
+        results.append(dict(body=body, dev=dev, lag=lag, colmaj=colmaj, n=len(a), sim_resid=sim_resid,
                             rms=np.sqrt(np.mean((a - b) ** 2, axis=0)),
                             scale=scale[:, 0] - 1.0, offset=scale[:, 1],
                             resid=np.sqrt(np.mean(resid**2, axis=0)),
@@ -347,7 +363,8 @@ def main():
                   f"peak {r['peak']:.2f} rad/s, {r['n']} samples, Rot[] {'column' if r['colmaj'] else 'row'}-major")
             print(f"      RMS difference {fmt(r['rms'] / DEG, 1)} °/s; scale error "
                   f"{fmt(r['scale'] * 100, 1)} %; offset {fmt(r['offset'] / DEG, 1)} °/s; "
-                  f"residual after scale+offset {fmt(r['resid'] / DEG, 1)} °/s")
+                  f"residual after scale+offset {fmt(r['resid'] / DEG, 1)} °/s "
+                  f"(orient3 model on the optical rates: {fmt(r['sim_resid'] / DEG, 1)} °/s)")
         o3 = PRESETS["orient3"]
         worst_off = max(np.abs(r["offset"]).max() for r in res)
         worst_scale = max(np.abs(r["scale"]).max() for r in res)
