@@ -356,7 +356,14 @@ def read_amc(path, skeleton=None, scale=None, name=None, joint_map=None, rate=12
     path = Path(path)
     if skeleton is None:
         skeleton = find_asf(path)
-    skel = skeleton if isinstance(skeleton, ASFSkeleton) else read_asf(skeleton)
+    if isinstance(skeleton, ASFSkeleton):
+        skel = skeleton
+    else:
+        try:
+            skel = read_asf(skeleton)
+        except OrientInputError as e:  # name the motion file too
+            pos = f"{e.position} " if e.position else ""
+            raise OrientInputError(e.path, f"{pos}(the skeleton of {os.fspath(path)})", e.expected, e.found) from None
     values, frame_numbers = read_amc_values(path, skel)
     sc = C.parse_scale(scale, path) or skel.length_unit_m
     try:

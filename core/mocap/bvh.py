@@ -88,7 +88,8 @@ def parse_bvh(text: str, path="<bvh>") -> BVHData:
     i = 1
 
     def need(k, what):
-        if i + k > len(toks):
+        """Tokens up to toks[i + k] must exist."""
+        if i + k >= len(toks):
             last = toks[-1][0] if toks else 1
             raise OrientInputError(path, f"line {last}", what, "the end of the HIERARCHY block")
 
@@ -134,7 +135,7 @@ def parse_bvh(text: str, path="<bvh>") -> BVHData:
             stack.append(-2)
             i += 3
         elif key == "OFFSET":
-            need(4, "OFFSET followed by 3 numbers")
+            need(3, "OFFSET followed by 3 numbers")
             if not stack:
                 raise OrientInputError(path, f"line {ln}", "OFFSET inside a joint", tok)
             v = [number(i + k, "3 numbers after OFFSET") for k in (1, 2, 3)]
@@ -144,14 +145,14 @@ def parse_bvh(text: str, path="<bvh>") -> BVHData:
                 offsets[stack[-1]] = v
             i += 4
         elif key == "CHANNELS":
-            need(2, "CHANNELS followed by a count")
+            need(1, "CHANNELS followed by a count")
             if not stack or stack[-1] < 0:
                 raise OrientInputError(path, f"line {ln}", "CHANNELS inside a joint", tok)
             cnt_tok = toks[i + 1][1]
             if not re.fullmatch(r"\d+", cnt_tok) or not (0 <= int(cnt_tok) <= 6):
                 raise OrientInputError(path, f"line {toks[i + 1][0]}", "a channel count 0-6", cnt_tok)
             cnt = int(cnt_tok)
-            need(2 + cnt, f"{cnt} channel names")
+            need(1 + cnt, f"{cnt} channel names")
             chans = []
             for k in range(cnt):
                 cl, ct = toks[i + 2 + k]

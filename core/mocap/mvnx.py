@@ -89,6 +89,16 @@ def _numbers(path, text, k, where, what):
     return v
 
 
+def _number(path, text, where, what):
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise OrientInputError(path, where, what, text) from None
+    if not np.isfinite(v):
+        raise OrientInputError(path, where, what, text)
+    return v
+
+
 def read_mvnx(path, name=None):
     """Read an MVNX file into a :class:`core.clip.Clip` (see the module
     docstring).  Malformed XML or missing data raise
@@ -101,6 +111,8 @@ def read_mvnx(path, name=None):
     except ET.ParseError as e:
         line, col = e.position
         raise OrientInputError(path, f"line {line} column {col}", "well-formed MVNX XML", str(e).split(":")[0]) from None
+    except (LookupError, ValueError, UnicodeError) as e:  # e.g. a bad encoding="..." declaration
+        raise OrientInputError(path, "line 1", "well-formed MVNX XML in a known encoding", str(e)) from None
     root = tree.getroot()
     if _local(root.tag) != "mvnx":
         raise OrientInputError(path, None, "an <mvnx> document", f"<{_local(root.tag)}>")
@@ -131,7 +143,7 @@ def read_mvnx(path, name=None):
         c1, c2 = _child(j, "connector1"), _child(j, "connector2")
         if c1 is None or c2 is None:
             continue
-        a, b = c1.text.split("/")[0].strip(), c2.text.split("/")[0].strip()
+        a, b = (c1.text or "").split("/")[0].strip(), (c2.text or "").split("/")[0].strip()
         if a in sidx and b in sidx:
             parent[sidx[b]] = sidx[a]
     sensors_el = _child(subject, "sensors")
@@ -139,12 +151,13 @@ def read_mvnx(path, name=None):
     contact_labels = []
     fcd = _child(subject, "footContactDefinition")
     if fcd is not None:
-        defs = sorted(_children(fcd, "contactDefinition"), key=lambda d: int(d.get("index", 0)))
+        defs = sorted(_children(fcd, "contactDefinition"),
+                      key=lambda d: _number(path, d.get("index", "0"), "<contactDefinition>", "an integer index"))
         contact_labels = [d.get("label") for d in defs]
     frames_el = _child(subject, "frames")
     if frames_el is None:
         raise OrientInputError(path, "<subject>", "a <frames> element", "none")
-    rate = float(subject.get("frameRate", "0") or 0)
+    rate = _number(path, subject.get("frameRate", "0") or "0", "<subject frameRate>", "a frame rate in Hz")
     ori, pos, cont, tms = [], [], [], []
     for k, f in enumerate(_children(frames_el, "frame")):
         if f.get("type", "normal") != "normal":
@@ -160,7 +173,10 @@ def read_mvnx(path, name=None):
             cont.append(_numbers(path, fc.text if fc is not None else "", len(contact_labels), where,
                                  f"{len(contact_labels)} foot contact flags"))
         idx = f.get("index")
-        tms.append((int(idx) / rate) if (idx is not None and rate > 0) else float(f.get("time", k)) / 1000.0)
+        if idx is not None and rate > 0:
+            tms.append(_number(path, idx, where, "an integer frame index") / rate)
+        else:
+            tms.append(_number(path, f.get("time", str(k)), where, "a frame time in ms") / 1000.0)
     n = len(ori)
     if n == 0:
         raise OrientInputError(path, "<frames>", "frames of type normal", "none")
