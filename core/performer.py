@@ -81,6 +81,7 @@ POSE_DEFAULTS = dict(
     yaw=0.0, pitch=0.0, roll=0.0, chest=0.0, head=0.0,
     hip_l=0.0, hip_r=0.0, abd_l=0.0, abd_r=0.0, knee_l=0.0, knee_r=0.0, ankle_l=0.0, ankle_r=0.0,
     sh_l=0.0, sh_r=0.0, sh_abd_l=0.0, sh_abd_r=0.0, elbow_l=0.0, elbow_r=0.0, wrist_l=0.0, wrist_r=0.0,
+    wdev_l=0.0, wdev_r=0.0,
 )
 
 
@@ -110,7 +111,7 @@ def local_pose(**angles) -> np.ndarray:
         q[S[f"foot_{side}"]] = _rx(-a[f"ankle_{side}"])
         q[S[f"upperarm_{side}"]] = Q.mul(_rx(-a[f"sh_{side}"]), _ry(sgn * (90.0 - a[f"sh_abd_{side}"])))
         q[S[f"forearm_{side}"]] = _rz(-sgn * a[f"elbow_{side}"])
-        q[S[f"hand_{side}"]] = _rz(sgn * a[f"wrist_{side}"])
+        q[S[f"hand_{side}"]] = Q.mul(_rz(sgn * a[f"wrist_{side}"]), _ry(sgn * a[f"wdev_{side}"]))
     return q
 
 
@@ -183,6 +184,7 @@ class Stance:
         self.orient = orient
         self.W = [None] * len(self.pivots)
         self.t_on_nominal = self.pivots[0][0]
+        self.pre_orient = 0.0
 
     @property
     def t_on(self):
@@ -247,6 +249,7 @@ class _Anchor:
         self.stance, self.pivot, self.touchdown, self.search = stance, pivot, touchdown, search
         self.seg, self.centre, self.radius = seg, centre, radius
         self.pre = 0.0          # s: window before touchdown over which the pelvis is lowered
+        self.pre_nominal = 0.25
         self.delta = 0.0        # m: how far (the touchdown point's height at t)
         self.blend_until = None
 
@@ -278,6 +281,12 @@ class _RootSolver:
             m = (t >= st.t_on) & (t <= st.t_off)
             if np.any(m):
                 q[m, S[st.limb]] = st.orient(t[m])
+            if st.pre_orient > 0:  # the end segment turns to its contact orientation before touchdown
+                t_a = st.t_on_nominal - st.pre_orient
+                m = (t >= t_a) & (t < st.t_on)
+                if np.any(m):
+                    w = smootherstep((t[m] - t_a) / st.pre_orient)
+                    q[m, S[st.limb]] = Q.slerp(q[m, S[st.limb]], st.orient(t[m]), w)
         return q
 
     def point_rel(self, name, t):
@@ -320,6 +329,27 @@ class _RootSolver:
                 a.delta = float(self._eval(tp, prev_n)[0, 2] + self.point_rel(name, tp)[0, 2])
                 a.pre = min(a.pre_nominal, a.t - self._finalised[-1].t - 0.01)
                 self.touchdown_miss.append(a.delta)
+            elif a.touchdown == "auto":
+                # first floor crossing near the authored time; if the point is
+                # still above the floor then, lower the pelvis onto it instead
+                lo = max(a.t - a.search[0], self._finalised[-1].t + 0.02)
+                tt = np.arange(lo, a.t + a.search[1], 5e-4)
+                z = self._eval(tt, prev_n)[:, 2] + self.point_rel(name, tt)[:, 2]
+                cross = np.flatnonzero((z[1:] <= 0.0) & (z[:-1] > 0.0))
+                t_nom = a.t
+                if len(cross):
+                    k = cross[0]
+                    a.t = float(tt[k] + (tt[k + 1] - tt[k]) * z[k] / (z[k] - z[k + 1]))
+                elif z[0] <= 0.0:
+                    a.t = float(lo)
+                    self.touchdown_miss.append(float(z[0]))
+                else:
+                    tp = np.array([a.t])
+                    a.delta = float(self._eval(tp, prev_n)[0, 2] + self.point_rel(name, tp)[0, 2])
+                    a.pre = min(a.pre_nominal, a.t - self._finalised[-1].t - 0.01)
+                    self.touchdown_miss.append(a.delta)
+                st.pivots[a.pivot][0] = a.t
+                self.touchdown_shift.append(a.t - t_nom)
             elif a.touchdown:
                 lo = max(a.t - a.search[0], self._finalised[-1].t + 0.02)
                 t_nom = a.t
@@ -422,18 +452,19 @@ class _RootSolver:
 
 
 # ============================================================ contact IK
-def _two_bone(root, target, L1, L2, hint):
+def _two_bone(root, target, L1, L2, pole):
     """Middle-joint positions (n, 3) for a two-bone chain root→target with
-    lengths L1, L2, bending towards ``hint``.  Also returns whether the
-    target was within reach."""
+    lengths L1, L2, the middle joint displaced towards ``pole`` (n, 3)
+    (the direction the knee or elbow points, from the upper segment's
+    frame, so the bend never flips).  Also returns whether the target was
+    within reach."""
     d = target - root
     dist = np.linalg.norm(d, axis=1)
     u = d / dist[:, None]
-    reach = dist <= L1 + L2 - 1e-9
+    reach = dist <= L1 + L2 + 1e-6  # a straight limb is within reach
     dc = np.clip(dist, abs(L1 - L2) + 1e-9, L1 + L2 - 1e-9)
     cos_a = np.clip((L1 ** 2 + dc ** 2 - L2 ** 2) / (2 * L1 * dc), -1.0, 1.0)
-    h = hint - root
-    hp = h - np.sum(h * u, axis=1, keepdims=True) * u
+    hp = pole - np.sum(pole * u, axis=1, keepdims=True) * u
     hp /= np.linalg.norm(hp, axis=1, keepdims=True)
     mid = root + L1 * (cos_a[:, None] * u + np.sqrt(1.0 - cos_a ** 2)[:, None] * hp)
     return mid, reach
@@ -455,8 +486,8 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
         e_up = body.offsets[lo] / np.linalg.norm(body.offsets[lo])
         e_lo = body.offsets[end] / np.linalg.norm(body.offsets[end])
         L1, L2 = np.linalg.norm(body.offsets[lo]), np.linalg.norm(body.offsets[end])
-        front = Q.rotate(q_auth[:, 0], [0.0, -1.0, 0.0])
-        bias = front if limb.startswith("foot") else -Q.rotate(q_auth[:, S["chest"]], [0.0, -1.0, 0.0])
+        # knees point to the thigh's front (−Y), elbows to the upper arm's back (+Y)
+        pole_local = np.array([0.0, -1.0, 0.0]) if limb.startswith("foot") else np.array([0.0, 1.0, 0.0])
         corr = np.tile(Q.IDENTITY, (len(times), 3, 1))
         weight = np.zeros(len(times))
         stance_mask = np.zeros(len(times), bool)
@@ -473,7 +504,7 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
             target = W - Q.rotate(q_end, local) - pelvis[idx]  # end-joint position rel. pelvis
             root = joints[idx, up]
             knee_auth = root + L1 * Q.rotate(q_auth[idx, up], e_up)
-            mid, reach = _two_bone(root, target, L1, L2, knee_auth + 0.1 * bias[idx])
+            mid, reach = _two_bone(root, target, L1, L2, Q.rotate(q_auth[idx, up], pole_local))
             if not reach.all():
                 k = int(np.argmin(reach))
                 if k >= 0.7 * len(idx) and reach[:k].all():
@@ -491,19 +522,33 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
             q[idx, up], q[idx, lo], q[idx, end] = q_up, q_lo, q_end
             stance_mask[idx] = True
             c = Q.mul(new, Q.conj(q_auth[idx][:, [up, lo, end]]))
-            solved[st] = (idx, c)
-        # fades: correction at the stance boundaries, scaled down over `fade` s
-        for st, (idx, c) in solved.items():
-            for k, t_b, sign in ((idx[0], st.t_on, -1.0), (idx[-1], st.t_off, 1.0)):
+            J = pelvis[idx] + target  # end-joint world positions during the stance
+            solved[st] = (idx, c, J, q_end)
+        # fades: outside the stances the end joint's target moves from where
+        # the limb touched down / lifted off to where the authored motion has
+        # it (C² weight over `fade` s), solved by the same IK, so a lifting
+        # foot rises from its footprint instead of swinging through the floor
+        Jb = np.zeros((len(times), 3))
+        qb = np.tile(Q.IDENTITY, (len(times), 1))
+        for st, (idx, c, J, q_e) in solved.items():
+            for k, t_b, sign in ((0, st.t_on, -1.0), (-1, st.t_off, 1.0)):
                 w = 1.0 - smootherstep(sign * (times - t_b) / fade)
                 m = (~stance_mask) & (sign * (times - t_b) > 0) & (w > weight)
                 if np.any(m):
                     weight[m] = w[m]
-                    rv = Q.to_rotvec(c[0] if sign < 0 else c[-1])
-                    corr[m] = Q.from_rotvec(rv[None] * w[m][:, None, None])
-        m = (~stance_mask) & (weight > 0)
-        for j, s in enumerate((up, lo, end)):
-            q[m, s] = Q.mul(corr[m, j], q_auth[m, s])
+                    Jb[m] = J[k]
+                    qb[m] = q_e[k]
+        m = np.flatnonzero((~stance_mask) & (weight > 0))
+        if len(m):
+            w = weight[m]
+            J_auth = pelvis[m] + joints[m, end]
+            target = (1.0 - w)[:, None] * J_auth + w[:, None] * Jb[m] - pelvis[m]
+            q_end = Q.slerp(q_auth[m, end], qb[m], w)
+            root = joints[m, up]
+            mid, _ = _two_bone(root, target, L1, L2, Q.rotate(q_auth[m, up], pole_local))
+            q[m, up] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[m, up], e_up), mid - root), q_auth[m, up])
+            q[m, lo] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[m, lo], e_lo), target - mid), q_auth[m, lo])
+            q[m, end] = q_end
     return q, worst
 
 
@@ -601,7 +646,105 @@ def _run(body, seed):
                  toe_off_deg=32.0, flight=True, blend=0.10, push=True)
 
 
-BUILDERS = {"walk": _walk, "run": _run}
+def _timeline(keys):
+    """Key poses from [(time, {angle: deg}), ...]; each pose inherits the
+    previous one's angles (so a key lists only what changes)."""
+    times, poses, cur = [], [], {}
+    for t, p in keys:
+        cur = dict(cur)
+        cur.update(p)
+        times.append(t)
+        poses.append(cur)
+    return KeyedMotion(times, poses)
+
+
+def _flat_foot(yaw=0.0):
+    def orient(t):
+        return np.broadcast_to(_rz(yaw), np.shape(t) + (4,)).copy()
+
+    return orient
+
+
+def _hand(side):
+    """Hand flat on the floor, palm down, fingers turned outwards (the
+    orientation the authored wrist reaches in the handstand hold)."""
+    return hand_flat(side, fingers=(1.0, 0.0, 0.0) if side == "l" else (-1.0, 0.0, 0.0))
+
+
+def _handstand(body, seed):
+    """Stand, fold forward and plant the hands (bent knees), lift the legs
+    into a handstand, hold it, then four hand steps (right, left, right,
+    left: lean over the supporting hand, lift, replace)."""
+    hold = dict(pitch=180, chest=0, hip_l=0, hip_r=0, knee_l=4, knee_r=4, ankle_l=-30, ankle_r=-30, head=-20,
+                sh_l=175, sh_r=175, sh_abd_l=8, sh_abd_r=8, elbow_l=16, elbow_r=16, roll=0,
+                wrist_l=5, wrist_r=5, wdev_l=-80, wdev_r=-80)
+    keys = [
+        (0.0, dict(sh_abd_l=0, sh_abd_r=0, elbow_l=5, elbow_r=5)),
+        (0.6, dict()),
+        (1.2, dict(sh_l=120, sh_r=120, elbow_l=10, elbow_r=10, sh_abd_l=8, sh_abd_r=8)),
+        (1.9, dict(pitch=95, chest=15, hip_l=115, hip_r=115, knee_l=30, knee_r=30, sh_l=150, sh_r=150, head=-15,
+                   wrist_l=5, wrist_r=5, wdev_l=-70, wdev_r=-70)),
+        (2.3, dict(pitch=115, chest=15, hip_l=140, hip_r=140, knee_l=35, knee_r=35, sh_l=145, sh_r=145,
+                   head=-20, elbow_l=10, elbow_r=10, ankle_l=10, ankle_r=10)),
+        (2.75, dict(pitch=135, chest=10, hip_l=140, hip_r=140, knee_l=45, knee_r=45, sh_l=160, sh_r=160,
+                    ankle_l=-10, ankle_r=-10, elbow_l=16, elbow_r=16)),
+        (3.25, dict(pitch=165, chest=3, hip_l=60, hip_r=60, knee_l=25, knee_r=25, sh_l=172, sh_r=172,
+                    ankle_l=-10, ankle_r=-10, elbow_l=20, elbow_r=20)),
+        (3.75, hold),
+        (4.6, hold),
+    ]
+    t = 4.6
+    steps = []
+    for side in ("r", "l", "r", "l"):
+        lean = -5.0 if side == "r" else 5.0  # pelvis roll: the inverted body leans over the other hand
+        keys += [
+            (t + 0.20, dict(roll=lean)),
+            (t + 0.36, {f"sh_{side}": 162, f"elbow_{side}": 30, "roll": lean}),
+            (t + 0.55, {f"sh_{side}": 175, f"elbow_{side}": 16, "roll": 0.0}),
+            (t + 0.75, dict(roll=0)),
+        ]
+        steps.append((side, t, t + 0.6))
+        t += 0.75
+    t_end = t + 0.6
+    keys.append((t_end, dict(hold)))
+    motion = _timeline(keys)
+
+    t_hands, t_lift = 2.3, 2.9
+    feet = {}
+    for s_ in ("l", "r"):  # flat, then the heels rise (toe pivot) as the hips go over the hands
+        ref = [None]
+        feet[s_] = Stance(f"foot_{s_}", [(0.0, f"heel_{s_}"), (2.0, f"toe_{s_}")], t_lift,
+                          foot_roll(ref, 0.0, 0.0, 0.01, 2.45 / t_lift, 55.0))
+        ref[0] = feet[s_]
+    hands = {s_: [] for s_ in ("l", "r")}
+    last_on = {s_: t_hands for s_ in ("l", "r")}
+    for side, off, on in steps:
+        hands[side].append(Stance(f"hand_{side}", [(last_on[side], f"palm_{side}")], off, _hand(side)))
+        last_on[side] = on
+    for s_ in ("l", "r"):
+        hands[s_].append(Stance(f"hand_{s_}", [(last_on[s_], f"palm_{s_}")], t_end, _hand(s_)))
+    stances = [feet["l"], feet["r"]] + hands["l"] + hands["r"]
+    for st in hands["l"] + hands["r"]:
+        st.pre_orient = 0.25
+
+    anchors = [_Anchor("point", 0.0, stance=feet["l"], pivot=0)]
+    a = _Anchor("point", t_hands, stance=hands["l"][0], pivot=0, touchdown="auto", search=(0.3, 0.1))
+    a.pre_nominal = 0.3
+    a.blend_until = t_lift - 0.15  # from the feet to the hands while all four are down
+    anchors.append(a)
+    cur = {"l": 0, "r": 0}
+    for side, off, on in steps:
+        # the left hand anchors the first hold; a replaced hand takes over
+        # (blended) before the other one lifts
+        cur[side] += 1
+        a = _Anchor("point", on, stance=hands[side][cur[side]], pivot=0, touchdown="auto", search=(0.28, 0.15))
+        a.pre_nominal = 0.1
+        a.blend_until = on + 0.12
+        anchors.append(a)
+    return motion, stances, anchors, t_end
+
+
+BUILDERS = {"walk": _walk, "run": _run, "handstand": _handstand}
 
 
 def perform(name, seed=0, body=None) -> Clip:
@@ -616,6 +759,13 @@ def perform(name, seed=0, body=None) -> Clip:
     motion, stances, anchors, t_end = BUILDERS[name](body, seed)
     t0 = anchors[0].t
     solver = _RootSolver(body, motion, stances, anchors).solve()
+    for st in solver.stances:  # planted limbs that never anchor the pelvis
+        for i, (tp, name_p) in enumerate(st.pivots):
+            if st.W[i] is None:
+                W = solver.pelvis(np.array([tp]))[0] + solver.point_rel(name_p, [tp])[0]
+                if i == 0:
+                    W[2] = 0.0
+                st.W[i] = W
     n = int(np.floor((t_end - t0) * RATE)) + 1
     t = t0 + np.arange(n) / RATE
     pelvis = solver.pelvis(t)
