@@ -458,13 +458,13 @@ def test_asf_errors(tmp_path):
     (tmp_path / "16.asf").write_text("\n".join(bad) + "\n")
     amc = tmp_path / "16_15.amc"
     amc.write_text(shared_path("cmu", "16_15.amc").read_text())
-    with pytest.raises(OrientInputError, match=rf"16.asf: line {ln + 1}: expected 3 numbers for direction"):
+    with pytest.raises(OrientInputError, match=rf"16.asf: line {ln + 1} \(the skeleton of .*16_15.amc\): expected 3 numbers for direction"):
         load_mocap(amc)
     bad = list(lines)
     k = next(i for i, s in enumerate(lines) if s.strip().startswith("lfemur ltibia"))
     bad[k] = "    lfemur ltibiaX"
     (tmp_path / "16.asf").write_text("\n".join(bad) + "\n")
-    with pytest.raises(OrientInputError, match=rf"line {k + 1}: expected known bones as hierarchy children, found 'ltibiaX'"):
+    with pytest.raises(OrientInputError, match=rf"line {k + 1} \(the skeleton of .*\): expected known bones as hierarchy children, found 'ltibiaX'"):
         load_mocap(amc)
 
 
