@@ -152,9 +152,12 @@ def centimetre_rig(context, obj, factor=100.0):
         fc.keyframe_points.foreach_set("co", co)
         fc.update()
     saved_loc = obj.location.copy()
+    saved_children = [(m, m.matrix_parent_inverse.copy(), m.matrix_basis.copy()) for m in meshes]
     obj.data.transform(S)
-    for m in meshes:
+    for m, mpi, mb in saved_children:
         m.data.transform(S)
+        m.matrix_parent_inverse = _scaled_translation(mpi, factor)
+        m.matrix_basis = _scaled_translation(mb, factor)
     obj.location = saved_loc * factor
     units.system = "METRIC"
     units.scale_length = 1.0 / factor
@@ -165,12 +168,20 @@ def centimetre_rig(context, obj, factor=100.0):
         units.system, units.scale_length = saved_units
         obj.location = saved_loc
         obj.data.transform(Si)
-        for m in meshes:
+        for m, mpi, mb in saved_children:
             m.data.transform(Si)
+            m.matrix_parent_inverse = mpi
+            m.matrix_basis = mb
         for fc, co in zip(fcurves, saved_co):
             fc.keyframe_points.foreach_set("co", co)
             fc.update()
         _refresh(context, obj, meshes)
+
+
+def _scaled_translation(m, factor):
+    out = m.copy()
+    out.translation = m.translation * factor
+    return out
 
 
 def _refresh(context, obj, meshes):
@@ -203,6 +214,18 @@ def _renamed(obj, name):
             other.name = name
 
 
+def root_node_name(obj, preset):
+    """Name the armature node gets in the file (None: keep the object's).
+    Unreal: ``root`` (it becomes the root bone, the Mannequin layout) unless
+    the rig already has a bone called ``root`` — then ``Armature``, which
+    Unreal drops, so the rig's own root bone is the root and no two nodes
+    share a name."""
+    name = PRESETS[preset]["_root_name"]
+    if name and name in obj.data.bones:
+        return "Armature"
+    return name
+
+
 def export_fbx(context, obj, path, preset="unity", frame_start=None, frame_end=None, **overrides):
     """Export armature ``obj`` (and its child meshes) with its active
     Action to ``path`` using a preset (see :data:`PRESETS`).  Frame range:
@@ -225,8 +248,9 @@ def export_fbx(context, obj, path, preset="unity", frame_start=None, frame_end=N
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     cm = centimetre_rig(context, obj) if PRESETS[preset]["_centimetres"] else contextlib.nullcontext()
     try:
-        with _selected_only(context, obj), cm, _renamed(obj, PRESETS[preset]["_root_name"]):
-            with context.temp_override(active_object=obj, object=obj, selected_objects=[obj]):
+        with _selected_only(context, obj), cm, _renamed(obj, root_node_name(obj, preset)):
+            sel = [obj] + [c for c in obj.children if c.type == "MESH"]
+            with context.temp_override(active_object=obj, object=obj, selected_objects=sel):
                 bpy.ops.export_scene.fbx(filepath=os.fspath(path), **opts)
     finally:
         scene.frame_start, scene.frame_end = saved

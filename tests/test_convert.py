@@ -220,3 +220,30 @@ def test_without_bpy_one_clear_line(tmp_path):
     code = "import sys, core.cli; core.cli.build_parser(); print('bpy' in sys.modules)"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.stdout.strip() == "False"
+
+
+def test_workers_in_the_extension_layout(tmp_path):
+    """Inside the installed extension the package is ``<repo>.orient_mocap``
+    with ``core`` as a sibling sub-package; --jobs workers must import it
+    that way (no top-level ``core`` on the path)."""
+    import shutil
+
+    ext = tmp_path / "ext" / "orient_mocap"
+    ext.mkdir(parents=True)
+    shutil.copy(ROOT / "__init__.py", ext / "__init__.py")
+    for pkg in ("core", "orient_addon"):
+        shutil.copytree(ROOT / pkg, ext / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    a = _make_take(tmp_path / "ea.otake", 5, n=45)
+    b = _make_take(tmp_path / "eb.otake", 6, n=45)
+    # a stray top-level `core` must not be what the workers use: run from a
+    # directory without it and with PYTHONPATH cleared
+    code = ("import sys; sys.path.insert(0, %r); "
+            "from orient_mocap.orient_addon import convert; "
+            "assert 'core' not in sys.modules; "
+            "sys.exit(convert.main([%r, %r, '-o', %r, '--jobs', '2', '--format', 'blend']))"
+            % (str(tmp_path / "ext"), str(a), str(b), str(tmp_path / "o")))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env,
+                       timeout=240)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert (tmp_path / "o" / "ea.blend").is_file() and (tmp_path / "o" / "eb.blend").is_file()

@@ -194,3 +194,41 @@ def test_unknown_preset_is_a_user_error():
     obj = armature.create_body_armature(bpy.context)
     with pytest.raises(OrientInputError, match="--preset"):
         export.export_fbx(bpy.context, obj, "/nonexistent/x.fbx", "godot")
+
+
+def test_unreal_template_with_its_own_root_bone_and_a_skin(tmp_path):
+    """The Mannequin-style template has a ``root`` bone: the armature node is
+    then ``Armature`` (no duplicate ``root``), the file is in centimetres,
+    and a skinned mesh parented to the rig comes back where it was."""
+    from orient_addon import retarget
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ctx = bpy.context
+    body = BodyModel.builtin(1.75)
+    seg, pel = _motion(body)
+    rig = retarget.build_rig_template(ctx, "unreal", body)
+    rig.location = (0.3, 0.2, 0.0)
+    retarget.apply_retarget(rig, body, np.arange(1, N + 1, dtype=float), seg, pel, "ue")
+    me = bpy.data.meshes.new("skin")
+    me.from_pydata([(0.1, 0.0, 1.0), (0.2, 0.0, 1.0), (0.1, 0.1, 1.2)], [], [(0, 1, 2)])
+    skin = bpy.data.objects.new("skin", me)
+    ctx.scene.collection.objects.link(skin)
+    skin.parent = rig
+    skin.location = (0.05, 0.0, 0.0)
+    ctx.scene.frame_start, ctx.scene.frame_end, ctx.scene.render.fps = 1, N, FPS
+    ctx.view_layer.update()
+    verts_before = [tuple(skin.matrix_world @ v.co) for v in me.vertices]
+    mats, _ = _sample(rig, ["pelvis", "foot_l", "hand_r"], SAMPLE)
+    path = str(tmp_path / "ue.fbx")
+    export.export_fbx(ctx, rig, path, "unreal")
+    gs, models = _parse_fbx(path)
+    assert gs["UnitScaleFactor"] == pytest.approx(1.0)
+    assert models["Armature"][0] == "Null" and models["root"][0] == "LimbNode"
+    assert np.allclose([tuple(skin.matrix_world @ v.co) for v in me.vertices], verts_before, atol=1e-6)
+    obj = _import_fbx(path)
+    got, _ = _sample(obj, ["pelvis", "foot_l", "hand_r"], SAMPLE)
+    assert np.abs(got[..., :3, 3] - mats[..., :3, 3]).max() < 1e-3
+    skin2 = [o for o in bpy.data.objects if o.type == "MESH"][0]
+    bpy.context.scene.frame_set(int(bpy.context.scene.frame_current))
+    assert np.allclose(sorted(tuple(skin2.matrix_world @ v.co) for v in skin2.data.vertices),
+                       sorted(verts_before), atol=1e-3)

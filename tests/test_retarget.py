@@ -272,3 +272,32 @@ def test_rig_facing_the_other_way_numpy():
         d_t = Q.rotate(res.world_quat[:, b], [0.0, 1.0, 0.0])
         d_s = _unit(jw[:, SEGMENT_INDEX[child]] - jw[:, SEGMENT_INDEX[name]])
         assert np.degrees(np.arccos(np.clip(np.sum(d_t * d_s, -1), -1, 1))).max() < 0.1
+
+
+@pytest.mark.parametrize("template", ["mixamo", "unreal", "rigify"])
+def test_rig_templates(template):
+    """``--rig mixamo|unreal|rigify``: the template is recognised by the bone
+    map and follows the source's limb directions within 2° (Rigify's metarig
+    has its own rest pose, rolls and proportions: directions only)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    body = BodyModel.builtin(1.75)
+    seg, pelvis = source_motion(body, n=30, seed=9)
+    rig = R.build_rig_template(bpy.context, template, body)
+    frames = np.arange(1, 31, dtype=float)
+    _, res = R.apply_retarget(rig, body, frames, seg, pelvis, "tpl")
+    assert len(res.mapping) == 15
+    jw = pelvis[:, None] + body.joints(seg)
+    sc = bpy.context.scene
+    worst = 0.0
+    for f in (0, 11, 29):
+        sc.frame_set(int(frames[f]))
+        for segname, (_, child) in SEG_BONE.items():
+            bone = res.mapping[segname]
+            kid = res.mapping[child]
+            mw = rig.matrix_world
+            h = np.array(mw @ rig.pose.bones[bone].head)
+            hk = np.array(mw @ rig.pose.bones[kid].head)
+            d_t = _unit(hk - h)
+            d_s = _unit(jw[f, SEGMENT_INDEX[child]] - jw[f, SEGMENT_INDEX[segname]])
+            worst = max(worst, np.degrees(np.arccos(np.clip(d_t @ d_s, -1, 1))))
+    assert worst < 2.0, worst
