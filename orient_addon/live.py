@@ -286,6 +286,7 @@ class LiveSession:
         self.error = None
         self.writer = None
         self.record_path = None
+        self.record_error = None
         self._wlock = threading.Lock()
         self._calib = None  # (pose, n_needed, list of quats, list of valid)
         self.calib_result = None
@@ -388,9 +389,20 @@ class LiveSession:
         """Everything per frame that needs no Blender (reader thread)."""
         with self._wlock:
             if self.writer is not None:
-                self.writer.append([fr.frame_index], np.asarray(fr.quat)[None], np.asarray(fr.valid)[None],
-                                   np.asarray(fr.acc)[None], [fr.acc_valid],
-                                   None if fr.contact_bits is None else np.asarray(fr.contact_bits)[None])
+                try:
+                    self.writer.append([fr.frame_index], np.asarray(fr.quat)[None], np.asarray(fr.valid)[None],
+                                       np.asarray(fr.acc)[None], [fr.acc_valid],
+                                       None if fr.contact_bits is None else np.asarray(fr.contact_bits)[None])
+                except (OSError, ValueError) as exc:
+                    # disk full, file removed, counter went backwards: stop recording, keep previewing;
+                    # the frames written so far stay readable (append-only format)
+                    self.record_error = f"recording stopped: {exc}"
+                    self.status = dict(self.status, message=self.record_error)
+                    try:
+                        self.writer.close(aborted=True)
+                    except (OSError, ValueError):
+                        pass
+                    self.writer = None
         if self._calib is not None:
             self._collect_calibration(fr)
         q_dev = Q.normalize(np.asarray(fr.quat, dtype=float))

@@ -95,6 +95,8 @@ def draw_status(layout, sess):
             col.label(text=f"Calibrated ({res.get('method', '')})", icon="CHECKMARK")
     if sess.writer is not None:
         col.label(text=f"Recording {sess.record_path}", icon="REC")
+    elif getattr(sess, "record_error", None):
+        col.label(text=sess.record_error, icon="ERROR")
 
 
 class ORIENT_PT_target(_OrientPanel, Panel):

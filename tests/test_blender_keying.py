@@ -238,3 +238,41 @@ def test_users_own_action_is_stashed_not_lost():
     assert ob.animation_data.action.name == "take"
     stashed = [s.action for t in ob.animation_data.nla_tracks for s in t.strips]
     assert mine in stashed and mine.users >= 1
+
+
+def test_live_session_tick_and_recording_failure(tmp_path):
+    """LiveSession without threads or network: process() frames as the
+    reader thread would, tick() as the timer would.  The pose is the newest
+    frame's; a recording that fails (frame counter going backwards) stops
+    with a message while the preview goes on."""
+    pytest.importorskip("core.takefile")
+    from core.body import BodyModel
+    from core.take import Take
+    from core.takefile import read_take
+    from orient_addon import live
+
+    body = BodyModel.builtin()
+    n = 40
+    seg, _ = smooth_motion(n, seed=4)
+    acc = np.tile([0.0, 0.0, 9.80665], (n, 1))
+    take = Take(64.0, np.arange(n), seg, np.ones((n, N_SEGMENTS), bool), acc, np.ones(n, bool), body)
+    ob = armature.create_body_armature(bpy.context, body)
+    solver = keying.BoneSolver(ob, bonemap.PRESETS["BUILTIN"], body.rest_quat)
+    src = live.TakeReplaySource(take, realtime=False)
+    sess = live.LiveSession(src, body, 64.0, solver, tracker=None)
+    path = tmp_path / "rec.otake"
+    sess.start_recording(str(path))
+    for _ in range(30):
+        for fr in src.read():
+            sess.process(fr)
+    assert sess.tick() == 30  # drained everything, applied the newest
+    ev = evaluate(ob, bpy.context.scene.frame_current)
+    d = world_delta(ev, ob, "forearm_l")
+    assert np.degrees(Q.angle_between(d, seg[29, SEGMENT_INDEX["forearm_l"]])) < 0.01
+    sess.process(live.LiveFrame(5, seg[5], np.ones(N_SEGMENTS, bool), acc[5], True))  # counter backwards
+    assert sess.writer is None and "recording stopped" in sess.record_error
+    for fr in src.read():
+        sess.process(fr)
+    assert sess.tick() == 2 and sess.last_frame_index == 30  # preview goes on
+    back = read_take(str(path))
+    assert back.n_frames == 30 and np.array_equal(back.frame_index, np.arange(30))
