@@ -238,3 +238,23 @@ def test_still_powerup_calibration_removes_turn_on_offset():
     raw = simulate(clip, base.with_(gyr=spec), seed=9, raw=True).raw
     raw0 = simulate(clip, base, seed=9, raw=True).raw
     np.testing.assert_allclose(raw.gyr - raw0.gyr, np.broadcast_to(drawn, raw.gyr.shape), atol=1e-12)
+
+
+def test_clock_error_and_phase_give_sample_and_hold_lag():
+    """With a sample-clock error and random phase (no other error, filter
+    bypassed), every frame carries the device's latest sample: a constant
+    yaw rate ω shows as a lag in [0, 1/f_raw) — ω·lag of angle — half a raw
+    period on average, and the drawn clock errors are ±clock_ppm."""
+    w = 2.0
+    clip = _standing_clip(seconds=10.0, yaw_rate=w)
+    preset = PRESETS["ideal"].with_(name="clock", clock_ppm=100.0)
+    take = simulate(clip, preset, seed=8)
+    ppm = np.asarray(take.header["sim"]["clock_error_ppm"])
+    np.testing.assert_allclose(np.abs(ppm), 100.0)
+    ang = Q.angle_between(take.segment_quat(), take.truth.seg_quat)[1:]  # (N-1, 15)
+    lag = ang / w
+    period = 1.0 / take.header["raw_rate"]
+    assert lag.min() >= -1e-9 and lag.max() < period + 1e-6
+    assert lag.mean() == pytest.approx(period / 2, rel=0.15)
+    # phases differ between devices
+    assert np.ptp(np.asarray(take.header["sim"]["clock_phase_s"])) > 0.2 * period

@@ -23,7 +23,9 @@ filter's, over precomputed arrays):
    device calibrates its gyro offset (mean of its still samples) and
    subtracts it before its filter — a still power-up calibration; the
    preset's residual gyro bias appears after it.  ``take.raw`` holds the
-   uncorrected sensor samples; the calibration is in the header.
+   uncorrected sensor samples at nominal device times ``k / f_raw`` (all
+   valid: packet loss concerns the network frames); the calibration is in
+   the header.
 4. Each device runs :func:`core.orientation_filter.run_filter` at the
    nominal raw rate.  The filter's world has X along *magnetic* north; a
    fixed, known alignment ``Rz(−declination)`` takes it into the clip's
