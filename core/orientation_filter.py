@@ -275,18 +275,18 @@ class OrientationFilter:
         self._init = np.zeros(D, bool)
         b0 = np.zeros((D, 3)) if p["bias0"] is None else np.broadcast_to(
             np.asarray(p["bias0"], float), (D, 3)).copy()
-        self._bias = [b0[:, 0].copy(), b0[:, 1].copy(), b0[:, 2].copy()]
+        self._bias = b0.T.copy()  # (3, D), like every 3-vector state below
         # accelerometer low-pass (in I), transposed direct form II states
-        self._z1 = [z.copy(), z.copy(), z.copy()]
-        self._z2 = [z.copy(), z.copy(), z.copy()]
-        self._lp = [z.copy(), z.copy(), z.copy()]
+        self._z1 = np.zeros((3, D))
+        self._z2 = np.zeros((3, D))
+        self._lp = np.zeros((3, D))
         self._lp_ok = np.zeros(D, bool)
         self._n_avg = np.zeros(D)
         self._n_start = round(p["tau_acc"] * self.rate) if p["start_average"] else 0
         self._avg_done = not p["start_average"]
         # rest detection low-passes (sensor frame) and timer
-        self._glp = [z.copy(), z.copy(), z.copy()]
-        self._alp = [z.copy(), z.copy(), z.copy()]
+        self._glp = np.zeros((3, D))
+        self._alp = np.zeros((3, D))
         self._rlp_init = np.zeros(D, bool)
         self._rest_t = z.copy()
         # magnetic references
@@ -321,7 +321,7 @@ class OrientationFilter:
         """Current gyro-bias estimate (D, 3), rad/s."""
         if self._D is None:
             return None
-        return np.stack(self._bias, axis=-1)
+        return self._bias.T.copy()
 
     # ------------------------------------------------------------------- step
     def step(self, gyr, acc, mag):
@@ -380,6 +380,10 @@ class OrientationFilter:
                 mx, my, mz = (np.where(mv, c, 0.0) for c in (mx, my, mz))
                 mn = np.where(mv, mn, 1.0)
             flags |= np.where(av & ~gate, FLAG_ACC_GATED, 0).astype(np.uint8)
+        if all_ok:
+            g3, a3 = g.T, a.T  # (3, D) views
+        else:
+            g3, a3 = np.array((gx, gy, gz)), np.array((ax, ay, az))
 
         # ---- initialisation from the first valid acc (+ mag) sample -------
         if not self._all_init:
@@ -406,22 +410,22 @@ class OrientationFilter:
         glp, alp = self._glp, self._alp
         if not self._all_rlp:
             first = ~self._rlp_init & gv & av
-            for c, v in zip(glp, (gx, gy, gz)):
-                c[first] = v[first]
-            for c, v in zip(alp, (ax, ay, az)):
-                c[first] = v[first]
+            glp[:, first] = g3[:, first]
+            alp[:, first] = a3[:, first]
             self._rlp_init |= first
             self._all_rlp = bool(self._rlp_init.all())
         k = self._k_rlp
         use = gv & av
         ok_all = all_ok or bool(use.all())
-        for c, v in zip(glp, (gx, gy, gz)):
-            c += (k * (v - c)) if ok_all else np.where(use, k * (v - c), 0.0)
-        for c, v in zip(alp, (ax, ay, az)):
-            c += (k * (v - c)) if ok_all else np.where(use, k * (v - c), 0.0)
-        gl2 = glp[0] * glp[0] + glp[1] * glp[1] + glp[2] * glp[2]
-        dax, day, daz = ax - alp[0], ay - alp[1], az - alp[2]
-        da2 = dax * dax + day * day + daz * daz
+        if ok_all:
+            glp += k * (g3 - glp)
+            alp += k * (a3 - alp)
+        else:
+            glp += np.where(use, k * (g3 - glp), 0.0)
+            alp += np.where(use, k * (a3 - alp), 0.0)
+        gl2 = (glp * glp).sum(axis=0)
+        da = a3 - alp
+        da2 = (da * da).sum(axis=0)
         still = use & (gl2 < p["rest_gyr"] ** 2) & (da2 < p["rest_acc"] ** 2)
         self._rest_t = np.where(still, self._rest_t + dt, 0.0)
         rest = self._rest_t >= p["rest_time"]
@@ -429,15 +433,14 @@ class OrientationFilter:
         any_rest = bool(rest.any())
         if any_rest:
             flags |= np.where(rest, FLAG_REST, 0).astype(np.uint8)
-            kb = self._k_brest
-            for i in range(3):
-                b[i] += np.where(rest, kb * (glp[i] - b[i]), 0.0)
+            b += np.where(rest, self._k_brest * (glp - b), 0.0)
 
         # ---- gyro strapdown into I ------------------------------------------
-        wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        w3 = g3 - b
         if not gv_all:
-            wx, wy, wz = (np.where(gv, c, 0.0) for c in (wx, wy, wz))
-        ang = np.sqrt(wx * wx + wy * wy + wz * wz) * dt
+            w3 = np.where(gv, w3, 0.0)
+        wx, wy, wz = w3
+        ang = np.sqrt((w3 * w3).sum(axis=0)) * dt
         half = 0.5 * ang
         small = ang < 1e-8
         s = np.where(small, 0.5 * dt, np.sin(half) / np.where(small, 1.0, ang) * dt)
@@ -490,21 +493,22 @@ class OrientationFilter:
             if self._all_lp_ok and (self._n_avg >= self._n_start).all():
                 self._avg_done = True
         gate_all = all_ok or bool(gate.all())
-        for i, x in enumerate(aI):
-            y = b0 * x + z1[i]
-            n1 = b1 * x - a1 * y + z2[i]
-            n2 = b2 * x - a2 * y
-            if gate_all and fresh is None and avg is None:
-                lp[i], z1[i], z2[i] = y, n1, n2
-            else:
-                upd = gate
-                if fresh is not None:
-                    upd = upd & ~fresh
-                if avg is not None:
-                    upd = upd & ~avg
-                lp[i] = np.where(upd, y, lp[i])
-                z1[i] = np.where(upd, n1, z1[i])
-                z2[i] = np.where(upd, n2, z2[i])
+        x = np.array(aI)
+        y = b0 * x + z1
+        n1 = b1 * x - a1 * y + z2
+        n2 = b2 * x - a2 * y
+        if gate_all and fresh is None and avg is None:
+            lp, z1, z2 = y, n1, n2
+        else:
+            upd = gate
+            if fresh is not None:
+                upd = upd & ~fresh
+            if avg is not None:
+                upd = upd & ~avg
+            lp = np.where(upd, y, lp)
+            z1 = np.where(upd, n1, z1)
+            z2 = np.where(upd, n2, z2)
+        self._lp, self._z1, self._z2 = lp, z1, z2
         qa = self._qa
         ex, ey, ez = _rot(qa, lp)
         en = np.sqrt(ex * ex + ey * ey + ez * ez)
@@ -583,16 +587,13 @@ class OrientationFilter:
         if self._k_bmot:
             moving = ~rest & gate & gv
             # correction rotation vector (world): tilt 2·(cx, cy, 0), heading −dd
-            c_s = _rot_inv(q6, (2.0 * cx, 2.0 * cy, -self._bias_mag_w * dd))
-            kb = self._k_bmot
+            c_s = np.array(_rot_inv(q6, (2.0 * cx, 2.0 * cy, -self._bias_mag_w * dd)))
             bmax = p["bias_max"]
-            for i in range(3):
-                upd = b[i] - kb * c_s[i]
-                b[i] = np.minimum(np.maximum(np.where(moving, upd, b[i]), -bmax), bmax)
+            b = np.where(moving, b - self._k_bmot * c_s, b)
+            self._bias = np.minimum(np.maximum(b, -bmax), bmax)
         elif any_rest:
             bmax = p["bias_max"]
-            for i in range(3):
-                b[i] = np.minimum(np.maximum(b[i], -bmax), bmax)
+            self._bias = np.minimum(np.maximum(b, -bmax), bmax)
 
         # ---- output -----------------------------------------------------------
         hc = np.cos(0.5 * self._delta)
