@@ -639,6 +639,17 @@ def test_mvnx_sample():
     b = clip.body
     assert np.allclose(b.point_local[b.point_index("heel_l")], [-0.035942, 0.0, -0.08487], atol=1e-6)
     assert clip.joint_pos.shape == (112, 23, 3)
+    # quaternion convention (segment → global): the wrist seen from the
+    # forearm and the elbow from the upper arm are fixed points
+    j = clip.joints_world()
+    for parent, child in (("forearm_l", "hand_l"), ("upperarm_r", "forearm_r")):
+        a, c = SEGMENT_INDEX[parent], SEGMENT_INDEX[child]
+        local = Q.rotate_inv(clip.seg_quat[:, a], j[:, c] - j[:, a])
+        src = clip.joint_pos[:, clip.joint_names.index(clip.meta["segment_joints"][child])]
+        local_src = Q.rotate_inv(clip.seg_quat[:, a], src - clip.joint_pos[:, clip.joint_names.index(
+            clip.meta["segment_joints"][parent])])
+        assert np.abs(local_src - local_src.mean(0)).max() < 1e-3
+        assert np.allclose(local, local_src.mean(0), atol=1e-9)
 
 
 MVNX_NO_LEGS = """<?xml version="1.0" encoding="UTF-8"?>
