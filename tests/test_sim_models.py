@@ -153,10 +153,11 @@ def test_filter_world_aligned_with_clip_world(declination):
     whatever the declination — the alignment Rz(−declination) is applied
     outside the filter."""
     pytest.importorskip("core.orientation_filter")
-    preset = PRESETS["ideal"].with_(name="filter-only", use_filter=True, warmup=5.0,
-                                    field=MagneticField(50.0, 70.0, declination))
+    preset = PRESETS["ideal"].with_(name="filter-only", use_filter=True, warmup=5.0)
     clip = _standing_clip(seconds=6.0, yaw_rate=0.4, tilt=0.3)
-    take = simulate(clip, preset, seed=0)
+    take = simulate(clip, preset, seed=0, field=MagneticField(50.0, 70.0, declination))
+    b = np.asarray(take.header["sim"]["field_world_uT"])
+    assert math.degrees(math.atan2(-b[1], b[0])) == pytest.approx(declination)
     err = np.degrees(Q.angle_between(take.segment_quat(), take.truth.seg_quat))
     assert np.median(err) < 0.5 and err.max() < 2.0, (np.median(err), err.max())
 

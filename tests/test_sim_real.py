@@ -38,8 +38,10 @@ def _bench():
 @pytest.fixture(scope="module")
 def cmu_walk():
     amc = shared_path("cmu", "16_15.amc")
-    asf_amc = pytest.importorskip("core.mocap.asf_amc")
-    return asf_amc.read_amc(amc)
+    mocap = pytest.importorskip("core.mocap")
+    if hasattr(mocap, "load_mocap"):
+        return mocap.load_mocap(amc)
+    return pytest.importorskip("core.mocap.asf_amc").read_amc(amc)
 
 
 def test_cmu_pelvis_smoothing_residual_and_noise(cmu_walk):

@@ -105,7 +105,7 @@ def _hold(values, valid, fill):
 
 
 def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, duration=None,
-             cutoff=DEFAULT_CUTOFF_HZ, mounting=None) -> Take:
+             cutoff=DEFAULT_CUTOFF_HZ, mounting=None, field=None) -> Take:
     """Simulate what the WIMU network delivers for ``clip``.
 
     Parameters
@@ -122,6 +122,8 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
         tiled to a longer duration by the importer, not here).
     cutoff: low-pass cut-off (Hz) for noisy clip samples (see
         :mod:`~core.sim.trajectory`), None to use them as they are.
+    field: optional :class:`~core.sim.presets.MagneticField` overriding the
+        preset's (magnitude µT, inclination and declination degrees).
     mounting: optional ``(q_mount (15, 4), lever (15, 3))`` overriding
         :func:`~core.sim.mounting.default_mounting` (lever[pelvis] should be
         zero for the take's accelerometer to be the pelvis origin's).
@@ -134,6 +136,10 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
         preset = get_preset(noise)
     except KeyError:
         raise OrientInputError("--noise", None, f"one of {', '.join(PRESETS)}", noise) from None
+    if field is not None:
+        if not isinstance(field, MagneticField):
+            raise OrientInputError("field", None, "a MagneticField(magnitude, inclination, declination)", field)
+        preset = preset.with_(field=field)
     if not (np.isfinite(rate) and rate > 0):
         raise OrientInputError("--rate", None, "a positive frame rate in Hz", rate)
     if not (0.0 <= float(loss) < 1.0):
