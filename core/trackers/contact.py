@@ -96,7 +96,8 @@ class ContactTracker(Tracker):
                  r_vel=0.25, r_pos=0.02, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
                  p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.12, floor_eps=0.01,
                  t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, vertical="lowest",
-                 r_lowz=0.02, lp_switch=0.005, **kw):
+                 r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, **kw):
+        self.floor_gate = float(floor_gate)
         self.lp_switch = None if lp_switch is None else float(lp_switch)
         if vertical not in ("lowest", "lock"):
             raise ValueError("vertical must be 'lowest' or 'lock'")
@@ -356,7 +357,8 @@ class ContactTracker(Tracker):
         h = float(self._s[2, _X]) + zmin
         fl = self._floors
         L = fl[0] if len(fl) == 1 else min(fl, key=lambda f: abs(h - f))
-        return L - zmin if abs(h - L) <= self.floor_tol else None
+        gate = max(self.floor_tol, self.floor_gate * math.sqrt(self._P[2, _X, _X] + self.r_lowz ** 2))
+        return L - zmin if abs(h - L) <= gate else None
 
     def _new_floor(self, posture, prior, Lv, dh, dt):
         """Learn a floor level where the lowest point has looked stationary
