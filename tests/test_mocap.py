@@ -357,7 +357,9 @@ def cmu_amc():
 
 def test_cmu_bvh_units_and_shape(cmu_bvh):
     assert cmu_bvh.n_frames == 471
-    assert cmu_bvh.rate == pytest.approx(120.0, rel=1e-3)
+    # "Frame Time: 0.00833333" is 1/120 s printed with 8 digits
+    assert cmu_bvh.rate == 120.0 and cmu_bvh.meta["frame_rate"] == 120.0
+    assert crop(cmu_bvh, 2.0).duration == 2.0
     assert cmu_bvh.meta["scale_m_per_unit"] == 0.01  # MotionBuilder: centimetres
     assert cmu_bvh.meta["dropped_tpose_frames"] == 0
     assert 1.6 < cmu_bvh.body.height() < 1.9

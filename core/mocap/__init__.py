@@ -110,10 +110,10 @@ def crop(clip, duration, path=None):
         raise OrientInputError(path, "option duration", "a duration in seconds", duration) from None
     if not (duration > 0):
         raise OrientInputError(path, "option duration", "a positive duration in seconds", duration)
-    if duration > clip.duration + 1e-9:
+    if duration > clip.duration + 1e-6:
         raise OrientInputError(path, "option duration", f"at most the clip's {clip.duration:.3f} s "
                                "(only DeepMimic loops can be tiled)", duration)
-    keep = clip.times <= duration + 1e-9
+    keep = clip.times <= duration + 1e-6
     return Clip(
         times=clip.times[keep], pelvis_pos=clip.pelvis_pos[keep], seg_quat=clip.seg_quat[keep],
         body=clip.body, name=clip.name, source=clip.source, joint_names=clip.joint_names,

@@ -376,8 +376,17 @@ def read_bvh(path, scale=None, drop_tpose="auto", joint_map=None, name=None):
         names_all.append(base if k == 1 else f"{base}{k}")
     joint_pos = np.concatenate([pos, ends], axis=1)
     stem = name or path.stem
+    # "Frame Time" is printed with few digits (0.00833333 for 1/120 s): a
+    # rate within 1e-4 of a whole number of Hz is taken as that rate
+    rate = 1.0 / data.frame_time
+    if abs(rate - round(rate)) < 1e-4 * rate:
+        times = np.arange(n) / round(rate)
+        meta["frame_rate"] = float(round(rate))
+    else:
+        times = np.arange(n) * data.frame_time
+        meta["frame_rate"] = rate
     return C.reduce_to_body(
-        np.arange(n) * data.frame_time, data.names, data.parents, pos, qw, seg_joint,
+        times, data.names, data.parents, pos, qw, seg_joint,
         ends=end_traj, name=stem, source=f"bvh:{os.fspath(path)}", meta=meta,
         joint_names=names_all, joint_pos=joint_pos, path=path,
     )
