@@ -193,10 +193,12 @@ def match_segments(names, parents, path=None, joint_map=None):
 def guess_scale(height_units: float) -> tuple[float, str]:
     """Metres per file unit from the rest skeleton's height in file units.
 
-    A person is 1–2.3 m tall: heights of 0.8–3 → metres; 20–55 → CMU units
-    (0.05644 m, the cgspeed conversions); 55–100 → inches; 80–300 →
-    centimetres (MotionBuilder); 800–3000 → millimetres.  Returns
-    ``(scale, unit name)``; centimetres when nothing fits.
+    A person is 0.85–2.3 m tall (a rest skeleton's height, with legs apart or
+    feet pointing down, can be a little less): heights of 0.8–3 → metres;
+    15–45 → CMU units (0.05644 m, the cgspeed conversions: 25.6 for subject
+    16); 45–100 → inches; 100–300 → centimetres (MotionBuilder); 800–3000 →
+    millimetres.  Returns ``(scale, unit name)``; centimetres when nothing
+    fits (and the unit name says it was a guess).
     """
     h = float(height_units)
     if 0.8 <= h <= 3.0:
