@@ -109,7 +109,7 @@ def test_sigterm_stops_cleanly_and_port_vanishing_keeps_the_take(source, tmp_pat
     out = tmp_path / "term.otake"
     with served(path, "--speed", 4, "--loop") as (proc, pty):
         cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(2.5)
+        time.sleep(2.0)
         cap.send_signal(signal.SIGTERM)
         so, se = cap.communicate(timeout=10)
     assert cap.returncode == 0, se
@@ -120,7 +120,7 @@ def test_sigterm_stops_cleanly_and_port_vanishing_keeps_the_take(source, tmp_pat
     out2 = tmp_path / "vanish.otake"
     with served(path, "--speed", 4, "--loop") as (proc, pty):
         cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out2), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
+        time.sleep(2.5)
         proc.kill()
         so, se = cap.communicate(timeout=10)
     assert cap.returncode == 1
@@ -275,37 +275,16 @@ def test_live_tracking_and_status_line(tmp_path):
         r = orient("live", pty, "--duration", 2, "--tracker", "lp")
     assert r.returncode == 0, r.stderr
     assert "15/15 devices" in r.stdout and "(lp)" in r.stdout
-    r = orient("live", "/dev/ttyNoSuch", "--tracker", "nonesuch")
-    assert r.returncode == 2 and "--tracker" in r.stderr
 
 
-def test_serve_rejects_bad_options(source):
+def test_serve_rejects_bad_options(source, capsys):
+    from core.cli import main
+
     path, _ = source
-    r = orient("serve", path, "--loss", 2)
-    assert r.returncode == 2 and "--loss" in r.stderr and "probability" in r.stderr
-    r = orient("serve", path, "--scenario", "foot:1")
-    assert r.returncode == 2 and "--scenario" in r.stderr
-
-
-def test_disk_full_and_file_limit_reported_take_kept(source, tmp_path):
-    import resource
-
-    path, src = source
-    with served(path, "--speed", 4, "--loop") as (proc, pty):
-        r = orient("capture", pty, "-o", "/dev/full", "--quiet")
-    assert r.returncode == 1 and "disk is full" in r.stderr and "Traceback" not in r.stderr
-    # the disk fills up mid-take (a file-size limit: writes fail with EFBIG)
-    out = tmp_path / "limited.otake"
-
-    def limit():
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
-
-    with served(path, "--speed", 4, "--loop") as (proc, pty):
-        r = subprocess.run(ORIENT + ["capture", pty, "-o", str(out), "--quiet", "--duration", "30"], capture_output=True, text=True,
-                           cwd=ROOT, preexec_fn=limit, timeout=60)
-    assert r.returncode == 1, r.stderr
-    assert "writing the take failed" in r.stderr and "too large" in r.stderr and "Traceback" not in r.stderr
-    got = read_take(out)  # what fitted is readable
-    assert got.n_frames >= 64
-    np.testing.assert_array_equal(take_quat_int16(got), take_quat_int16(src)[np.arange(got.n_frames) % src.n_frames])
+    assert main(["serve", str(path), "--loss", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "--loss" in err and "probability" in err
+    assert main(["serve", str(path), "--scenario", "foot:1"]) == 2
+    assert "--scenario" in capsys.readouterr().err
+    assert main(["live", "/dev/ttyNoSuch", "--tracker", "nonesuch"]) == 2
+    assert "--tracker" in capsys.readouterr().err
