@@ -99,6 +99,15 @@ DEFAULTS = dict(
 )
 
 
+# numpy scalars: an array op with a numpy float64 costs about half of one with
+# a Python float (no conversion per call); values and results are identical
+_HALF = np.float64(0.5)
+_ONE = np.float64(1.0)
+_TWO = np.float64(2.0)
+_PI = np.float64(math.pi)
+_TWO_PI = np.float64(2.0 * math.pi)
+
+
 def _butter2(tau, dt):
     """Second-order Butterworth low-pass coefficients (b, a) for a filter
     whose step response has time constant ~``tau`` s (cut-off
@@ -138,9 +147,10 @@ def _rot(q, v):
     """Rotate vector components ``v`` by quaternion components ``q``."""
     w, x, y, z = q
     vx, vy, vz = v
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
+    tx = y * vz - z * vy
+    ty = z * vx - x * vz
+    tz = x * vy - y * vx
+    tx, ty, tz = tx + tx, ty + ty, tz + tz  # 2 (u × v), exactly
     return (vx + w * tx + (y * tz - z * ty),
             vy + w * ty + (z * tx - x * tz),
             vz + w * tz + (x * ty - y * tx))
@@ -236,14 +246,24 @@ class OrientationFilter:
         self.params = dict(DEFAULTS, **params)
         p = self.params
         dt = self.dt
-        self._b, self._a = _butter2(p["tau_acc"], dt)
-        self._k_mag = _k(p["tau_mag"], dt)
-        self._k_ref = _k(p["tau_mag_ref"], dt)
-        self._k_rlp = _k(p["tau_rest_lp"], dt)
-        self._k_brest = _k(p["tau_bias_rest"], dt)
+        f64 = np.float64
+        b_, a_ = _butter2(p["tau_acc"], dt)
+        self._b, self._a = tuple(map(f64, b_)), tuple(map(f64, a_))
+        self._k_mag = f64(_k(p["tau_mag"], dt))
+        self._k_ref = f64(_k(p["tau_mag_ref"], dt))
+        self._k_rlp = f64(_k(p["tau_rest_lp"], dt))
+        self._k_brest = f64(_k(p["tau_bias_rest"], dt))
         tbm = p["tau_bias_motion"]
-        self._k_bmot = (1.0 / tbm) if tbm else 0.0
-        self._bias_mag_w = float(p["bias_from_mag"])
+        self._k_bmot = f64(1.0 / tbm) if tbm else 0.0
+        self._bias_mag_w = f64(p["bias_from_mag"])
+        self._dt64 = f64(dt)
+        # the numeric parameters the step uses, as numpy scalars
+        self._p64 = {k: f64(p[k]) for k in (
+            "gravity", "acc_gate", "mag_norm_tol", "mag_dip_tol", "mag_new_time",
+            "rest_time", "bias_max")}
+        self._p64["rest_gyr2"] = f64(p["rest_gyr"]) ** 2
+        self._p64["rest_acc2"] = f64(p["rest_acc"]) ** 2
+        self._p64["acc_min"] = f64(1e-3 * p["gravity"])
         align = Q.from_axis_angle([0.0, 0.0, 1.0], float(p["heading_offset"]))
         if p["world_alignment"] is not None:
             wa = Q.normalize(np.asarray(p["world_alignment"], float).reshape(4))
@@ -347,8 +367,8 @@ class OrientationFilter:
 
     def _step(self, g, a, m, out):
         """The per-sample update on (D, 3) inputs; writes (D, 4) into out."""
-        p = self.params
-        dt = self.dt
+        p = self._p64
+        dt = self._dt64
         D = self._D
         flags = np.zeros(D, np.uint8)
 
@@ -359,7 +379,7 @@ class OrientationFilter:
         # ---- input validity ------------------------------------------------
         gv = np.isfinite(gx + gy + gz)
         an = np.sqrt(ax * ax + ay * ay + az * az)
-        av = np.isfinite(an) & (an > 1e-3 * p["gravity"])
+        av = np.isfinite(an) & (an > p["acc_min"])
         mn = np.sqrt(mx * mx + my * my + mz * mz)
         mv = np.isfinite(mn) & (mn > 1e-12)
         gate = av & (np.abs(an - p["gravity"]) <= p["acc_gate"])
@@ -426,7 +446,7 @@ class OrientationFilter:
         gl2 = (glp * glp).sum(axis=0)
         da = a3 - alp
         da2 = (da * da).sum(axis=0)
-        still = use & (gl2 < p["rest_gyr"] ** 2) & (da2 < p["rest_acc"] ** 2)
+        still = use & (gl2 < p["rest_gyr2"]) & (da2 < p["rest_acc2"])
         self._rest_t = np.where(still, self._rest_t + dt, 0.0)
         rest = self._rest_t >= p["rest_time"]
         b = self._bias
@@ -441,9 +461,9 @@ class OrientationFilter:
             w3 = np.where(gv, w3, 0.0)
         wx, wy, wz = w3
         ang = np.sqrt((w3 * w3).sum(axis=0)) * dt
-        half = 0.5 * ang
+        half = _HALF * ang
         small = ang < 1e-8
-        s = np.where(small, 0.5 * dt, np.sin(half) / np.where(small, 1.0, ang) * dt)
+        s = np.where(small, _HALF * dt, np.sin(half) / np.where(small, _ONE, ang) * dt)
         dq = (np.cos(half), wx * s, wy * s, wz * s)
         qI = _qnorm(_qmul(self._qI, dq))
         if waiting is not None:
@@ -512,10 +532,10 @@ class OrientationFilter:
         qa = self._qa
         ex, ey, ez = _rot(qa, lp)
         en = np.sqrt(ex * ex + ey * ey + ez * ez)
-        en = np.where(en > 0, en, 1.0)
+        en = np.where(en > 0, en, _ONE)
         ex, ey, ez = ex / en, ey / en, ez / en
         # shortest rotation taking e onto +Z: axis e × Z = (ey, −ex, 0)
-        cw = 1.0 + ez
+        cw = _ONE + ez
         flip = cw < 1e-9  # e points straight down: rotate π about X
         cx = np.where(flip, 1.0, ey)
         cy = np.where(flip, 0.0, -ex)
@@ -572,7 +592,7 @@ class OrientationFilter:
                 self._mrej_t = np.where(renew, 0.0, self._mrej_t)
         else:
             self._mrej_t = np.zeros(D)
-        err = np.mod(dmeas - self._delta + math.pi, 2.0 * math.pi) - math.pi
+        err = np.mod(dmeas - self._delta + _PI, _TWO_PI) - _PI
         if not self._all_head:
             h = muse & ~self._head_init
             self._delta = np.where(h, dmeas, self._delta)
@@ -581,13 +601,13 @@ class OrientationFilter:
             self._all_head = bool(self._head_init.all())
         dd = np.where(ok, self._k_mag * err, 0.0)
         # keep δ̂ in (−π, π] (the output only uses cos/sin of δ̂/2 up to sign)
-        self._delta = np.mod(self._delta + dd + math.pi, 2.0 * math.pi) - math.pi
+        self._delta = np.mod(self._delta + dd + _PI, _TWO_PI) - _PI
 
         # ---- gyro bias during motion: the corrections' integral -------------
         if self._k_bmot:
             moving = ~rest & gate & gv
             # correction rotation vector (world): tilt 2·(cx, cy, 0), heading −dd
-            c_s = np.array(_rot_inv(q6, (2.0 * cx, 2.0 * cy, -self._bias_mag_w * dd)))
+            c_s = np.array(_rot_inv(q6, (cx + cx, cy + cy, -self._bias_mag_w * dd)))
             bmax = p["bias_max"]
             b = np.where(moving, b - self._k_bmot * c_s, b)
             self._bias = np.minimum(np.maximum(b, -bmax), bmax)
@@ -596,8 +616,9 @@ class OrientationFilter:
             self._bias = np.minimum(np.maximum(b, -bmax), bmax)
 
         # ---- output -----------------------------------------------------------
-        hc = np.cos(0.5 * self._delta)
-        hs = -np.sin(0.5 * self._delta)
+        hd = _HALF * self._delta
+        hc = np.cos(hd)
+        hs = -np.sin(hd)
         w6, x6, y6, z6 = q6
         qo = (hc * w6 - hs * z6, hc * x6 - hs * y6, hc * y6 + hs * x6, hc * z6 + hs * w6)
         if not self._align_identity:
