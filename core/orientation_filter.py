@@ -189,14 +189,14 @@ class OrientationFilter:
         Sample rate, Hz.
     tau_acc : s
         Time constant of the accelerometer low-pass in the almost-inertial
-        frame (3 s: tuned on BROAD trial 10, same as VQF's default).
+        frame (3 s, VQF's default; see docs/orientation-filter.md for the tuning).
     start_average : bool
         For the first ``tau_acc`` seconds after initialisation from the
         accelerometer, use the running mean of the specific force in ``I``
         instead of the low-pass (fast, unbiased start when switched on in
         motion).  Not used when ``q0`` is given.
     tau_mag : s
-        Time constant of the heading correction (9 s).
+        Time constant of the heading correction (15 s, tuned on BROAD trial 10).
     gravity : m/s²
         Expected specific-force norm at rest.
     acc_gate : m/s²
