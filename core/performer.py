@@ -237,6 +237,16 @@ def hand_flat(side, yaw_deg=0.0, fingers=(0.0, -1.0, 0.0)):
     return orient
 
 
+def _next_pivot_W(body, st, i):
+    """World position of pivot i from pivot i−1 on the same rigid end
+    segment at the switch time (its contact orientation then)."""
+    tp = st.pivots[i][0]
+    q = st.orient(np.array([tp]))[0]
+    a = body.point_local[body.point_index(st.pivots[i - 1][1])]
+    b = body.point_local[body.point_index(st.pivots[i][1])]
+    return np.asarray(st.W[i - 1]) + Q.rotate(q, b - a)
+
+
 # ============================================================ root solver
 class _Anchor:
     """One anchor of the pelvis: ("point", stance, pivot index) |
@@ -358,6 +368,8 @@ class _RootSolver:
                 self.touchdown_shift.append(a.t - t_nom)
             if a.blend_until is not None:
                 a.blend = max(a.blend_until - a.t, 0.02)
+            if st.W[a.pivot] is None and a.pivot > 0 and st.W[a.pivot - 1] is not None:
+                st.W[a.pivot] = _next_pivot_W(self.body, st, a.pivot)
             if st.W[a.pivot] is None:
                 tp = st.pivots[a.pivot][0]
                 W = self._eval(np.array([tp]), prev_n, _pending=a)[0] + self.point_rel(name, [tp])[0]
@@ -369,6 +381,19 @@ class _RootSolver:
             p = self._eval(np.array([a.t - 2 * h, a.t - h, a.t]), prev_n)
             a.p0, a.v0 = p[2], (3 * p[2] - 4 * p[1] + p[0]) / (2 * h)
         elif a.kind == "rocker":
+            if a.touchdown:  # the back meets the floor: sphere bottom crosses z = 0
+                tt = np.arange(max(a.t - a.search[0], self._finalised[-1].t + 0.02), a.t + a.search[1], 5e-4)
+                z = self._eval(tt, prev_n)[:, 2] + self.centre_rel(a, tt)[:, 2] - a.radius
+                cross = np.flatnonzero((z[1:] <= 0.0) & (z[:-1] > 0.0))
+                t_nom = a.t
+                if len(cross):
+                    k = cross[0]
+                    a.t = float(tt[k] + (tt[k + 1] - tt[k]) * z[k] / (z[k] - z[k + 1]))
+                else:  # closest approach
+                    k = int(np.argmin(np.abs(z)))
+                    a.t = float(tt[k])
+                    self.touchdown_miss.append(float(z[k]))
+                self.touchdown_shift.append(a.t - t_nom)
             c0 = self._eval(np.array([a.t]), prev_n)[0] + self.centre_rel(a, [a.t])[0]
             c0[2] = a.radius
             tg = np.arange(a.t, self.motion.times[-1] + 0.01, 1e-3)
@@ -452,20 +477,21 @@ class _RootSolver:
 
 
 # ============================================================ contact IK
-def _two_bone(root, target, L1, L2, pole):
+def _two_bone(root, target, L1, L2, hinge):
     """Middle-joint positions (n, 3) for a two-bone chain root→target with
-    lengths L1, L2, the middle joint displaced towards ``pole`` (n, 3)
-    (the direction the knee or elbow points, from the upper segment's
-    frame, so the bend never flips).  Also returns whether the target was
-    within reach."""
+    lengths L1, L2, bending about the joint's hinge axis (n, 3) in world
+    axes: the middle joint lies in the plane perpendicular to the hinge,
+    on the side ``target_dir × hinge`` (a knee in front, an elbow behind),
+    so the bend never flips.  Also returns whether the target was within
+    reach."""
     d = target - root
     dist = np.linalg.norm(d, axis=1)
     u = d / dist[:, None]
     reach = dist <= L1 + L2 + 1e-6  # a straight limb is within reach
     dc = np.clip(dist, abs(L1 - L2) + 1e-9, L1 + L2 - 1e-9)
     cos_a = np.clip((L1 ** 2 + dc ** 2 - L2 ** 2) / (2 * L1 * dc), -1.0, 1.0)
-    hp = pole - np.sum(pole * u, axis=1, keepdims=True) * u
-    hp /= np.linalg.norm(hp, axis=1, keepdims=True)
+    hp = np.cross(u, hinge)
+    hp /= np.maximum(np.linalg.norm(hp, axis=1, keepdims=True), 1e-12)
     mid = root + L1 * (cos_a[:, None] * u + np.sqrt(1.0 - cos_a ** 2)[:, None] * hp)
     return mid, reach
 
@@ -486,8 +512,9 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
         e_up = body.offsets[lo] / np.linalg.norm(body.offsets[lo])
         e_lo = body.offsets[end] / np.linalg.norm(body.offsets[end])
         L1, L2 = np.linalg.norm(body.offsets[lo]), np.linalg.norm(body.offsets[end])
-        # knees point to the thigh's front (−Y), elbows to the upper arm's back (+Y)
-        pole_local = np.array([0.0, -1.0, 0.0]) if limb.startswith("foot") else np.array([0.0, 1.0, 0.0])
+        # hinge axes (upper segment frame), signed so that u × hinge points to
+        # the knee's front / the elbow's back (see local_pose)
+        hinge_local = {"foot_l": (1.0, 0, 0), "foot_r": (1.0, 0, 0), "hand_l": (0, 0, -1.0), "hand_r": (0, 0, 1.0)}[limb]
         corr = np.tile(Q.IDENTITY, (len(times), 3, 1))
         weight = np.zeros(len(times))
         stance_mask = np.zeros(len(times), bool)
@@ -503,15 +530,14 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
             local = body.point_local[[body.point_index(st.pivots[i][1]) for i in piv]]
             target = W - Q.rotate(q_end, local) - pelvis[idx]  # end-joint position rel. pelvis
             root = joints[idx, up]
-            knee_auth = root + L1 * Q.rotate(q_auth[idx, up], e_up)
-            mid, reach = _two_bone(root, target, L1, L2, Q.rotate(q_auth[idx, up], pole_local))
+            mid, reach = _two_bone(root, target, L1, L2, Q.rotate(q_auth[idx, up], hinge_local))
             if not reach.all():
                 k = int(np.argmin(reach))
                 if k >= 0.7 * len(idx) and reach[:k].all():
                     # the leg is fully stretched: the limb lifts off here
                     st.t_off = float(times[idx[k]]) - 1e-9
-                    idx, piv, q_end, W, local, target, root, knee_auth, mid, reach = (
-                        x[:k] for x in (idx, piv, q_end, W, local, target, root, knee_auth, mid, reach))
+                    idx, piv, q_end, W, local, target, root, mid, reach = (
+                        x[:k] for x in (idx, piv, q_end, W, local, target, root, mid, reach))
             dist = np.linalg.norm(target - root, axis=1)
             worst = max(worst, float(np.max(dist - (L1 + L2), initial=0.0)))
             d_up = Q.rotate(q_auth[idx, up], e_up)
@@ -545,7 +571,7 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
             target = (1.0 - w)[:, None] * J_auth + w[:, None] * Jb[m] - pelvis[m]
             q_end = Q.slerp(q_auth[m, end], qb[m], w)
             root = joints[m, up]
-            mid, _ = _two_bone(root, target, L1, L2, Q.rotate(q_auth[m, up], pole_local))
+            mid, _ = _two_bone(root, target, L1, L2, Q.rotate(q_auth[m, up], hinge_local))
             q[m, up] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[m, up], e_up), mid - root), q_auth[m, up])
             q[m, lo] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[m, lo], e_lo), target - mid), q_auth[m, lo])
             q[m, end] = q_end
@@ -744,7 +770,100 @@ def _handstand(body, seed):
     return motion, stances, anchors, t_end
 
 
-BUILDERS = {"walk": _walk, "run": _run, "handstand": _handstand}
+def _flattened(motion, seg, t, up_local=(0.0, 0.0, 1.0)):
+    """A constant contact orientation: the authored orientation of ``seg``
+    at time t, turned by the smallest rotation that makes its local
+    ``up_local`` axis point up (a hand laid flat, palm down)."""
+    q = motion.world(np.array([t]))[0, S[seg]]
+    q = Q.mul(Q.from_two_vectors(Q.rotate(q, up_local), UP), q)
+
+    def orient(tt):
+        return np.broadcast_to(q, np.shape(tt) + (4,)).copy()
+
+    return orient
+
+
+def _fit_back_sphere(body, pose, first, last, radius):
+    """Centre (chest frame) of the sphere of ``radius`` through the back
+    points ``first`` and ``last`` in the tucked ``pose``, on the front side
+    of the line between them: the rounded back the roll rolls on (the flat
+    back points between them lie just inside it)."""
+    q = chain(local_pose(**pose))
+    j = body.joints(q)
+    pts = body.fk(q)
+    c = S["chest"]
+    a, b = (Q.rotate_inv(q[c], pts[body.point_index(n)] - j[c]) for n in (first, last))
+    mid = 0.5 * (a + b)
+    d = b - a
+    n = np.array([0.0, -d[2], d[1]])  # in the sagittal (y, z) plane, perpendicular to d
+    n /= np.linalg.norm(n)
+    if n[1] > 0:  # towards the front of the chest (−Y)
+        n = -n
+    h = np.sqrt(max(radius ** 2 - 0.25 * float(d @ d), 0.0))
+    centre = mid + h * n
+    centre[0] = 0.0
+    return centre, float(radius)
+
+
+def _roll(body, seed):
+    """Forward roll: squat, hands down, tuck the head, roll over the rounded
+    back (rolling without slipping on a sphere fitted to the back points),
+    land on the feet in a squat and stand up."""
+    tuck = dict(pitch=150, chest=35, head=80, hip_l=125, hip_r=125, knee_l=130, knee_r=130, ankle_l=-20,
+                ankle_r=-20, sh_l=70, sh_r=70, sh_abd_l=10, sh_abd_r=10, elbow_l=100, elbow_r=100)
+    keys = [
+        (0.0, dict(sh_abd_l=0, sh_abd_r=0, elbow_l=5, elbow_r=5)),
+        (0.5, dict()),
+        (1.0, dict(pitch=35, chest=10, hip_l=120, hip_r=120, knee_l=110, knee_r=110, sh_l=80, sh_r=80,
+                   sh_abd_l=10, sh_abd_r=10, elbow_l=10, elbow_r=10, head=10)),
+        (1.3, dict(pitch=55, chest=20, hip_l=145, hip_r=145, knee_l=125, knee_r=125, sh_l=95, sh_r=95,
+                   elbow_l=15, elbow_r=15, head=25)),
+        (1.6, dict(pitch=95, chest=30, hip_l=140, hip_r=140, knee_l=100, knee_r=100, sh_l=110, sh_r=110,
+                   elbow_l=60, elbow_r=60, head=60)),
+        (1.85, dict(tuck, pitch=135)),
+        (2.2, dict(tuck, pitch=210)),
+        (2.55, dict(tuck, pitch=290)),
+        (2.8, dict(tuck, pitch=335, chest=25, head=20, sh_l=80, sh_r=80, elbow_l=40, elbow_r=40)),
+        (3.1, dict(pitch=350, chest=15, head=5, hip_l=100, hip_r=100, knee_l=110, knee_r=110, ankle_l=-10,
+                   ankle_r=-10, sh_l=60, sh_r=60, elbow_l=20, elbow_r=20)),
+        (3.6, dict(pitch=360, chest=0, head=0, hip_l=5, hip_r=5, knee_l=5, knee_r=5, ankle_l=0, ankle_r=0,
+                   sh_l=5, sh_r=5, sh_abd_l=3, sh_abd_r=3, elbow_l=8, elbow_r=8)),
+        (4.1, dict()),
+    ]
+    motion = _timeline(keys)
+    t_end = 4.1
+    t_hands, t_back, t_feet = 1.3, 1.8, 2.8
+    feet1 = {}
+    for s_ in ("l", "r"):  # flat, then onto the toes as the hips go over the hands
+        ref = [None]
+        t_off = t_hands + 0.45
+        feet1[s_] = Stance(f"foot_{s_}", [(0.0, f"heel_{s_}"), (1.2, f"toe_{s_}")], t_off,
+                           foot_roll(ref, 0.0, 0.0, 0.01, 1.3 / t_off, 50.0))
+        ref[0] = feet1[s_]
+    feet2 = {s_: Stance(f"foot_{s_}", [(t_feet, f"heel_{s_}")], t_end, _flat_foot()) for s_ in ("l", "r")}
+    hands = {s_: Stance(f"hand_{s_}", [(t_hands, f"palm_{s_}")], t_back + 0.3, _flattened(motion, f"hand_{s_}", t_hands))
+             for s_ in ("l", "r")}
+    for st in hands.values():
+        st.pre_orient = 0.2
+    for st in feet2.values():
+        st.pre_orient = 0.2
+    stances = [feet1["l"], feet1["r"], hands["l"], hands["r"], feet2["l"], feet2["r"]]
+    centre, radius = _fit_back_sphere(body, tuck, "upper_back", "sacrum", 0.40)
+    anchors = [_Anchor("point", 0.0, stance=feet1["l"], pivot=0)]
+    a = _Anchor("point", t_hands, stance=hands["l"], pivot=0, touchdown="auto", search=(0.25, 0.1))
+    a.pre_nominal = 0.2
+    a.blend_until = t_hands + 0.15
+    anchors.append(a)
+    anchors.append(_Anchor("rocker", t_back, blend=0.12, seg=S["chest"], centre=centre, radius=radius,
+                           touchdown=True, search=(0.25, 0.2)))
+    a = _Anchor("point", t_feet, stance=feet2["l"], pivot=0, touchdown="auto", search=(0.25, 0.15))
+    a.pre_nominal = 0.2
+    a.blend = 0.2
+    anchors.append(a)
+    return motion, stances, anchors, t_end
+
+
+BUILDERS = {"walk": _walk, "run": _run, "roll": _roll, "handstand": _handstand}
 
 
 def perform(name, seed=0, body=None) -> Clip:
@@ -761,6 +880,8 @@ def perform(name, seed=0, body=None) -> Clip:
     solver = _RootSolver(body, motion, stances, anchors).solve()
     for st in solver.stances:  # planted limbs that never anchor the pelvis
         for i, (tp, name_p) in enumerate(st.pivots):
+            if st.W[i] is None and i > 0:
+                st.W[i] = _next_pivot_W(body, st, i)
             if st.W[i] is None:
                 W = solver.pelvis(np.array([tp]))[0] + solver.point_rel(name_p, [tp])[0]
                 if i == 0:
