@@ -262,14 +262,36 @@ def _new_action(obj, name):
     return act, slot
 
 
+def ensure_channelbag(act, slot):
+    """The slot's channelbag in the Action's first layer/keyframe strip,
+    created if needed (``bpy_extras.anim_utils.action_ensure_channelbag_for_slot``
+    where it exists — Blender 4.5+ — else the same through the layer API of
+    4.4)."""
+    from bpy_extras import anim_utils
+
+    fn = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
+    if fn is not None:
+        return fn(act, slot)
+    layer = act.layers[0] if len(act.layers) else act.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(slot, ensure=True)
+
+
 def _fcurve_factory(act, slot):
     if slot is not None:
-        from bpy_extras import anim_utils
-
-        bag = anim_utils.action_ensure_channelbag_for_slot(act, slot)
+        bag = ensure_channelbag(act, slot)
+        groups = {}
 
         def new(path, index, group):
-            return bag.fcurves.new(path, index=index, group_name=group)
+            try:
+                return bag.fcurves.new(path, index=index, group_name=group)
+            except TypeError:  # Blender 4.4: no group_name; group the curve by hand
+                fc = bag.fcurves.new(path, index=index)
+                if group:
+                    if group not in groups:
+                        groups[group] = bag.groups.get(group) or bag.groups.new(group)
+                    fc.group = groups[group]
+                return fc
     else:
         def new(path, index, group):  # Blender 4.2–4.3
             return act.fcurves.new(path, index=index, action_group=group)
