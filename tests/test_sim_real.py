@@ -140,3 +140,35 @@ def test_orient3_not_kinder_than_the_orient3_devices():
         # within what the preset puts on a device before its calibration
         assert o.gyr.turn_on_bias + o.gyr.bias >= np.abs(r["offset"]).max(), r
         assert o.gyr.scale >= np.abs(r["scale"]).max(), r
+
+
+def _deepmimic(name):
+    motion = shared_path("deepmimic", f"humanoid3d_{name}.txt")
+    char = shared_path("deepmimic", "character_humanoid3d.txt")
+    mocap = pytest.importorskip("core.mocap")
+    if hasattr(mocap, "load_mocap"):
+        return mocap.load_mocap(motion, character=char)
+    return pytest.importorskip("core.mocap.deepmimic").read_deepmimic(motion, char)
+
+
+def test_truth_contacts_on_deepmimic_crawl_and_jump():
+    """Crawl: knees and forearms/hands take turns on the floor, something
+    touches in nearly every frame.  Jump: a flight phase with no contact,
+    feet down before and after."""
+    from core.sim import truth_contacts
+
+    crawl = _deepmimic("crawl")
+    c = truth_contacts(crawl, crawl.times)
+    seg = crawl.body.point_segment
+    on = lambda *names: c[:, np.isin(seg, [SEGMENT_INDEX[n] for n in names])].any(axis=1)  # noqa: E731
+    assert on("shank_l").mean() > 0.3 and on("shank_r").mean() > 0.3
+    assert on("forearm_l", "hand_l").mean() > 0.1 and on("forearm_r", "hand_r").mean() > 0.1
+    assert c.any(axis=1).mean() > 0.9
+    jump = _deepmimic("jump")
+    c = truth_contacts(jump, jump.times)
+    flight = ~c.any(axis=1)
+    assert 0.1 < flight.mean() < 0.5
+    assert c[:10].any(axis=1).all() and c[-10:].any(axis=1).all()
+    # one contiguous flight phase in the middle
+    runs = np.flatnonzero(np.diff(flight.astype(int)) == 1)
+    assert 1 <= len(runs) <= 3

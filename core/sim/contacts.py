@@ -9,15 +9,22 @@ contact* at a frame when it is near the floor **and** nearly still:
   stance and a foot's point rises several centimetres within ~50 ms of
   lift-off; 5 cm also admits the palm, knee and back points whose body
   surface (2–4 cm thick over the point) rests on the floor.
-* ``SPEED_MS = 0.30`` m/s: stance-phase foot points move < 0.1 m/s on clean
-  optical data, swing-phase ones > 1 m/s; 0.3 m/s leaves a margin for
-  optical jitter and rolling contacts (heel-to-toe roll-off, a forward roll
-  over the back).
-* **floor level** = the clip's lowest *foot* level, robustly: the 5th
-  percentile over frames of the lowest foot point (points on the two foot
-  segments; all points if the model has none).  A percentile ignores a few
-  frames of marker dropout below the floor; the feet are used because other
-  body points rest on the floor only in a few motions, while a clip always
+* ``SPEED_MS = 0.50`` m/s: stance-phase foot points move < 0.1 m/s on clean
+  optical data, swing-phase ones 1–5 m/s.  The margin is for rolling
+  contacts: the model point nearest a rolling contact (heel-to-toe
+  roll-off, a forward roll over the back) sits a few centimetres from the
+  true contact point and moves at ω·d ≈ 5 rad/s × 0.1 m; and for authored
+  clips whose stance feet slide (the DeepMimic run's lowest foot point
+  moves at a median 0.5 m/s while within 5 cm of the floor).
+* **floor level** = the clip's lowest *foot* level, robustly: per frame the
+  lowest foot point (points on the two foot segments; all points if the
+  model has none); the floor is the median of that height over the frames
+  where this point is still (speed ≤ ``SPEED_MS``: stance), or — with fewer
+  than 3 % of such frames, or without velocities — its 5th percentile over
+  all frames.  The median over stance frames ignores feet sinking into the
+  floor for a few frames (authored clips penetrate by up to 5 cm at
+  landings) and marker dropouts; the feet are used because other body
+  points rest on the floor only in a few motions, while a clip always
   starts or ends standing (a handstand or roll too).
 
 Velocities are analytic from the clip's splines when a clip is given, or
@@ -31,20 +38,32 @@ import numpy as np
 from ..body import SEGMENT_INDEX
 
 HEIGHT_M = 0.05
-SPEED_MS = 0.30
+SPEED_MS = 0.50
 FLOOR_PERCENTILE = 5.0
+MIN_STILL_FRACTION = 0.03
 
 
-def floor_level(points_world, point_segment=None) -> float:
-    """Robust floor height (m): the 5th percentile of the per-frame lowest
-    foot point.  ``points_world`` (N, P, 3); ``point_segment`` (P,)."""
+def floor_level(points_world, point_segment=None, velocities=None) -> float:
+    """Robust floor height (m), see the module docstring.
+
+    ``points_world`` (N, P, 3) m; ``point_segment`` (P,); ``velocities``
+    (N, P, 3) m/s or None."""
     pts = np.asarray(points_world, dtype=float)
+    vel = None if velocities is None else np.asarray(velocities, dtype=float)
     if point_segment is not None:
         seg = np.asarray(point_segment)
         feet = np.isin(seg, [SEGMENT_INDEX["foot_l"], SEGMENT_INDEX["foot_r"]])
         if feet.any():
             pts = pts[:, feet]
-    low = pts[..., 2].min(axis=1)
+            vel = None if vel is None else vel[:, feet]
+    z = pts[..., 2]
+    low_i = z.argmin(axis=1)
+    low = z[np.arange(len(z)), low_i]
+    if vel is not None:
+        speed = np.linalg.norm(vel[np.arange(len(z)), low_i], axis=-1)
+        still = speed <= SPEED_MS
+        if still.sum() >= max(3, MIN_STILL_FRACTION * len(z)):
+            return float(np.median(low[still]))
     return float(np.percentile(low, FLOOR_PERCENTILE))
 
 
@@ -53,7 +72,7 @@ def contacts_from_points(pos, vel, point_segment=None, height=HEIGHT_M, speed=SP
     pos = np.asarray(pos, dtype=float)
     vel = np.asarray(vel, dtype=float)
     if floor is None:
-        floor = floor_level(pos, point_segment)
+        floor = floor_level(pos, point_segment, vel)
     near = pos[..., 2] - floor <= height
     still = np.linalg.norm(vel, axis=-1) <= speed
     return near & still

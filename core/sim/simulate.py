@@ -262,7 +262,7 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
     # ---- truth at the frames
     seg_quat = np.stack([traj.orientation(s, T) for s in range(N_SEGMENTS)], axis=1)
     pts, pts_vel = traj.points_world(T)
-    floor = C.floor_level(pts, body.point_segment)
+    floor = C.floor_level(pts, body.point_segment, pts_vel)
     contacts = C.contacts_from_points(pts, pts_vel, body.point_segment, floor=floor)
     truth = Truth(
         times=T.copy(),
