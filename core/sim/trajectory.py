@@ -18,6 +18,13 @@ whole-body human motion has its content below that — Winter recommends
 filtered quaternions are renormalised.  On the CMU walk this leaves a
 pelvis residual of 0.2–0.4 mm RMS (< 2 mm peak): "a smoothing spline whose
 residual stays within a few millimetres" (:attr:`Trajectory.pos_residual`).
+The smoothed trajectory *is* the truth of a simulated take (its
+``Truth`` pelvis path and segment orientations come from these splines), so
+sensors and truth agree exactly; the clip's own samples differ from it by
+the residuals recorded in the take header (CMU 16_15: orientations 0.5°
+RMS on the legs; DeepMimic run, authored at 30 Hz and resampled: 1.1° RMS;
+DeepMimic roll: 25 mm where its pelvis stops from 5.6 m/s within two
+frames).
 Samples are judged *clean* — and left untouched, so analytic and authored
 motion is reproduced exactly — when their white-noise level estimated from
 third differences (:func:`estimate_noise`) is below 10 µm (positions) or
