@@ -254,6 +254,28 @@ def quat_average(q):
     return v[:, -1]
 
 
+def swing_scores(q_est, q_ref, ok, rate):
+    """RMS angle (°) between q_est and the aligned reference: with a full
+    constant world rotation (quaternion mean) and with a heading-only one
+    about the Qualisys −Z axis; also the first second's RMS (full) and the
+    Qualisys Z axis in the estimate's world."""
+    e = Q.mul(q_est[ok], Q.conj(q_ref[ok]))
+    e = Q.make_continuous(np.where(e[:, :1] < 0, -e, e))
+    A_full = quat_average(e)
+    ang = Q.angle_between(q_est[ok], Q.mul(A_full, q_ref[ok]))
+    out = float(np.degrees(np.sqrt(np.mean(ang ** 2))))
+    ang0 = float(np.degrees(np.sqrt(np.mean(ang[: int(rate)] ** 2))))
+    zq = Q.rotate(A_full, [0, 0, 1.0])
+    flip = Q.from_axis_angle([1.0, 0, 0], math.pi)
+    e2 = Q.mul(q_est[ok], Q.conj(Q.mul(flip, q_ref[ok])))
+    yaw = 2 * np.arctan2(e2[:, 3], e2[:, 0])
+    A_head = Q.mul(Q.from_axis_angle([0, 0, 1.0], np.arctan2(np.mean(np.sin(yaw)),
+                                                              np.mean(np.cos(yaw)))), flip)
+    ang_h = Q.angle_between(q_est[ok], Q.mul(A_head, q_ref[ok]))
+    out_h = float(np.degrees(np.sqrt(np.mean(ang_h ** 2))))
+    return out, out_h, ang0, zq
+
+
 def bench_swing():
     if not SWING_DIR.exists():
         print(f"Orient-3 swing: skipped, {SWING_DIR} not found")
@@ -288,33 +310,36 @@ def bench_swing():
         q_sb = Q.from_matrix(Rb)  # sensor → rigid body (w_body = Rb w_sensor)
         q_ref = Q.mul(q_opt, q_sb)  # sensor → Qualisys world
         q_est = run_filter(gyr, acc, mag, rate)
-        # world alignment: q_est ≈ A ⊗ q_ref
-        e = Q.mul(q_est[ok], Q.conj(q_ref[ok]))
-        e = Q.make_continuous(np.where(e[:, :1] < 0, -e, e))
-        A_full = quat_average(e)
-        ang = Q.angle_between(q_est[ok], Q.mul(A_full, q_ref[ok]))
-        out = float(np.degrees(np.sqrt(np.mean(ang ** 2))))
-        ang0 = float(np.degrees(np.sqrt(np.mean(ang[: int(rate)] ** 2))))
-        # the Qualisys world's Z axis expressed in the filter's world (up = +Z)
-        zq = Q.rotate(A_full, [0, 0, 1.0])
+        out, out_h, ang0, zq = swing_scores(q_est, q_ref, ok, rate)
         # filter-independent check of the optical vertical: the specific force
         # (≈ up) rotated into the Qualisys world by the optical reference
         f_q = Q.rotate(q_ref[ok], acc[ok]).mean(axis=0)
-        # heading-only alignment, taking the Qualisys world's −Z as up
-        flip = Q.from_axis_angle([1.0, 0, 0], math.pi)
-        e2 = Q.mul(q_est[ok], Q.conj(Q.mul(flip, q_ref[ok])))
-        yaw = 2 * np.arctan2(e2[:, 3], e2[:, 0])
-        A_head = Q.mul(Q.from_axis_angle([0, 0, 1.0], np.arctan2(np.mean(np.sin(yaw)),
-                                                                  np.mean(np.cos(yaw)))), flip)
-        ang_h = Q.angle_between(q_est[ok], Q.mul(A_head, q_ref[ok]))
-        out_h = float(np.degrees(np.sqrt(np.mean(ang_h ** 2))))
-        res[body] = dict(full=out, heading_only=out_h)
         fz = np.degrees(np.arccos(np.clip(-f_q[2] / np.linalg.norm(f_q), -1, 1)))
-        print(f"  {body:<14} (IMU {dev:>2}): RMS {out:5.2f}° full world align "
+        others = {}
+        try:
+            from vqf import VQF
+
+            others["VQF"] = VQF(1.0 / rate).updateBatch(
+                np.ascontiguousarray(gyr), np.ascontiguousarray(acc), np.ascontiguousarray(mag))["quat9D"]
+        except ImportError:
+            pass
+        try:
+            from ahrs.filters import Madgwick
+
+            others[f"Madgwick β={MADGWICK_GAIN}"] = Madgwick(
+                gyr=gyr, acc=acc, mag=mag, frequency=rate, gain=MADGWICK_GAIN, q0=q_est[0]).Q
+        except ImportError:
+            pass
+        res[body] = dict(full=out, heading_only=out_h)
+        print(f"  {body:<14} (IMU {dev:>2}): ours RMS {out:5.2f}° full world align "
               f"(first second {ang0:5.2f}°), {out_h:5.2f}° heading-only align;  "
               f"Rot[] read {label}, gyro-vs-optical rate residual {np.degrees(rate_res):.1f}°/s; "
               f"Qualisys Z is {np.degrees(np.arccos(np.clip(zq[2], -1, 1))):.1f}° from filter up, "
               f"mean specific force {fz:.1f}° from Qualisys −Z")
+        for name, q in others.items():
+            o, oh, _, _ = swing_scores(q, q_ref, ok, rate)
+            res[body][name] = dict(full=o, heading_only=oh)
+            print(f"  {'':<14}           {name:<15} {o:5.2f}° full, {oh:5.2f}° heading-only")
     return res
 
 
