@@ -21,8 +21,9 @@ residual stays within a few millimetres" (:attr:`Trajectory.pos_residual`).
 The smoothed trajectory *is* the truth of a simulated take (its
 ``Truth`` pelvis path and segment orientations come from these splines), so
 sensors and truth agree exactly; the clip's own samples differ from it by
-the residuals recorded in the take header (CMU 16_15: orientations 0.5°
-RMS on the legs; DeepMimic run, authored at 30 Hz and resampled: 1.1° RMS;
+the residuals recorded in the take header (CMU 16_15 AMC: orientations 0.26°
+RMS except the left arm, whose source jumps ~90° at frame 1 (2.5°); DeepMimic
+run, authored at 30 Hz and resampled: 1.1° RMS;
 DeepMimic roll: 25 mm where its pelvis stops from 5.6 m/s within two
 frames).
 Samples are judged *clean* — and left untouched, so analytic and authored
