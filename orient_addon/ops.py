@@ -200,7 +200,7 @@ class ORIENT_OT_refresh_ports(Operator):
         return {"FINISHED"}
 
 
-def _start_session(op, context, source, body, rate):
+def _start_session(op, context, source, body, rate, calibration=None):
     s = _settings(context)
     obj = s.target
     if obj is None:
@@ -214,7 +214,7 @@ def _start_session(op, context, source, body, rate):
         solver = keying.BoneSolver(obj, m, own.rest_quat if own is not None else body.rest_quat)
         sess = live.LiveSession(source, body, rate, solver,
                                 tracker=(s.tracker or None) if s.live_root_motion else None,
-                                tracker_params=_params(s))
+                                tracker_params=_params(s), calibration=calibration)
     except (OrientInputError, ValueError) as exc:
         _user_error(op, exc)
         return None
@@ -274,6 +274,35 @@ class ORIENT_OT_simulate(Operator):
             src.close()
             return {"CANCELLED"}
         self.report({"INFO"}, f"Orient: serving {os.path.basename(path)} on {getattr(src, 'port', 'a pty')}")
+        return {"FINISHED"}
+
+
+class ORIENT_OT_preview_take(Operator):
+    bl_idname = "orient.preview_take"
+    bl_label = "Preview"
+    bl_description = ("Play the take on the target armature in real time, looping, without keying "
+                      "(Disconnect stops it; Bake keys it)")
+
+    @classmethod
+    def poll(cls, context):
+        s = getattr(context.scene, "orient", None)
+        return bool(s and s.take_path) and live.current() is None
+
+    def execute(self, context):
+        s = _settings(context)
+        path = bpy.path.abspath(s.take_path)
+        try:
+            take = core_module("takefile").read_take(path)
+        except OrientInputError as exc:
+            return _user_error(self, exc)
+        except OSError as exc:
+            self.report({"ERROR"}, f"{path}: cannot read ({exc.strerror or exc})")
+            return {"CANCELLED"}
+        src = live.TakeReplaySource(take, realtime=True, loop=True)
+        sess = _start_session(self, context, src, take.body, take.rate, calibration=take.calibration)
+        if sess is None:
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Orient: previewing {os.path.basename(path)}")
         return {"FINISHED"}
 
 
@@ -372,7 +401,8 @@ class ORIENT_OT_reset_tracker_params(Operator):
 
 
 CLASSES = (ORIENT_OT_import_take, ORIENT_OT_bake, ORIENT_OT_create_armature, ORIENT_OT_bonemap_apply_preset,
-           ORIENT_OT_refresh_ports, ORIENT_OT_connect, ORIENT_OT_simulate, ORIENT_OT_disconnect,
+           ORIENT_OT_refresh_ports, ORIENT_OT_connect, ORIENT_OT_simulate, ORIENT_OT_preview_take,
+           ORIENT_OT_disconnect,
            ORIENT_OT_record, ORIENT_OT_stop_record, ORIENT_OT_calibrate, ORIENT_OT_reset_tracker_params)
 
 

@@ -64,6 +64,7 @@ class ORIENT_PT_main(_OrientPanel, Panel):
                 row.operator("orient.simulate", icon="PLAY")
             else:
                 row.operator("orient.import_take", text="Import…", icon="IMPORT")
+                row.operator("orient.preview_take", icon="PLAY")
         else:
             row.operator("orient.disconnect", icon="UNLINKED")
             draw_status(box, sess)

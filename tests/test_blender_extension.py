@@ -289,6 +289,13 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
                 errs.append(float(np.degrees(C("quat").angle_between([d.w, d.x, d.y, d.z], truth_seg[f - 1, s_i]))))
         OUT["recal_err_deg"] = max(errs)
         # the remaining panel buttons
+        live = A("live")
+        sc.orient.take_path = p2
+        OUT["preview"] = list(bpy.ops.orient.preview_take())
+        import time
+        time.sleep(0.3)
+        OUT["preview_drained"] = live.current().tick()
+        OUT["disconnect"] = list(bpy.ops.orient.disconnect())
         OUT["refresh"] = list(bpy.ops.orient.refresh_ports())
         OUT["n_ports"] = len(bpy.context.window_manager.orient_ports)
         OUT["create"] = list(bpy.ops.orient.create_armature(height=1.6))
@@ -307,7 +314,7 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
     assert res["ext_file"].startswith(user) and res["core_file"].startswith(user)
     assert res["enabled"]
     assert len(res["panels"]) == 5
-    for op in ("import_take", "bake", "create_armature", "bonemap_detect", "connect", "disconnect",
+    for op in ("import_take", "bake", "create_armature", "bonemap_detect", "connect", "disconnect", "preview_take",
                "simulate", "record", "stop_record", "calibrate", "refresh_ports"):
         assert op in res["ops"]
     assert res["no_tooltip"] == []
@@ -339,12 +346,15 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
     draw = res["draw"]
     assert "search:port" in draw["LIVE"] and "op:orient.connect" in draw["LIVE"]
     assert "op:orient.import_take" in draw["TAKE"] and "prop:take_path" in draw["TAKE"]
+    assert "op:orient.preview_take" in draw["TAKE"]
     assert "op:orient.simulate" in draw["SIM"]
     for log in draw.values():
         assert "list:items" in log and "op:orient.calibrate" in log and "op:orient.bake" in log
         assert "op:orient.record" in log and "prop:tracker" in log
     assert res["ctkf_params"] and "tau" in res["ctkf_params"]
     assert res["recal_err_deg"] < 1.0, res["recal_err_deg"]
+    assert res["preview"] == ["FINISHED"] and res["disconnect"] == ["FINISHED"]
+    assert 5 <= res["preview_drained"] <= 40  # ~0.3 s of a 64 Hz take, paced in real time
     assert res["refresh"] == ["FINISHED"] and res["create"] == ["FINISHED"] and res["detect"] == ["FINISHED"]
     assert len(res["created_bones"]) == 15 and res["created_roots"] == ["pelvis"]
     assert abs(res["created_height"] - 1.6) < 0.01  # head top at the requested height, soles on z = 0
