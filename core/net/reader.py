@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from ..body import N_SEGMENTS, SEGMENTS
+from ..body import SEGMENTS
 from ..errors import OrientInputError
 from .assembler import FrameAssembler, FrameBlock
 from .codec import StreamDecoder, encode_packet
