@@ -80,8 +80,9 @@ class BodyModel:
         Segment origins in the parent's local frame, metres (row 0 is zero).
     rest_quat: (15, 4) float
         Segment world orientations in the model's rest pose (the pose the
-        armature is built in).  Identity for models whose local frames are
-        world-aligned at rest (BVH, DeepMimic, the built-in model).
+        armature is built in: a standing T-pose for every model).  Identity
+        for the built-in model, whose local frames are world-aligned at rest;
+        imported bodies keep their source's local frames, so theirs are not.
     point_names: list of str
         Contact-candidate names, e.g. ``"heel_l"``, ``"joint:shank_l"``.
     point_segment: (P,) int
