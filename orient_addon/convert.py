@@ -399,8 +399,12 @@ def _worker_command(opts: ConvertOptions):
         top, mod = str(root.parent), f"{root.name}.orient_addon.convert"
     else:
         top, mod = str(root), "orient_addon.convert"
+    # the parent's import path too: inside Blender, --factory-startup leaves
+    # out the extension's bundled wheels (scipy), which the parent has
+    extra = [p for p in sys.path if p and os.path.isdir(p)]
     code = ("import sys, importlib; sys.path.insert(0, %r); "
-            "importlib.import_module(%r).worker_loop(%r)" % (top, mod, payload))
+            "sys.path += [p for p in %r if p not in sys.path]; "
+            "importlib.import_module(%r).worker_loop(%r)" % (top, extra, mod, payload))
     bpy = sys.modules.get("bpy")                        # inside Blender: its own binary runs workers
     binary = (getattr(bpy.app, "binary_path", "") or "") if bpy is not None else ""
     if binary and os.path.basename(binary).lower().startswith("blender"):

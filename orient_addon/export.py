@@ -226,10 +226,19 @@ def root_node_name(obj, preset):
     return name
 
 
-def export_fbx(context, obj, path, preset="unity", frame_start=None, frame_end=None, **overrides):
+def export_fbx(context, obj, path, preset="unity", frame_start=None, frame_end=None, fast=True, **overrides):
     """Export armature ``obj`` (and its child meshes) with its active
     Action to ``path`` using a preset (see :data:`PRESETS`).  Frame range:
-    the scene's unless given.  Returns the path."""
+    the scene's unless given.  Returns the path.
+
+    ``fast`` (default): when the pose comes only from quaternion/location
+    keys on every frame (what Orient's keying writes), Blender's exporter
+    writes the file from two frames and every frame's curves are filled in
+    from the Action with numpy — the same file structure, and the two
+    exported frames are checked against the numpy values before anything
+    is written.  Anything else (constraints, drivers, sparse keys, other
+    rotation modes) falls back to the exporter's frame-by-frame bake;
+    :data:`LAST_FBX_ANIMATION` says which path ran."""
     import bpy
 
     if preset not in PRESETS:
@@ -251,7 +260,19 @@ def export_fbx(context, obj, path, preset="unity", frame_start=None, frame_end=N
         with _selected_only(context, obj), cm, _renamed(obj, root_node_name(obj, preset)):
             sel = [obj] + [c for c in obj.children if c.type == "MESH"]
             with context.temp_override(active_object=obj, object=obj, selected_objects=sel):
-                bpy.ops.export_scene.fbx(filepath=os.fspath(path), **opts)
+                global LAST_FBX_ANIMATION
+                fs, fe = scene.frame_start, scene.frame_end
+                LAST_FBX_ANIMATION = "baked"
+                if fast and fe - fs >= 2 and opts.get("bake_anim", True) and opts.get("bake_anim_step", 1.0) == 1.0:
+                    try:
+                        _fast_animation(context, obj, path, opts, fs, fe)
+                        LAST_FBX_ANIMATION = "fast"
+                    except _NotFast as exc:
+                        LAST_FBX_ANIMATION = f"baked ({exc})"
+                    finally:
+                        scene.frame_start, scene.frame_end = fs, fe
+                if not LAST_FBX_ANIMATION.startswith("fast"):
+                    bpy.ops.export_scene.fbx(filepath=os.fspath(path), **opts)
     finally:
         scene.frame_start, scene.frame_end = saved
     return path
@@ -298,3 +319,285 @@ def export_bvh(context, obj, path, frame_start=None, frame_end=None, global_scal
                                     global_scale=float(global_scale), rotate_mode="NATIVE",
                                     root_transform_only=True)
     return path
+
+
+# ------------------------------------------------------- fast FBX animation
+#: How the last :func:`export_fbx` wrote its animation: "fast" (curves from
+#: the Action, see :func:`_fast_animation`) or "baked" (Blender's exporter
+#: sampled every frame).
+LAST_FBX_ANIMATION = None
+
+
+class _NotFast(Exception):
+    """The fast path does not apply (constraints, drivers, sparse keys...)."""
+
+
+def _pose_basis_arrays(obj, fs, fe):
+    """Pose-bone basis matrices (N, B, 4, 4) on frames fs..fe from the
+    active Action's keys, which must sit on every frame (the keying writes
+    exactly that); bone order = ``obj.data.bones``.  Raises _NotFast when the
+    pose depends on anything else (constraints, drivers, Euler/axis-angle
+    keys, keys off the frames)."""
+    import numpy as np
+    from .compat import Q
+
+    ad = obj.animation_data
+    if ad is None or ad.action is None or len(getattr(ad, "drivers", ())) or any(
+            len(pb.constraints) for pb in obj.pose.bones):
+        raise _NotFast("constraints or drivers")
+    if ad.nla_tracks and any(not t.mute for t in ad.nla_tracks):
+        raise _NotFast("unmuted NLA tracks")
+    frames = np.arange(fs, fe + 1, dtype=np.float64)
+    n = len(frames)
+    names = [b.name for b in obj.data.bones]
+    idx = {nm: i for i, nm in enumerate(names)}
+    rot = np.empty((n, len(names), 4))
+    loc = np.empty((n, len(names), 3))
+    scl = np.empty((n, len(names), 3))
+    keyed_rot = set()
+    for i, pb in enumerate(obj.pose.bones):
+        m = pb.matrix_basis
+        t, r, s = m.decompose()
+        rot[:, idx[pb.name]] = (r.w, r.x, r.y, r.z)
+        loc[:, idx[pb.name]] = tuple(t)
+        scl[:, idx[pb.name]] = tuple(s)
+    for fc in _action_fcurves(obj):
+        path = fc.data_path
+        if not path.startswith('pose.bones["'):
+            continue
+        bone, _, prop = path[len('pose.bones["'):].partition('"].')
+        if bone not in idx:
+            continue
+        if prop not in ("rotation_quaternion", "location", "scale") or fc.mute:
+            raise _NotFast(f"keys on {path}")
+        if prop == "rotation_quaternion" and obj.pose.bones[bone].rotation_mode != "QUATERNION":
+            raise _NotFast("quaternion keys on a non-quaternion bone")
+        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float64)
+        fc.keyframe_points.foreach_get("co", co)
+        kf, kv = co[0::2], co[1::2]
+        if len(fc.modifiers):
+            raise _NotFast("F-curve modifiers")
+        lo = np.searchsorted(kf, fs - 1e-4)
+        if len(kf) < lo + n or not np.allclose(kf[lo:lo + n], frames, atol=1e-4):
+            raise _NotFast(f"{path}: keys not on every frame {fs}..{fe}")
+        v = kv[lo:lo + n]
+        b, c = idx[bone], fc.array_index
+        if prop == "rotation_quaternion":
+            rot[:, b, c] = v
+            keyed_rot.add(b)
+        elif prop == "location":
+            loc[:, b, c] = v
+        else:
+            scl[:, b, c] = v
+    R = Q.to_matrix(Q.normalize(rot)) * scl[..., None, :]
+    M = np.zeros((n, len(names), 4, 4))
+    M[..., :3, :3] = R
+    M[..., :3, 3] = loc
+    M[..., 3, 3] = 1.0
+    return names, M
+
+
+def _local_arrays(obj, names, basis):
+    """FBX local transforms (N, B, 4, 4): parent-bone-relative pose matrices
+    ``(R_p⁻¹ R_b) · basis_b`` (armature-relative for root bones) — what the
+    exporter writes with bone axes Y/X (no bone correction)."""
+    import numpy as np
+
+    bones = obj.data.bones
+    rest = np.array([np.array(bones[nm].matrix_local) for nm in names])
+    rel = rest.copy()
+    for i, nm in enumerate(names):
+        p = bones[nm].parent
+        if p is not None:
+            rel[i] = np.linalg.inv(rest[names.index(p.name)]) @ rest[i]
+    return rel[None] @ basis
+
+
+def _euler_xyz_deg(Rm):
+    """Blender 'XYZ' Euler angles (degrees) of rotation matrices (N, 3, 3),
+    unwrapped along N so that consecutive keys interpolate the short way."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    e = Rotation.from_matrix(Rm).as_euler("xyz")     # extrinsic xyz = Blender's XYZ (R = Rz Ry Rx)
+    return np.degrees(np.unwrap(e, axis=0))
+
+
+def _fast_animation(context, obj, path, opts, fs, fe):
+    """Export with Blender's exporter on two frames only, then write every
+    frame's curves from the Action in numpy into the file (same nodes,
+    curve nodes and connections as the exporter made).  The two exported
+    frames are checked against the numpy values first (any difference in
+    convention → _NotFast, and the caller bakes normally)."""
+    import bpy
+    import numpy as np
+    from io_scene_fbx import encode_bin, fbx_utils, parse_fbx
+
+    names, basis = _pose_basis_arrays(obj, fs, fe)
+    local = _local_arrays(obj, names, basis)                    # (N, B, 4, 4)
+    n = local.shape[0]
+    scene = context.scene
+    scene.frame_start, scene.frame_end = fs, fs + 1
+    bpy.ops.export_scene.fbx(filepath=os.fspath(path), **opts)
+    root, version = parse_fbx.parse(os.fspath(path))
+
+    def find(e, key):
+        return [c for c in e.elems if c.id == key]
+
+    objects = find(root, b"Objects")[0]
+    by_id = {e.props[0]: e for e in objects.elems if e.props}
+    model_name = {e.props[0]: e.props[1].split(b"\x00")[0].decode() for e in objects.elems if e.id == b"Model"}
+    node_of = {}       # curve-node id -> (model id, property)
+    chan_of = {}       # curve id -> (curve-node id, channel)
+    for c in find(find(root, b"Connections")[0], b"C"):
+        if c.props[0] != b"OP":
+            continue
+        child, parent, prop = c.props[1], c.props[2], c.props[3]
+        ce, pe = by_id.get(child), by_id.get(parent)
+        if ce is None or pe is None:
+            continue
+        if ce.id == b"AnimationCurveNode" and pe.id == b"Model":
+            node_of[child] = (parent, prop)
+        elif ce.id == b"AnimationCurve" and pe.id == b"AnimationCurveNode":
+            chan_of[child] = (parent, prop)
+    bidx = {nm: i for i, nm in enumerate(names)}
+    Rm = local[..., :3, :3]
+    S = np.linalg.norm(Rm, axis=-2)
+    T = local[..., :3, 3]
+    E = np.stack([_euler_xyz_deg(Rm[:, b] / S[:, b][:, None, :]) for b in range(len(names))], axis=1)
+    values = {b"Lcl Translation": T, b"Lcl Rotation": E, b"Lcl Scaling": S}
+    axis = {b"d|X": 0, b"d|Y": 1, b"d|Z": 2}
+    fps = scene.render.fps / scene.render.fps_base
+    ktime = fbx_utils.FBX_KTIME
+    new_curves = {}
+    t_two = None
+    for cid, (nid, ch) in chan_of.items():
+        e = by_id[cid]
+        kids = {k.id: k for k in e.elems}
+        kt = np.asarray(kids[b"KeyTime"].props[0], dtype=np.int64)
+        kv = np.asarray(kids[b"KeyValueFloat"].props[0], dtype=np.float64)
+        if len(kt) != 2:
+            raise _NotFast("the two-frame export did not key two frames")
+        t_two = kt if t_two is None else t_two
+        mid, prop = node_of.get(nid, (None, None))
+        name = model_name.get(mid)
+        if name in bidx and prop in values:
+            col = values[prop][:, bidx[name], axis[ch]]
+            if prop == b"Lcl Rotation":
+                continue  # checked below, as rotations
+            # float32 arithmetic in the exporter: relative to the node's size
+            tol = 2e-5 * max(1.0, float(np.abs(values[prop][:2, bidx[name]]).max()))
+            if not np.allclose(col[:2], kv, atol=tol):
+                raise _NotFast(f"{name} {prop.decode()} {ch.decode()} differs from the exporter's: {col[:2]} vs {kv}")
+            new_curves[cid] = col
+        else:
+            if not np.allclose(kv[0], kv[1], atol=1e-6):
+                raise _NotFast(f"animated node {name!r} not from the Action")
+            new_curves[cid] = np.full(n, kv[0])
+    # rotations: compare as rotations (Euler branches may differ), then
+    # write ours (continuous over the whole take)
+    from scipy.spatial.transform import Rotation
+
+    rot_curves = {}
+    for cid, (nid, ch) in chan_of.items():
+        mid, prop = node_of.get(nid, (None, None))
+        if prop == b"Lcl Rotation" and model_name.get(mid) in bidx:
+            rot_curves.setdefault(mid, {})[axis[ch]] = cid
+    for mid, chans in rot_curves.items():
+        b = bidx[model_name[mid]]
+        if len(chans) != 3:
+            raise _NotFast("a rotation curve node without three curves")
+        theirs = np.stack([np.asarray({k.id: k for k in by_id[chans[a]].elems}[b"KeyValueFloat"].props[0],
+                                      dtype=np.float64) for a in range(3)], axis=1)
+        q_theirs = Rotation.from_euler("xyz", np.radians(theirs))
+        q_ours = Rotation.from_euler("xyz", np.radians(E[:2, b]))
+        if np.degrees((q_theirs.inv() * q_ours).magnitude()).max() > 1e-3:
+            raise _NotFast(f"{model_name[mid]} rotation differs from the exporter's")
+        for a in range(3):
+            new_curves[chans[a]] = E[:, b, a]
+    # times: the exporter's own formula on every frame
+    frames = np.arange(fs, fe + 1, dtype=np.float64)
+    t_all = (frames / fps * ktime).astype(np.int64)
+    if t_two is not None and not np.array_equal(t_all[:2], t_two):
+        t_zero = ((frames - fs) / fps * ktime).astype(np.int64)
+        if not np.array_equal(t_zero[:2], t_two):
+            raise _NotFast("key times follow another convention")
+        t_all = t_zero
+    _write_patched(path, root, version, new_curves, t_all, encode_bin)
+
+
+def _write_patched(path, root, version, new_curves, times, encode_bin):
+    """Re-encode the parsed file with the new curves and the time span."""
+    import numpy as np
+
+    t0, t1 = int(times[0]), int(times[-1])
+    n = len(times)
+    span_props = {b"LocalStart": t0, b"ReferenceStart": t0, b"TimeSpanStart": t0,
+                  b"LocalStop": t1, b"ReferenceStop": t1, b"TimeSpanStop": t1}
+
+    def conv(src, dst_parent, curve=None):
+        e = encode_bin.FBXElem(src.id)
+        override = None
+        if curve is not None:
+            override = {b"KeyTime": np.asarray(times, dtype=np.int64),
+                        b"KeyValueFloat": np.asarray(curve, dtype=np.float32),
+                        b"KeyAttrRefCount": np.array([n], dtype=np.int32)}.get(src.id)
+        props = list(src.props)
+        if src.id == b"P" and props and props[0] in span_props and src.props_type[-1:] == b"L":
+            props[-1] = span_props[props[0]]
+        if src.id in (b"LocalTime", b"ReferenceTime") and len(props) == 2:
+            props = [t0, t1]
+        for v, t in zip(props, src.props_type):
+            if override is not None:
+                v = override
+            _add(e, t, v)
+        for c in src.elems:
+            cid = src.props[0] if (src.id == b"AnimationCurve" and src.props) else None
+            conv(c, e, new_curves.get(cid) if cid is not None and cid in new_curves else curve)
+        dst_parent.elems.append(e)
+        return e
+
+    out = encode_bin.FBXElem(b"")
+    for c in root.elems:
+        conv(c, out)
+    encode_bin.write(os.fspath(path), out, version)
+
+
+def _add(e, t, v):
+    import numpy as np
+
+    code = bytes([t]) if isinstance(t, int) else t
+    if code == b"B":
+        e.add_bool(bool(v))
+    elif code == b"C":
+        e.add_char(v if isinstance(v, bytes) else bytes([v]))
+    elif code == b"Z":
+        e.add_int8(int(v))
+    elif code == b"Y":
+        e.add_int16(int(v))
+    elif code == b"I":
+        e.add_int32(int(v))
+    elif code == b"L":
+        e.add_int64(int(v))
+    elif code == b"F":
+        e.add_float32(float(v))
+    elif code == b"D":
+        e.add_float64(float(v))
+    elif code == b"R":
+        e.add_bytes(bytes(v))
+    elif code == b"S":
+        e.add_string(bytes(v))
+    elif code == b"i":
+        e.add_int32_array(np.asarray(v, dtype=np.int32))
+    elif code == b"l":
+        e.add_int64_array(np.asarray(v, dtype=np.int64))
+    elif code == b"f":
+        e.add_float32_array(np.asarray(v, dtype=np.float32))
+    elif code == b"d":
+        e.add_float64_array(np.asarray(v, dtype=np.float64))
+    elif code == b"b":
+        e.add_bool_array(np.asarray(v, dtype=bool))
+    elif code == b"c":
+        e.add_byte_array(np.asarray(v, dtype=np.uint8))
+    else:
+        raise _NotFast(f"unknown FBX property type {code!r}")

@@ -73,11 +73,17 @@ def source(tmp_path_factory):
     sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
     mats, rest = _sample(obj, SEGMENTS, SAMPLE)
     heads_before = np.array([tuple(b.head_local) for b in obj.data.bones])
-    files = {p: export.export_fbx(ctx, obj, str(out / f"take_{p}.fbx"), p) for p in export.PRESETS}
+    files, how = {}, {}
+    for p in export.PRESETS:
+        files[p] = export.export_fbx(ctx, obj, str(out / f"take_{p}.fbx"), p)
+        how[p] = export.LAST_FBX_ANIMATION
+    # Blender's exporter baking every frame itself, for the parity check
+    files["unity_baked"] = export.export_fbx(ctx, obj, str(out / "take_unity_baked.fbx"), "unity", fast=False)
+    how["unity_baked"] = export.LAST_FBX_ANIMATION
     files["bvh"] = export.export_bvh(ctx, obj, str(out / "take.bvh"))
     heads_after = np.array([tuple(b.head_local) for b in obj.data.bones])
     mats_after, _ = _sample(obj, SEGMENTS, SAMPLE)
-    return dict(mats=mats, rest=rest, files=files, heads=(heads_before, heads_after),
+    return dict(mats=mats, rest=rest, files=files, how=how, heads=(heads_before, heads_after),
                 mats_after=mats_after, scale=sc.unit_settings.scale_length, height=1.8)
 
 
@@ -89,8 +95,9 @@ def _import_fbx(path):
     return arms[0]
 
 
-@pytest.mark.parametrize("preset", list(export.PRESETS))
+@pytest.mark.parametrize("preset", list(export.PRESETS) + ["unity_baked"])
 def test_fbx_round_trip(source, preset):
+    assert source["how"][preset] == ("baked" if preset.endswith("_baked") else "fast")
     obj = _import_fbx(source["files"][preset])
     assert sorted(b.name for b in obj.data.bones) == sorted(SEGMENTS)       # no leaf bones added
     mats, _ = _sample(obj, SEGMENTS, SAMPLE)
@@ -232,3 +239,25 @@ def test_unreal_template_with_its_own_root_bone_and_a_skin(tmp_path):
     bpy.context.scene.frame_set(int(bpy.context.scene.frame_current))
     assert np.allclose(sorted(tuple(skin2.matrix_world @ v.co) for v in skin2.data.vertices),
                        sorted(verts_before), atol=1e-3)
+
+
+def test_fast_and_baked_fbx_agree_and_constraints_fall_back(source, tmp_path):
+    """The numpy-filled curves equal Blender's own frame-by-frame bake on
+    every frame; a pose that depends on a constraint is baked by Blender."""
+    frames = list(range(1, N + 1))
+    got = {}
+    for key in ("unity", "unity_baked"):
+        obj = _import_fbx(source["files"][key])
+        got[key], _ = _sample(obj, SEGMENTS, frames)
+    assert np.abs(got["unity"][..., :3, 3] - got["unity_baked"][..., :3, 3]).max() < 1e-4
+    assert np.degrees(Q.angle_between(_rot(got["unity"]), _rot(got["unity_baked"]))).max() < 0.01
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    body = BodyModel.builtin(1.8)
+    seg, pel = _motion(body)
+    obj = armature.create_body_armature(bpy.context, body)
+    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "c")
+    obj.pose.bones["head"].constraints.new("COPY_ROTATION").subtarget = ""
+    sc = bpy.context.scene
+    sc.frame_start, sc.frame_end = 1, N
+    export.export_fbx(bpy.context, obj, str(tmp_path / "c.fbx"), "unity")
+    assert export.LAST_FBX_ANIMATION.startswith("baked")
