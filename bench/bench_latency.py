@@ -110,10 +110,33 @@ def main(argv=None):
     lat = lat[np.isfinite(lat)]
     warm = lat[64:]  # skip the first second (imports, first allocations)
     print(f"{len(fi)} frames of {n} tracked; 15 devices @ 64 Hz, loss {a.loss:g}, tracker {a.tracker}, real pty, server in its own process")
-    print(f"bytes read by the reader thread: median {np.median(read_lat[64:]):.3f} ms after the completing write")
+    rl = read_lat[np.isfinite(read_lat)][64:]
+    proc_ms = ((ready[sel] - done_time[sel]) * 1e3)[64:]
+    print(f"machine load average (1 min): {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"  wake-up: bytes read by the reader thread {np.median(rl):.3f} ms (median), {np.percentile(rl, 99):.3f} ms (p99) after the write")
+    print(f"  processing: decode + assemble + track {np.median(proc_ms):.3f} ms (median), {np.percentile(proc_ms, 99):.3f} ms (p99)")
     print(f"latency (completing packet's last byte → tracked frame queued): median {np.median(warm):.3f} ms, "
           f"p99 {np.percentile(warm, 99):.3f} ms, max {warm.max():.3f} ms")
     print(f"tracking work per frame (posture + tracker step): median {np.median(live.step_times) * 1e3:.3f} ms")
+    # CPU cost of the completing packet's path, independent of the machine's load
+    from core.net.assembler import FrameAssembler
+    from core.net.codec import StreamDecoder
+
+    dec, asm = StreamDecoder(), FrameAssembler()
+    off = sched.offsets
+    cpu_last, cpu_track = [], []
+    offline = LiveTracker("loop://", tracker=None if a.tracker == "none" else a.tracker, start=False)
+    offline.reader.close()
+    for i in range(min(len(off) - 1, 64 * 16 * 5)):
+        t0 = time.thread_time()
+        blk = asm.feed(dec.feed(sched.data[off[i]:off[i + 1]]))
+        t1 = time.thread_time()
+        if len(blk):
+            offline._on_block(blk)
+            cpu_last.append(t1 - t0)
+            cpu_track.append(time.thread_time() - t1)
+    print(f"CPU time of the completing packet (thread_time): decode + assemble {np.median(cpu_last) * 1e3:.3f} ms, "
+          f"posture + tracker {np.median(cpu_track) * 1e3:.3f} ms (median)")
     ok = np.median(warm) < 2.0 and np.percentile(warm, 99) < 10.0
     print(f"targets median < 2 ms, p99 < 10 ms: {'met' if ok else 'NOT met'}")
     return 0 if ok else 1
