@@ -265,8 +265,8 @@ def _new_action(obj, name):
 def ensure_channelbag(act, slot):
     """The slot's channelbag in the Action's first layer/keyframe strip,
     created if needed (``bpy_extras.anim_utils.action_ensure_channelbag_for_slot``
-    where it exists — Blender 4.5+ — else the same through the layer API of
-    4.4)."""
+    where it exists — Blender 5.0 — else the same through the layer API of
+    4.4 and 4.5)."""
     from bpy_extras import anim_utils
 
     fn = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
