@@ -268,3 +268,43 @@ def test_source_take_with_missing_frames_and_invalid_samples():
     np.testing.assert_array_equal(b.frame_index, np.arange(100))
     assert not b.valid[50:60].any() and not b.valid[5, 7]
     assert b.valid.sum() == 90 * 15 - 1
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 400), st.sampled_from(["garbage", "jumpy", "wrapping"]))
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_assembler_survives_any_packet_sequence(seed, n, mode):
+    """Whatever packets arrive (random devices, counters, values, wraps and
+    jumps), frames come out strictly increasing, finite, bounded in memory."""
+    rng = np.random.default_rng(seed)
+    types = rng.choice([1, 2, 3, 4, 5], n)
+    dev = np.where(types == 5, 0xFF, rng.integers(0, 16, n))
+    if mode == "garbage":
+        f16 = rng.integers(0, 65536, n)
+    elif mode == "jumpy":
+        f16 = (np.cumsum(rng.choice([0, 0, 0, 1, 1, 2, -1, 700, -5000], n)) + 30000) % 65536
+    else:
+        f16 = (65500 + np.arange(n) // 3) % 65536
+    vals = rng.integers(-32768, 32768, (n, 9))
+    unit = rng.random(n) < 0.5
+    vals[unit, :4] = [32767, 0, 0, 0]
+    pk = Packets(types, dev, f16, rng.integers(0, 256, n), rng.integers(0, 256, n), vals.astype(np.int32), np.arange(n))
+    a = FrameAssembler(max_gap=200)
+    blocks = []
+    i = 0
+    while i < n:
+        k = int(rng.integers(1, 40))
+        blocks.append(a.feed(_take(pk, np.arange(i, min(i + k, n)))))
+        assert len(a.pending) <= a.max_gap + a.window + 2
+        i += k
+    blocks.append(a.flush())
+    b = FrameBlock.concat(blocks)
+    if len(b):
+        assert (np.diff(b.frame_index) >= 1).all()
+        assert np.isfinite(b.quat).all() and np.isfinite(b.acc).all()
+        nrm = np.linalg.norm(b.quat, axis=-1)
+        assert (np.abs(nrm - 1) <= 0.021).all()  # only checked values are ever held
+        assert set(np.unique(b.contact_bits)) <= {-1, 0, 1}

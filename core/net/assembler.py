@@ -354,7 +354,7 @@ class FrameAssembler:
             if self._stale < self.confirm_reset:
                 return fa  # the caller counts it late
             self._stale = 0
-            return self._rebase(f16, self.next_emit)
+            return self._rebase(f16, None)
         # far off the clock: an outlier unless confirmed by consecutive
         # packets that agree with each other (within the reorder window)
         if self._offcount and self._off_abs is not None and abs(fa - self._off_abs) <= self.window + 1:
@@ -367,14 +367,16 @@ class FrameAssembler:
             return None
         self.outliers -= self.confirm - 1  # those were not outliers after all
         self._offcount = 0
-        return self._rebase(f16, fa if far_ahead else self.next_emit)
+        return self._rebase(f16, fa if far_ahead else None)
 
     def _rebase(self, f16, new_abs):
         """Confirmed discontinuity: emit what we have, map ``f16`` to
-        ``new_abs`` (the next frame for a reset, the new position for a
-        jump ahead)."""
+        ``new_abs`` (the new position for a jump ahead; ``None``: the frame
+        after the last one emitted, for a reset)."""
         self.discontinuities += 1
         self._flush_pending()
+        if new_abs is None or new_abs < self.next_emit:
+            new_abs = self.next_emit  # continue right after the last emitted frame
         self._ref16, self._ref_abs = f16, new_abs
         self.next_emit = self.frontier = self._first_frame = new_abs
         return new_abs
