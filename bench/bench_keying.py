@@ -121,6 +121,8 @@ def pose_at(obj, frame, bone):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--e2e-minutes", type=float, default=1.0,
+                    help="length of the end-to-end orient.import_take run (read + track + key)")
     args = ap.parse_args()
     n = int(round(args.minutes * 60 * RATE))
     body = BodyModel.builtin()
@@ -190,8 +192,39 @@ def main():
         ob3.pose.bones["pelvis"].keyframe_insert("location", frame=k + 1)
     t_ins = (time.perf_counter() - t0) * n / m
     print(f"for scale: keyframe_insert per frame, {m} frames timed, extrapolated to {n}: ≈ {t_ins:.0f} s")
+    if args.e2e_minutes > 0:
+        end_to_end(body, args.e2e_minutes)
     print(f"machine load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     assert act.name == "bench"
+
+
+def end_to_end(body, minutes):
+    """orient.import_take's path on a take file: read, track (default
+    tracker), key — each stage timed."""
+    from core.take import Take
+    from core.takefile import read_take, write_take
+    from core.trackers import DEFAULT_TRACKER, track_take
+    from orient_addon import importer
+
+    n = int(round(minutes * 60 * RATE))
+    seg, _ = motion(n, seed=1)
+    acc = Q.rotate_inv(seg[:, 0], np.tile([0.0, 0.0, 9.80665], (n, 1)))  # standing: f = R^T (0 - g)
+    take = Take(RATE, np.arange(n), seg, np.ones((n, N_SEGMENTS), bool), acc, np.ones(n, bool), body)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "e2e.otake")
+        write_take(path, take)
+        t0 = time.perf_counter()
+        tk = read_take(path)
+        t_read = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        track_take(tk, DEFAULT_TRACKER)
+        t_track = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = importer.import_take(bpy.context, path, frame_rate_mode="TAKE")
+        t_all = time.perf_counter() - t0
+    print(f"end-to-end import of a {minutes:g}-min take file ({n} frames, tracker {DEFAULT_TRACKER}): "
+          f"{t_all:.2f} s in importer.import_take  [read {t_read:.2f} s, track {t_track:.2f} s measured "
+          f"separately; keying the rest, with {body.n_points} contact channels]; {res.n_frames} frames keyed")
 
 
 if __name__ == "__main__":
