@@ -137,28 +137,43 @@ def _qmul(a, b):
             aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _qnorm(q):
-    w, x, y, z = q
-    n = np.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
+# Array forms (quaternions (4, D), vectors (3, D), rows = components): a few
+# large numpy calls instead of dozens of small ones.
+_QIDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_QSGN = np.array([[1, -1, -1, -1], [1, 1, -1, 1], [1, 1, 1, -1], [1, -1, 1, 1]], float)[:, :, None]
 
 
-def _rot(q, v):
-    """Rotate vector components ``v`` by quaternion components ``q``."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    tx = y * vz - z * vy
-    ty = z * vx - x * vz
-    tz = x * vy - y * vx
-    tx, ty, tz = tx + tx, ty + ty, tz + tz  # 2 (u × v), exactly
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
+def _rmat_coeffs():
+    """(9, 16) matrix taking the outer product q qᵀ (flattened) to the
+    rotation matrix (flattened, row-major) of a unit quaternion."""
+    C = np.zeros((3, 3, 4, 4))
+    w, x, y, z = range(4)
+    terms = {
+        (0, 0): [(1, w, w), (1, x, x), (-1, y, y), (-1, z, z)],
+        (0, 1): [(2, x, y), (-2, w, z)], (0, 2): [(2, x, z), (2, w, y)],
+        (1, 0): [(2, x, y), (2, w, z)],
+        (1, 1): [(1, w, w), (-1, x, x), (1, y, y), (-1, z, z)],
+        (1, 2): [(2, y, z), (-2, w, x)],
+        (2, 0): [(2, x, z), (-2, w, y)], (2, 1): [(2, y, z), (2, w, x)],
+        (2, 2): [(1, w, w), (-1, x, x), (-1, y, y), (1, z, z)],
+    }
+    for (i, j), ts in terms.items():
+        for c, k, l in ts:
+            C[i, j, k, l] += c
+    return C.reshape(9, 16)
 
 
-def _rot_inv(q, v):
-    w, x, y, z = q
-    return _rot((w, -x, -y, -z), v)
+_RMAT = _rmat_coeffs()
+
+
+def _qmul_a(a, b):
+    """Hamilton product of (4, D) quaternion arrays."""
+    return (a[_QIDX] * _QSGN * b[None]).sum(axis=1)
+
+
+def _rmat_a(q):
+    """Rotation matrices (3, 3, D) of unit quaternions (4, D)."""
+    return (_RMAT @ (q[:, None, :] * q[None, :, :]).reshape(16, -1)).reshape(3, 3, -1)
 
 
 def _init_from_acc_mag(acc, mag, mag_ok):
@@ -288,8 +303,9 @@ class OrientationFilter:
         p = self.params
         self._D = D
         z = np.zeros(D)
-        self._qI = (np.ones(D), z.copy(), z.copy(), z.copy())
-        self._qa = (np.ones(D), z.copy(), z.copy(), z.copy())
+        self._qI = np.zeros((4, D))
+        self._qI[0] = 1.0
+        self._qa = self._qI.copy()
         self._delta = z.copy()
         self._head_init = np.zeros(D, bool)
         self._init = np.zeros(D, bool)
@@ -321,7 +337,7 @@ class OrientationFilter:
         if self._q0 is not None:
             q0 = Q.normalize(np.broadcast_to(self._q0, (D, 4)))
             qi = Q.mul(Q.conj(self._align), q0)
-            self._qI = tuple(qi[:, i].copy() for i in range(4))
+            self._qI = np.ascontiguousarray(qi.T)
             self._init[:] = True
             self._head_init[:] = True
             # trust q0's inclination: the low-pass starts at gravity along I's Z
@@ -412,8 +428,7 @@ class OrientationFilter:
                 idx = np.nonzero(new)[0]
                 q = _init_from_acc_mag(np.stack([ax, ay, az], -1)[idx],
                                        np.stack([mx, my, mz], -1)[idx], mv[idx])
-                for i in range(4):
-                    self._qI[i][idx] = q[:, i]
+                self._qI[:, idx] = q.T
                 self._init[idx] = True
                 self._head_init[idx] = mv[idx]
             just_init = new
@@ -464,18 +479,21 @@ class OrientationFilter:
         half = _HALF * ang
         small = ang < 1e-8
         s = np.where(small, _HALF * dt, np.sin(half) / np.where(small, _ONE, ang) * dt)
-        dq = (np.cos(half), wx * s, wy * s, wz * s)
-        qI = _qnorm(_qmul(self._qI, dq))
+        dq = np.empty((4, D))
+        dq[0] = np.cos(half)
+        dq[1:] = w3 * s
+        qI = _qmul_a(self._qI, dq)
+        qI /= np.sqrt((qI * qI).sum(axis=0))
         if waiting is not None:
             # not yet initialised, or initialised from this very sample (the
             # orientation at this sample's time): no gyro step
             hold = waiting | just_init
             if hold.any():
-                qI = tuple(np.where(hold, o, n) for o, n in zip(self._qI, qI))
+                qI = np.where(hold, self._qI, qI)
         self._qI = qI
 
         # ---- inclination: low-pass of the specific force in I ---------------
-        aI = _rot(qI, (ax, ay, az))
+        aI = (_rmat_a(qI) * a3[None]).sum(axis=1)  # (3, D): a in I
         (b0, b1, b2), (a1, a2) = self._b, self._a
         z1, z2, lp = self._z1, self._z2, self._lp
         fresh = None
@@ -513,7 +531,7 @@ class OrientationFilter:
             if self._all_lp_ok and (self._n_avg >= self._n_start).all():
                 self._avg_done = True
         gate_all = all_ok or bool(gate.all())
-        x = np.array(aI)
+        x = aI
         y = b0 * x + z1
         n1 = b1 * x - a1 * y + z2
         n2 = b2 * x - a2 * y
@@ -530,7 +548,7 @@ class OrientationFilter:
             z2 = np.where(upd, n2, z2)
         self._lp, self._z1, self._z2 = lp, z1, z2
         qa = self._qa
-        ex, ey, ez = _rot(qa, lp)
+        ex, ey, ez = (_rmat_a(qa) * lp[None]).sum(axis=1)
         en = np.sqrt(ex * ex + ey * ey + ez * ez)
         en = np.where(en > 0, en, _ONE)
         ex, ey, ez = ex / en, ey / en, ez / en
@@ -542,16 +560,15 @@ class OrientationFilter:
         cw = np.where(flip, 0.0, cw)
         cn = np.sqrt(cw * cw + cx * cx + cy * cy)
         cw, cx, cy = cw / cn, cx / cn, cy / cn
-        qw, qx, qy, qz = qa
-        qa = _qnorm((cw * qw - cx * qx - cy * qy,
-                     cw * qx + cx * qw - cy * qz,
-                     cw * qy + cx * qz + cy * qw,
-                     cw * qz + cx * qy - cy * qx))
+        qa = _qmul_a(np.array((cw, cx, cy, np.zeros(D))), qa)
+        qa /= np.sqrt((qa * qa).sum(axis=0))
         self._qa = qa
-        q6 = _qmul(qa, qI)
+        q6 = _qmul_a(qa, qI)
+        R6 = _rmat_a(q6)
 
         # ---- heading from the magnetometer's horizontal projection ----------
-        hx, hy, hz = _rot(q6, (mx, my, mz))
+        m3 = m.T if all_ok else np.array((mx, my, mz))
+        hx, hy, hz = (R6 * m3[None]).sum(axis=1)
         hh = np.sqrt(hx * hx + hy * hy)
         dip = np.arctan2(hz, hh)
         dmeas = np.arctan2(hy, hx)
@@ -607,7 +624,8 @@ class OrientationFilter:
         if self._k_bmot:
             moving = ~rest & gate & gv
             # correction rotation vector (world): tilt 2·(cx, cy, 0), heading −dd
-            c_s = np.array(_rot_inv(q6, (cx + cx, cy + cy, -self._bias_mag_w * dd)))
+            c_w = np.array((cx + cx, cy + cy, -self._bias_mag_w * dd))
+            c_s = (R6 * c_w[:, None]).sum(axis=0)  # R6ᵀ c_w: world → sensor
             bmax = p["bias_max"]
             b = np.where(moving, b - self._k_bmot * c_s, b)
             self._bias = np.minimum(np.maximum(b, -bmax), bmax)
