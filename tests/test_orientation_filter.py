@@ -314,6 +314,10 @@ def test_devices_are_independent():
     gyr = rng.normal(0, 0.5, (M, D, 3))
     acc = np.array([0, 0, G]) + rng.normal(0, 1.0, (M, D, 3))
     mag = M_WORLD + rng.normal(0, 3.0, (M, D, 3))
+    # dropouts on some devices only: the masked (partially valid) code paths
+    gyr[40:45, 1] = np.nan
+    acc[:10, 2] = np.nan  # device 2 starts uninitialised
+    mag[100:130, 3] = 0.0
     q_all = run_filter(gyr, acc, mag, 100.0)
     for d in range(D):
         q_one = run_filter(gyr[:, d], acc[:, d], mag[:, d], 100.0)
