@@ -144,7 +144,9 @@ def test_sample_data_regenerates_bit_for_bit(tmp_path):
     name = names[0] if len(names) == 1 else "walk"
     got = write_samples(tmp_path, [name])
     (path, digest), = got.items()
-    assert digest == hashlib.sha256((committed / f"{name}.otake").read_bytes()).hexdigest()
+    assert digest == hashlib.sha256((committed / f"{name}.otake").read_bytes()).hexdigest(), (
+        f"sample_data/{name}.otake is not what the code makes now (the performer, the simulation or the "
+        "device filter changed): run `make sample-data` and commit sample_data/")
 
 
 def test_sample_data_is_small_and_readable():
