@@ -354,7 +354,6 @@ def _pose_basis_arrays(obj, fs, fe):
     rot = np.empty((n, len(names), 4))
     loc = np.empty((n, len(names), 3))
     scl = np.empty((n, len(names), 3))
-    keyed_rot = set()
     for i, pb in enumerate(obj.pose.bones):
         m = pb.matrix_basis
         t, r, s = m.decompose()
@@ -384,7 +383,6 @@ def _pose_basis_arrays(obj, fs, fe):
         b, c = idx[bone], fc.array_index
         if prop == "rotation_quaternion":
             rot[:, b, c] = v
-            keyed_rot.add(b)
         elif prop == "location":
             loc[:, b, c] = v
         else:
@@ -414,12 +412,20 @@ def _local_arrays(obj, names, basis):
 
 
 def _euler_xyz_deg(Rm):
-    """Blender 'XYZ' Euler angles (degrees) of rotation matrices (N, 3, 3),
-    unwrapped along N so that consecutive keys interpolate the short way."""
+    """Blender 'XYZ' Euler angles (degrees) of rotation matrices (N, ..., 3, 3)
+    (``R = Rz(z) Ry(y) Rx(x)``), unwrapped along N so that consecutive keys
+    interpolate the short way.  Closed form, vectorised; at gimbal lock
+    (|cos y| < 1e-6) z is set to 0 and x absorbs the rotation."""
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
-    e = Rotation.from_matrix(Rm).as_euler("xyz")     # extrinsic xyz = Blender's XYZ (R = Rz Ry Rx)
+    r00, r10, r20 = Rm[..., 0, 0], Rm[..., 1, 0], Rm[..., 2, 0]
+    r21, r22 = Rm[..., 2, 1], Rm[..., 2, 2]
+    cy = np.hypot(r00, r10)
+    y = np.arctan2(-r20, cy)
+    lock = cy < 1e-6
+    x = np.where(lock, np.arctan2(-Rm[..., 1, 2], Rm[..., 1, 1]), np.arctan2(r21, r22))
+    z = np.where(lock, 0.0, np.arctan2(r10, r00))
+    e = np.stack([x, y, z], axis=-1)
     return np.degrees(np.unwrap(e, axis=0))
 
 
@@ -464,7 +470,7 @@ def _fast_animation(context, obj, path, opts, fs, fe):
     Rm = local[..., :3, :3]
     S = np.linalg.norm(Rm, axis=-2)
     T = local[..., :3, 3]
-    E = np.stack([_euler_xyz_deg(Rm[:, b] / S[:, b][:, None, :]) for b in range(len(names))], axis=1)
+    E = _euler_xyz_deg(Rm / S[..., None, :])
     values = {b"Lcl Translation": T, b"Lcl Rotation": E, b"Lcl Scaling": S}
     axis = {b"d|X": 0, b"d|Y": 1, b"d|Z": 2}
     fps = scene.render.fps / scene.render.fps_base
@@ -563,6 +569,9 @@ def _write_patched(path, root, version, new_curves, times, encode_bin):
     encode_bin.write(os.fspath(path), out, version)
 
 
+_COMPRESSED = {}
+
+
 def _add(e, t, v):
     import numpy as np
 
@@ -590,7 +599,23 @@ def _add(e, t, v):
     elif code == b"i":
         e.add_int32_array(np.asarray(v, dtype=np.int32))
     elif code == b"l":
-        e.add_int64_array(np.asarray(v, dtype=np.int64))
+        a = np.ascontiguousarray(v, dtype="<i8")
+        if a.size > 64 and hasattr(e, "props_type") and hasattr(e, "props"):
+            # every curve shares the same key times: compress them once
+            raw = a.tobytes()
+            packed = _COMPRESSED.get(raw)
+            if packed is None:
+                import struct
+                import zlib
+
+                comp = zlib.compress(raw, 1)
+                packed = struct.pack("<3I", a.size, 1, len(comp)) + comp
+                _COMPRESSED.clear()
+                _COMPRESSED[raw] = packed
+            e.props_type.append(b"l"[0])
+            e.props.append(packed)
+        else:
+            e.add_int64_array(a)
     elif code == b"f":
         e.add_float32_array(np.asarray(v, dtype=np.float32))
     elif code == b"d":
