@@ -203,7 +203,9 @@ class FrameAssembler:
         self.hold_acc = np.zeros(3)
         self.last_seen = np.full(n_devices, -(10**12), dtype=np.int64)
         self.first_seen = np.full(n_devices, -1, dtype=np.int64)
-        self.dev = [DeviceStats() for _ in range(n_devices)]
+        self._dev = [DeviceStats() for _ in range(n_devices)]
+        self._ftotal = np.zeros(n_devices, np.int64)
+        self._fvalid = np.zeros(n_devices, np.int64)
         self._last_seq = [None] * n_devices
         self.outliers = 0
         self.discontinuities = 0
@@ -238,6 +240,14 @@ class FrameAssembler:
         if self.frontier is not None:
             while self.next_emit <= self.frontier:
                 self._emit_one()
+
+    @property
+    def dev(self) -> list:
+        """Per-device :class:`DeviceStats` (cumulative)."""
+        for d, st in enumerate(self._dev):
+            st.frames_total = int(self._ftotal[d])
+            st.frames_valid = int(self._fvalid[d])
+        return self._dev
 
     def recent(self):
         """Per-device (rate Hz (n,), loss fraction (n,), seen (n,) bool) over
@@ -284,7 +294,7 @@ class FrameAssembler:
                 continue
             if fa < self.next_emit:
                 if t != _T_END:
-                    self.dev[dev].late += 1
+                    self._dev[dev].late += 1
                     self._seq(dev, seqs[i])
                 continue
             slot = self.pending.get(fa)
@@ -293,7 +303,7 @@ class FrameAssembler:
             if t == _T_END:
                 slot.mask = int(v[i, 0])
             else:
-                st = self.dev[dev]
+                st = self._dev[dev]
                 if slot.arrived[dev]:
                     st.duplicates += 1
                     continue
@@ -386,13 +396,13 @@ class FrameAssembler:
         if last is not None:
             gap = (seq - last - 1) % 256
             if gap < 128:
-                self.dev[dev].seq_gaps += gap
+                self._dev[dev].seq_gaps += gap
                 self._last_seq[dev] = seq
         else:
             self._last_seq[dev] = seq
 
     def _status(self, dev, v):
-        self.dev[dev].status = {"battery_mv": int(v[0]), "link_quality": int(v[1]), "rssi_dbm": int(v[2]), "errors": int(v[3])}
+        self._dev[dev].status = {"battery_mv": int(v[0]), "link_quality": int(v[1]), "rssi_dbm": int(v[2]), "errors": int(v[3])}
 
     def _raw(self, dev, fa, v):
         gyr = v[0:3] * GYR_SCALE
@@ -438,11 +448,8 @@ class FrameAssembler:
         acc_ok = slot.acc is not None and slot.acc_ok
         if acc_ok:
             self.hold_acc = np.array(slot.acc, dtype=float)
-        seen = self.first_seen >= 0
-        for d in np.flatnonzero(seen):
-            self.dev[d].frames_total += 1
-        for d in np.flatnonzero(v):
-            self.dev[d].frames_valid += 1
+        self._ftotal += self.first_seen >= 0
+        self._fvalid += v
         self._recent[self._recent_n % len(self._recent)] = v
         self._recent_n += 1
         contact = np.where(v, slot.contact, -1).astype(np.int8)
