@@ -140,13 +140,14 @@ def main():
     rot = solver.rotations(seg)
     solver.root_location(pel)
     t_solve = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     act = keying.key_motion(ob, frames, seg, pel, bmap, "bench", seg_rest=body.rest_quat)
     t_key = time.perf_counter() - t0
+    c_key = time.process_time() - c0
     n_curves = 15 * 4 + 3
     print(f"orient keying (key_motion, {n_curves} F-curves × {n} keys = {n_curves * n / 1e6:.2f} M keys): "
-          f"{t_key:.3f} s  [of which rotation solve ≈ {t_solve:.3f} s]  target < 2 s: "
-          f"{'OK' if t_key < 2 else 'MISSED'}")
+          f"{t_key:.3f} s wall, {c_key:.3f} s CPU  [of which rotation solve ≈ {t_solve:.3f} s]  target < 2 s: "
+          f"{'OK' if t_key < 2 else 'MISSED'} (wall)")
     del rot
 
     P = body.n_points
