@@ -87,7 +87,7 @@ def main():
     print(f"record size: {TF.FRAME_DTYPE.itemsize} bytes/frame")
     print(f"write_take (frames+truth{'+raw' if a.raw else ''}): {tw * 1e3:8.1f} ms   file {size / 1e6:7.2f} MB")
     print(f"read_take  (frames+truth{'+raw' if a.raw else ''}): {tl * 1e3:8.1f} ms")
-    print(f"read_take  (frames only):      {tl2 * 1e3:8.1f} ms   file {size_frames / 1e6:7.2f} MB")
+    print(f"read_take  (without truth):    {tl2 * 1e3:8.1f} ms   file {size_frames / 1e6:7.2f} MB")
     print(f"TakeWriter.append, 1 frame/call, {m} frames: {ts * 1e3:.1f} ms total, "
           f"{ts / m * 1e6:.1f} us/frame (incl. fsync every {TF.CHUNK_FRAMES} frames)")
     if a.fuzz:
