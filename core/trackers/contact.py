@@ -161,30 +161,33 @@ class ContactTracker(Tracker):
         L0 = math.exp(-0.5 * self.gate ** 2)
         self._L0 = L0
         self._H_LOCK = np.array([self._H_POS, self._H_POS, self._H_Z])
+        self._m_half_inv_fs2 = -0.5 / self.floor_sigma ** 2
+        self._nsym = 0
         self._R_LOCK = np.array([self.r_pos ** 2, self.r_pos ** 2, self.r_lowz ** 2])
 
     # ------------------------------------------------------- primitives
     def _scalar_update(self, h, z, r2, axes=slice(None)):
-        """Per-axis scalar measurement ``z_a = h · s_a + noise(r2)``; Joseph form."""
-        s = self._s[axes]
-        P = self._P[axes]
-        Ph = P @ h                                   # (n, 4)
-        S = Ph @ h + r2                              # (n,)
-        K = Ph / S[:, None]
-        self._s[axes] = s + K * (z - s @ h)[:, None]
-        IKH = self._I4 - K[:, :, None] * h[None, None, :]
-        self._P[axes] = IKH @ P @ IKH.transpose(0, 2, 1) + r2 * (K[:, :, None] * K[:, None, :])
+        """Per-axis scalar measurement ``z_a = h · s_a + noise(r2)``."""
+        self._update_h(np.broadcast_to(h, self._s[axes].shape), z, r2, axes)
 
     def _update3(self, H, z, r2):
         """One scalar measurement per axis, all three axes at once:
-        ``z_a = H_a · s_a + noise(r2_a)`` with H (3, 4); Joseph form."""
-        P = self._P
-        Ph = (P @ H[:, :, None])[:, :, 0]            # (3, 4)
-        S = (Ph * H).sum(axis=1) + r2                 # (3,)
+        ``z_a = H_a · s_a + noise(r2_a)`` with H (3, 4)."""
+        self._update_h(H, z, r2, slice(None))
+
+    def _update_h(self, H, z, r2, axes):
+        """Kalman update, Joseph form ``(I−KH) P (I−KH)ᵀ + K r Kᵀ`` written
+        out for a scalar measurement: ``P − K Phᵀ − Ph Kᵀ + S K Kᵀ`` with
+        ``Ph = P Hᵀ`` and ``S = H P Hᵀ + r`` (the same expression, valid for
+        any gain, without 4×4 products)."""
+        P = self._P[axes]
+        s = self._s[axes]
+        Ph = (P * H[:, None, :]).sum(axis=2)          # (n, 4) = P Hᵀ
+        S = (Ph * H).sum(axis=1) + r2                 # (n,)
         K = Ph / S[:, None]
-        self._s += K * (z - (self._s * H).sum(axis=1))[:, None]
-        IKH = self._I4 - K[:, :, None] * H[:, None, :]
-        P[...] = IKH @ P @ IKH.transpose(0, 2, 1) + r2[:, None, None] * (K[:, :, None] * K[:, None, :])
+        s += K * (z - (s * H).sum(axis=1))[:, None]
+        KPh = K[:, :, None] * Ph[:, None, :]
+        P += (S[:, None, None] * K[:, :, None]) * K[:, None, :] - KPh - KPh.transpose(0, 2, 1)
 
     _H_POS = np.array([-1.0, 0.0, 0.0, 1.0])    # p_j = A − x
     _H_FLOOR = np.array([0.0, 0.0, 0.0, 1.0])   # A_z = floor level
@@ -238,7 +241,7 @@ class ContactTracker(Tracker):
         Q = self._Q if self._t_free <= self.t_lockout else self._Q + self._Qr
         P[...] = (P.reshape(3, 16) @ self._KFT).reshape(3, 4, 4) + Q
         Ftot = F
-        probs = np.zeros(npts)
+        probs = None
         anchor = -1
         used = False
         if vj is not None:
@@ -249,15 +252,15 @@ class ContactTracker(Tracker):
             Lv = np.exp(-0.5 * d2)
             # world-height prior: the point's predicted height above the
             # nearest learned floor level (flight: feet far above the floor)
-            h = s[2, _X] + posture[:, 2]
+            pz = posture[:, 2]
             fl = self._floors
             if len(fl) == 1:
-                dh = h - fl[0]
+                dh = pz + (s[2, _X] - fl[0])
             else:
+                h = s[2, _X] + pz
                 fa = np.asarray(fl)
                 dh = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
-            u = dh * (1.0 / self.floor_sigma)
-            L = prior * (np.exp(-0.5 * u * u) + self.floor_eps) * Lv
+            L = prior * Lv * (np.exp(self._m_half_inv_fs2 * (dh * dh)) + self.floor_eps)
             probs = L / (L + self._L0)
             self._new_floor(posture, prior, Lv, dh, dt)
             # ---- lock management
@@ -270,7 +273,7 @@ class ContactTracker(Tracker):
                 # is now clearly lower takes over (a rolling foot: heel → ball
                 # → toe), so the anchor is not dragged by a rising heel
                 z = posture[:, 2]
-                ok = (probs >= self.p_release) & (z < z[lock] - self.lp_switch)
+                ok = (z < z[lock] - self.lp_switch) & (probs >= self.p_release)
                 if ok.any():
                     i = int(np.argmin(np.where(ok, z, np.inf)))
                     lock, new_lock = i, True
@@ -322,7 +325,12 @@ class ContactTracker(Tracker):
                                 self._scalar_update(self._H_Z, np.array([zl]), self.r_lowz ** 2, axes=slice(2, 3))
         elif rec is not None:
             rec.append(Ftot, s, P)
-        P[...] = 0.5 * (P + P.transpose(0, 2, 1))
+        self._nsym += 1
+        if self._nsym >= 8:   # Joseph updates keep P symmetric to rounding; re-symmetrise now and then
+            P[...] = 0.5 * (P + P.transpose(0, 2, 1))
+            self._nsym = 0
+        if probs is None:
+            probs = np.zeros(npts)
         self._t_free = 0.0 if used else self._t_free + dt
         if rec is not None:
             rec.post(s, P, not used)
