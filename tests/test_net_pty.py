@@ -181,9 +181,10 @@ def test_commands_over_the_pty(source):
             rd.send(PacketType.IDENTIFY, dev=11)
             rd.send(PacketType.IDENTIFY, dev=14 + 1)
             rd.send(PacketType.SET_RATE, values=[1000])
+            rd.send(PacketType.SET_RATE, values=[64])
             rd.send(PacketType.START)
             deadline = time.monotonic() + 5
-            while len(rd.replies) < 5 and time.monotonic() < deadline:
+            while len(rd.replies) < 6 and time.monotonic() < deadline:
                 time.sleep(0.05)
             replies = list(rd.replies)
             lst = [r for r in replies if r[0] == int(PacketType.DEVICE_LIST)]
@@ -191,7 +192,8 @@ def test_commands_over_the_pty(source):
             assert [e[0] for e in lst[0][2]] == list(range(15))
             assert lst[0][2][0][1] == 1 and lst[0][2][11][2] == 1  # pelvis sends acceleration; foot_l has an insole
             assert acks == [[int(PacketType.IDENTIFY), AckResult.OK], [int(PacketType.IDENTIFY), AckResult.NO_SUCH_DEVICE],
-                            [int(PacketType.SET_RATE), AckResult.BAD_ARGUMENT], [int(PacketType.START), AckResult.OK]]
+                            [int(PacketType.SET_RATE), AckResult.BAD_ARGUMENT], [int(PacketType.SET_RATE), AckResult.OK],
+                            [int(PacketType.START), AckResult.OK]]
             while rd.stats()["frames"] < 64 and time.monotonic() < deadline + 5:
                 time.sleep(0.05)
             b = rd.get()

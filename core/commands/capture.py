@@ -24,6 +24,7 @@ def add_parser(subparsers):
     p.add_argument("-o", "--output", required=True, metavar="TAKE", help="take file to write (.otake)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
     p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port (default 921600)")
+    p.add_argument("--rate", type=int, choices=(16, 32, 64), help="TDMA frame rate to request from the base station (default: its 64 Hz)")
     p.add_argument("--body-from", metavar="TAKE", help="copy the body model and calibration from this take")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
@@ -62,7 +63,7 @@ def run(args) -> int:
 
     try:
         summ = capture(args.port, args.output, duration=args.duration, body=body, calibration=calibration,
-                       stop=stop, baudrate=args.baud, on_progress=progress)
+                       stop=stop, baudrate=args.baud, on_progress=progress, rate=args.rate)
     except CaptureError as exc:
         if not args.quiet:
             print(file=sys.stderr)

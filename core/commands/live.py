@@ -26,6 +26,7 @@ def add_parser(subparsers):
     p.add_argument("port", metavar="PORT", help="serial port, pty from 'orient serve', or pyserial URL")
     p.add_argument("--tracker", default="default", help="position tracker (int, lp, ctkf, contact; 'none' = posture only)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
+    p.add_argument("--rate", type=int, choices=(16, 32, 64), help="TDMA frame rate to request from the base station (default: its 64 Hz)")
     p.add_argument("--body-from", metavar="TAKE", help="body model and calibration from this take")
     p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port")
     p.add_argument("--interval", type=float, default=0.5, metavar="S", help="status refresh interval, seconds")
@@ -83,7 +84,7 @@ def run(args) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda s, f: stop.set())
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
-    live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud)
+    live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud, rate=args.rate)
     if live.tracker_error:
         print(f"live: {live.tracker_error}; showing posture only", file=sys.stderr)
     first = None

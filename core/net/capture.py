@@ -61,13 +61,14 @@ class CaptureSummary:
 
 
 def capture(port, path, duration=None, body=None, calibration=None, header=None, stop: threading.Event | None = None,
-            baudrate=921600, flush_s=0.5, poll_s=0.05, on_progress=None, reader=None) -> CaptureSummary:
+            baudrate=921600, flush_s=0.5, poll_s=0.05, on_progress=None, reader=None, rate=None) -> CaptureSummary:
     """Record from ``port`` into the take file ``path`` until stopped.
 
     duration: seconds of take time (frames / rate, from the TDMA counter);
     body / calibration: stored in the take (default: the built-in body,
     identity mounts); header: extra provenance; stop: an Event that ends the
-    capture cleanly; on_progress: ``f(summary)`` called about every second.
+    capture cleanly; on_progress: ``f(summary)`` called about every second;
+    rate: TDMA frame rate to request (Hz; default the network's 64 Hz).
     Raises :class:`CaptureError` (with the summary) when the port vanishes
     or the disk fails — after closing the take.
     """
@@ -75,7 +76,7 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
 
     body = body or BodyModel.builtin()
     stop = stop or threading.Event()
-    rd = reader or SerialReader(port, baudrate=baudrate)
+    rd = reader or SerialReader(port, baudrate=baudrate, rate=rate)
     rate = rd.assembler.rate
     hdr = {"source": str(port), "captured_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "capture": "orient capture"}
     hdr.update(header or {})

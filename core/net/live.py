@@ -85,7 +85,7 @@ class LiveTracker:
         self.tracker = None
         self.tracker_name = None
         self.tracker_error = None
-        self.rate = 64.0
+        self.rate = float(reader_kw.get("rate") or 64.0)
         if tracker is not None:
             try:
                 from ..trackers import DEFAULT_TRACKER, make_tracker

@@ -111,13 +111,15 @@ class SerialReader:
     queue_frames: most frames kept queued for a consumer that does not
         drain (oldest dropped, counted in ``stats()['queue_dropped']``);
         ``None`` = unbounded (capture).
+    rate: TDMA frame rate, Hz: sent to the base station (SET_RATE) and used
+        for the frame clock; ``None`` = the base station's default, 64 Hz.
     """
 
-    def __init__(self, port, baudrate=921600, start=True, on_block=None, idle_flush=0.25, assembler=None, queue_frames=None):
+    def __init__(self, port, baudrate=921600, start=True, on_block=None, idle_flush=0.25, assembler=None, queue_frames=None, rate=None):
         self.port_name = port if isinstance(port, str) else getattr(port, "port", "<port>")
         self.ser = open_port(port, baudrate) if isinstance(port, (str, os.PathLike)) else port
         self.decoder = StreamDecoder()
-        self.assembler = assembler or FrameAssembler()
+        self.assembler = assembler or FrameAssembler(rate=rate or 64.0)
         self.on_block = on_block
         self.idle_flush = idle_flush
         self.queue_frames = queue_frames
@@ -134,6 +136,8 @@ class SerialReader:
         self.last_bytes_time = self.t_start
         self._send_start = start
         self._thread = threading.Thread(target=self._run, name=f"orient-reader {self.port_name}", daemon=True)
+        if rate is not None:
+            self.send(PacketType.SET_RATE, values=[int(rate)])
         if start:
             self.send(PacketType.START)
         self._thread.start()
