@@ -299,3 +299,17 @@ def test_lp_locks_height_to_floor():
     np.testing.assert_allclose(r.pos[0], [0, 0, 1.0])
     world_anchor = r.pos[20:] + posture[20:, hr]
     np.testing.assert_allclose(world_anchor[:, 2], 0.0, atol=1e-12)
+
+
+def test_contact_learns_a_second_floor_level():
+    """Walking up onto a 0.2 m platform: the contact tracker learns the new
+    floor level and keeps the height; LP, whose floor is fixed, ends 0.2 m low."""
+    sc = S.two_foot_walk(duration=12.0, step_at=6.0, step_h=0.2)
+    r = _run("contact", sc)
+    floors = r.info["floors"]
+    assert len(floors) == 2
+    np.testing.assert_allclose(floors[1] - floors[0], 0.2, atol=0.02)
+    assert np.abs(r.pos[:, 2] - sc["pos"][:, 2]).max() < 0.03
+    assert _err(r, sc)[-1] < 0.05
+    lp = _run("lp", sc)
+    assert abs(lp.pos[-1, 2] - sc["pos"][-1, 2]) > 0.15

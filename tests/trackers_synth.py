@@ -148,7 +148,8 @@ def ballistic_jump(rate=64.0, t_stand=0.5, t_push=0.4, v0=(1.2, 0.3, 2.2), t_lan
                 contacts=contacts, times=t, flight=flight)
 
 
-def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lift=0.08):
+def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lift=0.08, step_at=None,
+                  step_h=0.0, step_w=1.2):
     """A stylised walk: feet alternate between fixed footprints and swings.
 
     Pelvis: ``x = speed t``, y = 0.03 sin(π t/period), z = z0 + 0.02 cos(4π t/period)
@@ -157,6 +158,10 @@ def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lif
     footprint with a quintic profile and a ``lift`` (m) arc.  Other points
     keep their rest offsets.  Starts from an exactly known velocity (the
     test passes ``start_vel`` only to Int).
+
+    ``step_at`` (m, x): footprints at or beyond it are ``step_h`` (m) higher
+    (a platform); the pelvis rises by ``step_h`` over ``step_w`` m of travel
+    centred on ``step_at`` (quintic, so the acceleration stays analytic).
     """
     body = BodyModel.builtin()
     rest = body.rest_points()
@@ -168,6 +173,11 @@ def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lif
     pos = np.stack([speed * t, 0.03 * np.sin(w * t), z0 + 0.02 * np.cos(4 * w * t)], 1)
     vel = np.stack([np.full(n, speed), 0.03 * w * np.cos(w * t), -0.08 * w * np.sin(4 * w * t)], 1)
     acc = np.stack([np.zeros(n), -0.03 * w * w * np.sin(w * t), -0.32 * w * w * np.cos(4 * w * t)], 1)
+    if step_at is not None:
+        ss, ds, dds = _smoothstep((speed * t - step_at + 0.5 * step_w) / step_w)
+        pos[:, 2] += step_h * ss
+        vel[:, 2] += step_h * ds * speed / step_w
+        acc[:, 2] += step_h * dds * (speed / step_w) ** 2
     posture = np.repeat(rest[None], n, axis=0)
     contacts = np.zeros(posture.shape[:2], bool)
     step = speed * period  # each foot advances this much per period
@@ -186,6 +196,12 @@ def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lif
         swing_x = step * (cyc + 0.5 * duty) - step * phase + step * s
         fx = np.where(c < duty, foot_x, swing_x)
         fz = np.where(c < duty, 0.0, lift * np.sin(np.pi * u))
+        if step_at is not None:
+            # footprint heights: the platform from step_at on
+            x_from = step * (cyc + 0.5 * duty) - step * phase + rest[idx[0], 0] * 0
+            z_from = np.where(x_from >= step_at, step_h, 0.0)
+            z_to = np.where(x_from + step >= step_at, step_h, 0.0)
+            fz = fz + np.where(c < duty, z_from, z_from + (z_to - z_from) * s)
         world = base[None] + np.stack([fx, np.zeros(n), fz], 1)[:, None, :]
         posture[:, idx] = world - pos[:, None, :]
         contacts[:, idx] = (c < duty)[:, None]
