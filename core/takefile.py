@@ -257,7 +257,8 @@ class TakeWriter:
         self.n_raw = 0
         self.has_truth = False
         self.closed = False
-        self._f.write(PREAMBLE.pack(MAGIC, VERSION, 0) + _chunk(TAG_HEAD, payload))
+        self._good = 0  # file size after the last completely written chunk
+        self._write(PREAMBLE.pack(MAGIC, VERSION, 0) + _chunk(TAG_HEAD, payload))
         self._sync()
 
     # ------------------------------------------------------------- frames
@@ -316,7 +317,7 @@ class TakeWriter:
             _chunk(TAG_FRMS, rec[i:min(i + CHUNK_FRAMES, n - keep)].tobytes())
             for i in range(0, n - keep, CHUNK_FRAMES)
         ]
-        self._f.write(b"".join(out))
+        self._write(b"".join(out))
         self.n_frames += n - keep
         self._buf = [rec[n - keep:]] if keep else []
         self._nbuf = keep
@@ -335,7 +336,7 @@ class TakeWriter:
         self._check_open()
         if self._raw_rate is None:
             self._raw_rate = float(raw.rate)
-            self._f.write(_chunk(TAG_RAWI, _dumps({"rate": self._raw_rate, "n_devices": N_SEGMENTS})))
+            self._write(_chunk(TAG_RAWI, _dumps({"rate": self._raw_rate, "n_devices": N_SEGMENTS})))
         elif float(raw.rate) != self._raw_rate:
             raise ValueError("all raw samples of a take share one rate")
         m = len(np.asarray(raw.times).reshape(-1))
@@ -345,7 +346,7 @@ class TakeWriter:
         rec["acc"] = np.asarray(raw.acc, dtype=float).reshape(m, N_SEGMENTS, 3)
         rec["mag"] = np.asarray(raw.mag, dtype=float).reshape(m, N_SEGMENTS, 3)
         rec["valid"] = _pack_bits(np.asarray(raw.valid, dtype=bool).reshape(m, N_SEGMENTS))
-        self._f.write(b"".join(_chunk(TAG_RAWS, rec[i:i + CHUNK_RAW].tobytes()) for i in range(0, m, CHUNK_RAW)))
+        self._write(b"".join(_chunk(TAG_RAWS, rec[i:i + CHUNK_RAW].tobytes()) for i in range(0, m, CHUNK_RAW)))
         self.n_raw += m
         self._sync()
 
@@ -363,7 +364,7 @@ class TakeWriter:
         if truth.contacts is not None:
             arrays["contacts"] = np.asarray(truth.contacts, dtype=bool)
         meta = {"point_names": list(truth.point_names) if truth.point_names is not None else None}
-        self._f.write(_chunk(TAG_TRTH, _encode_arrays(meta, arrays)))
+        self._write(_chunk(TAG_TRTH, _encode_arrays(meta, arrays)))
         self.has_truth = True
         self._sync()
 
@@ -377,7 +378,7 @@ class TakeWriter:
             end = {"frames": self.n_frames, "raw_samples": self.n_raw, "truth": self.has_truth}
             if aborted:
                 end["aborted"] = True
-            self._f.write(_chunk(TAG_ENDS, _dumps(end)))
+            self._write(_chunk(TAG_ENDS, _dumps(end)))
             self._sync()
         finally:
             self.closed = True
@@ -389,6 +390,22 @@ class TakeWriter:
     def __exit__(self, exc_type, exc, tb):
         self.close(aborted=exc_type is not None)
         return False
+
+    def _write(self, data: bytes):
+        """Append whole chunks.  If the disk fails part-way (full disk, I/O
+        error), the file is cut back to the last complete chunk before the
+        error propagates, so what is on disk stays a readable take."""
+        try:
+            self._f.write(data)
+            self._f.flush()
+        except OSError:
+            try:
+                self._f.seek(self._good)
+                self._f.truncate(self._good)
+            except (OSError, ValueError):
+                pass
+            raise
+        self._good += len(data)
 
     def _sync(self):
         self._f.flush()

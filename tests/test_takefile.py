@@ -311,3 +311,57 @@ def test_header_deterministic_and_json_only(tmp_path):
     assert head["header"]["source"] == "hand-made"
     assert head["frame_record"]["itemsize"] == TF.FRAME_DTYPE.itemsize == 147
     assert b"pickle" not in data and os.path.getsize(p) == len(data)
+
+
+class _FailingFile:
+    """A file that fails (like a full disk) after `budget` more bytes,
+    having written only part of the data it was given."""
+
+    def __init__(self, f, budget):
+        self.f, self.budget = f, budget
+
+    def write(self, b):
+        if len(b) > self.budget:
+            self.f.write(b[: self.budget])
+            self.f.flush()
+            self.budget = 0
+            raise OSError(28, "No space left on device")
+        self.budget -= len(b)
+        return self.f.write(b)
+
+    def __getattr__(self, k):
+        return getattr(self.f, k)
+
+
+def test_disk_full_mid_chunk_leaves_a_readable_take(tmp_path):
+    p = tmp_path / "full.otake"
+    q = np.tile([1.0, 0, 0, 0], (1, 15, 1))
+    w = TF.TakeWriter(p, BodyModel.builtin(), 64.0)
+    for i in range(3 * TF.CHUNK_FRAMES):
+        w.append([i], q, np.ones((1, 15), bool), [[0, 0, float(i)]], [True])
+    w._f = _FailingFile(w._f, 500)  # the next chunk gets 500 of its bytes, then ENOSPC
+    with pytest.raises(OSError):
+        for i in range(3 * TF.CHUNK_FRAMES, 5 * TF.CHUNK_FRAMES):
+            w.append([i], q, np.ones((1, 15), bool), [[0, 0, float(i)]], [True])
+    n_appended = i + 1  # the append that raised had buffered its frame
+    w._f = w._f.f  # space again (e.g. the user freed some): closing writes what was buffered
+    w.close()
+    r = TF.read_take(p)
+    assert r.n_frames == n_appended == 4 * TF.CHUNK_FRAMES and "recovered" not in r.header
+    np.testing.assert_array_equal(r.acc[:, 2], np.arange(n_appended))
+
+
+def test_disk_stays_full_take_so_far_is_kept(tmp_path):
+    p = tmp_path / "full2.otake"
+    q = np.tile([1.0, 0, 0, 0], (1, 15, 1))
+    w = TF.TakeWriter(p, BodyModel.builtin(), 64.0)
+    for i in range(2 * TF.CHUNK_FRAMES):
+        w.append([i], q, np.ones((1, 15), bool), [[0, 0, 9.8]], [True])
+    w._f = _FailingFile(w._f, 100)
+    with pytest.raises(OSError):
+        for i in range(2 * TF.CHUNK_FRAMES, 4 * TF.CHUNK_FRAMES):
+            w.append([i], q, np.ones((1, 15), bool), [[0, 0, 9.8]], [True])
+    with pytest.raises(OSError):
+        w.close()  # the ENDS chunk cannot be written either
+    r = TF.read_take(p)
+    assert r.n_frames == 2 * TF.CHUNK_FRAMES and r.header["recovered"]["closed"] is False
