@@ -65,10 +65,10 @@ def main(argv=None):
     for name in TRACKERS:
         tr = make_tracker(name, body, 64.0)
         tv = np.zeros((n, 3)) if name == "ict" else None
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         tr.run(post, acc, dt, truth_vel=tv)
-        t_batch = time.perf_counter() - t0
-        line = f"{name:8s} batch {t_batch:6.3f} s ({1e6 * t_batch / n:6.1f} us/frame)"
+        t_batch, c_batch = time.perf_counter() - t0, time.process_time() - c0
+        line = f"{name:8s} batch {t_batch:6.3f} s wall, {c_batch:6.3f} s CPU ({1e6 * t_batch / n:6.1f} us/frame)"
         if name == "contact":
             t0 = time.perf_counter()
             tr.run(post, acc, dt, smooth=True)
@@ -85,6 +85,11 @@ def main(argv=None):
             times[k] = time.perf_counter() - t0
         line += f"   step median {1e3 * np.median(times):.3f} ms, p99 {1e3 * np.percentile(times, 99):.3f} ms"
         print(line)
+    try:
+        load = open("/proc/loadavg").read().split()[0]
+    except OSError:
+        load = "?"
+    print(f"load average {load} on {__import__('os').cpu_count()} cores (wall time includes other processes' load)")
     print("targets: contact batch < 2 s for 38,400 frames; step median < 0.5 ms")
 
 
