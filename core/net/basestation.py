@@ -97,17 +97,19 @@ class Schedule:
     n_packets: int
 
 
-def _seq_counters(send, n_dev):
+def _seq_counters(send):
     """Per-device sequence number of each sent sample (N, D): the count of
     earlier transmissions (lost ones included) mod 256."""
     return (np.cumsum(send, axis=0) - 1) % 256
 
 
 def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, status=True, seq0=None, t0=0.0):
-    """Encode one pass over ``take`` into a :class:`Schedule`.
+    """Encode one pass over ``take``: returns ``(Schedule, seq_next)``.
 
     start_frame: TDMA counter (unwrapped) of the pass's first frame;
-    seq0 (15,): sequence numbers to continue from (previous pass).
+    seq0 (15,): sequence numbers to continue from (the previous pass's
+    ``seq_next``); t0: the pass's start on the TDMA clock, s (bursts are
+    timed on it).
     Devices whose sample is invalid in the take are not transmitted at all
     (the take itself recorded them as lost).  Vectorised over frames.
     """
@@ -124,7 +126,7 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     tx[row_of] = take.valid
     dropped = loss_mask(span, rate, loss, bursts, seed=(seed, int(start_frame)), t0=t0) & tx
     recv = tx & ~dropped
-    seq = _seq_counters(tx, D)
+    seq = _seq_counters(tx)
     if seq0 is not None:
         seq = (seq + np.asarray(seq0)[None, :]) % 256
     # ---- data packets, (frame row, device) for every received sample
