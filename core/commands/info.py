@@ -92,5 +92,8 @@ def run(args) -> int:
 
     take = read_take(args.take)
     s = summarise(take, args.take)
-    print(json.dumps(s, indent=2) if args.json else format_summary(s))
+    try:
+        print(json.dumps(s, indent=2) if args.json else format_summary(s), flush=True)
+    except BrokenPipeError:  # `orient info TAKE | head`: the reader left, not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
     return 0
