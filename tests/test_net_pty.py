@@ -260,9 +260,13 @@ def test_live_tracking_and_status_line(tmp_path):
             deadline = time.monotonic() + 10
             n = 0
             blocks = []
+            slowest = 0.0
             while n < 200 and time.monotonic() < deadline:
                 time.sleep(0.05)
-                for b in live.get():
+                t0 = time.perf_counter()
+                got = live.get()  # never blocks the consumer
+                slowest = max(slowest, time.perf_counter() - t0)
+                for b in got:
                     blocks.append(b)
                     n += len(b)
             st = live.stats()
@@ -273,6 +277,7 @@ def test_live_tracking_and_status_line(tmp_path):
     np.testing.assert_array_equal(fi, np.arange(len(fi)))
     assert np.isfinite(pos).all() and np.abs(pos).max() < 0.05  # no acceleration: Int stays put
     assert st["devices_seen"] == 15 and 0 < st["loss"].mean() < 0.15
+    assert slowest < 0.05, slowest
     with served(p, "--speed", 4) as (proc, pty):
         r = orient("live", pty, "--duration", 2, "--tracker", "lp")
     assert r.returncode == 0, r.stderr
