@@ -20,7 +20,7 @@ Figures: seconds per minute of capture for A and B, and the ratios A/B.
 Takes are simulated (untimed, "orient3" noise) from a smooth analytic
 one-minute whole-body motion (no reference data needed; the recorded clips
 in ../shared/data are all shorter than a minute and not all loop);
-``--distinct`` simulations (default 4) are copied to fill N files (the
+``--distinct`` simulations (default 2; 4 with ``--full``) are copied to fill N files (the
 conversion work per file does not depend on the noise draw).
 """
 
@@ -129,10 +129,12 @@ def main(argv=None):
     ap.add_argument("--takes", type=int, default=4, help="number of one-minute takes (default 4)")
     ap.add_argument("--full", action="store_true", help="the issue's figure: 20 takes")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--distinct", type=int, default=4, help="distinct simulations copied to fill the takes")
+    ap.add_argument("--distinct", type=int, default=None,
+                    help="distinct simulations copied to fill the takes (default 2, 4 with --full)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
     a = ap.parse_args(argv)
     n = 20 if a.full else a.takes
+    a.distinct = a.distinct or (4 if a.full else 2)
     from orient_addon import convert
 
     d = Path(tempfile.mkdtemp(prefix="orient_bench_convert_"))
@@ -193,8 +195,15 @@ def main(argv=None):
         print(f"ratio A/B: wall {wall_a / wall_b:.2f}, per file {statistics.mean(per_a) / statistics.mean(per_b):.2f}"
               f"   (< 1 means converting a take is faster than Blender importing the equivalent BVH)")
         no_fbx = statistics.mean([sum(v for k, v in r.timings.items() if k != "fbx") for r in results])
-        print(f"   without the FBX export (Blender's exporter bakes every frame in Python): per file "
-              f"{no_fbx:.2f} s, ratio {no_fbx / statistics.mean(per_b):.2f}")
+        print(f"   without the FBX export: per file {no_fbx:.2f} s, ratio {no_fbx / statistics.mean(per_b):.2f}")
+        paths = {}
+        for r in results:
+            for note in r.notes:
+                if note.startswith("fbx animation:"):
+                    key = note.split(":", 1)[1].strip().split(" ")[0]
+                    paths[key] = paths.get(key, 0) + 1
+        print("   FBX animation path: " + ", ".join(f"{k} × {v}" for k, v in sorted(paths.items())) +
+              "  (fast: curves from the Action; baked: Blender's exporter frame by frame)")
         return 0
     finally:
         if a.keep:

@@ -111,6 +111,7 @@ class FileResult:
     seconds: float = 0.0
     error: str = ""
     timings: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
 
 
 # ------------------------------------------------------------------ inputs
@@ -339,7 +340,7 @@ def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None, tim
     return obj, take, tracker, n
 
 
-def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None) -> list:
+def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None, notes=None) -> list:
     """Write the requested formats into ``opts.outdir``; returns the paths.
     The .blend is written first (the exports restore any temporary change
     they make, but the saved file must not depend on that)."""
@@ -357,6 +358,8 @@ def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None) -> lis
             bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(p), check_existing=False, compress=False)
         elif fmt == "fbx":
             export.export_fbx(context, obj, p, opts.preset, scene.frame_start, scene.frame_end)
+            if notes is not None:
+                notes.append(f"fbx animation: {export.LAST_FBX_ANIMATION}")
         elif fmt == "bvh":
             export.export_bvh(context, obj, p, scene.frame_start, scene.frame_end)
         outs.append(p)
@@ -376,7 +379,7 @@ def convert_file(path, opts: ConvertOptions) -> FileResult:
         obj, take, tracker, n = convert_scene(context, path, opts, timings=r.timings)
         r.frames, r.duration, r.tracker = int(n), float(take.duration), str(tracker)
         stem = Path(path).stem
-        r.outputs = write_outputs(context, obj, stem, opts, r.timings)
+        r.outputs = write_outputs(context, obj, stem, opts, r.timings, r.notes)
         r.ok = True
     except OrientInputError as exc:
         r.error = str(exc)
