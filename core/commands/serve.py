@@ -66,6 +66,8 @@ def run(args) -> int:
     if take.n_frames == 0:
         raise OrientInputError(args.take, None, "a take with at least one frame", "no frames")
 
+    if not hasattr(os, "openpty"):
+        raise OrientInputError("orient serve", None, "a system with pseudo-terminals (Linux or macOS)", sys.platform)
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no CR/LF or XON/XOFF translation: bytes pass as they are
     os.set_blocking(master, False)
