@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from .errors import OrientInputError
@@ -65,6 +66,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("orient: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `orient info take | head`: the reader left, not an error of ours
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
 
 
 if __name__ == "__main__":
