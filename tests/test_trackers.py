@@ -313,3 +313,17 @@ def test_contact_learns_a_second_floor_level():
     assert _err(r, sc)[-1] < 0.05
     lp = _run("lp", sc)
     assert abs(lp.pos[-1, 2] - sc["pos"][-1, 2]) > 0.15
+
+
+def test_free_fall_cue_releases_contacts_at_take_off(jump):
+    """In flight the pelvis's specific force |a − g| is ≈ 0: no ground
+    reaction, so nothing can be planted — the feet's contact probability
+    collapses on the first flight frame."""
+    sc = jump
+    fl = np.flatnonzero(sc["flight"])
+    feet = sc["contacts"][-1]
+    with_cue = _run("contact", sc)
+    without = _run("contact", sc, f_free=None)
+    assert with_cue.contact_prob[fl[0], feet].max() < 0.01
+    assert without.contact_prob[fl[0], feet].max() > 0.05
+    assert with_cue.info["rejected"][fl].mean() >= without.info["rejected"][fl].mean()

@@ -78,11 +78,14 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
     unit — accelerometer or quaternion — is missing is predicted, not
     measured; other devices' dropouts are held quaternions, used as they are).
     The first position is the truth start when present, else
-    ``take.header["start_pos"]`` (default 0).  The paper's integrating
-    trackers, Int and CTKF, get the true initial velocity when there is
-    truth (Int cannot work without one, and the CTKF started at rest on a
-    moving body locks onto the points next to the pelvis, whose candidate
-    velocity is ≈ 0, and never leaves them); ``contact`` starts at rest.  ICT needs ``take.truth`` and refuses a take
+    ``take.header["start_pos"]`` (default 0).  The integrating trackers —
+    Int, CTKF and ``contact`` — get the true initial velocity when there is
+    truth: a real take starts at rest after the T-pose, where the velocity
+    is known (zero), while the evaluation clips start in mid-stride (Int
+    cannot work without it, and the CTKF started at rest on a moving body
+    locks onto the points beside the pelvis, whose candidate velocity is
+    ≈ 0, and never leaves them).  ``contact`` then starts with a 0.1 m/s
+    velocity uncertainty (``sigma_vel0``), otherwise at rest with 1 m/s.  ICT needs ``take.truth`` and refuses a take
     without it.  ``smooth=True`` applies the ``contact`` tracker's offline
     RTS smoother.
     """
@@ -101,8 +104,10 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
         truth_vel = np.asarray(take.truth.pelvis_vel, dtype=float)
     params = dict(params)
     params.setdefault("start_pos", start_pos)
-    if name in ("int", "ctkf") and start_vel is not None:
+    if name in ("int", "ctkf", "contact") and start_vel is not None:
         params.setdefault("start_vel", start_vel)
+        if name == "contact":
+            params.setdefault("sigma_vel0", 0.1)
     trk = tracker if isinstance(tracker, Tracker) else cls(take.body, take.rate, **params)
     if isinstance(tracker, Tracker):
         trk.reset(start_pos=params["start_pos"], start_vel=params.get("start_vel"))

@@ -85,6 +85,8 @@ import numpy as np
 
 from .base import StepResult, Tracker, TrackResult, _check_arrays
 
+_G = 9.80665  # m/s², standard gravity (the input has it removed)
+
 # state indices
 _X, _V, _B, _A = 0, 1, 2, 3
 
@@ -96,7 +98,9 @@ class ContactTracker(Tracker):
                  r_vel=0.25, r_pos=0.02, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
                  p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.12, floor_eps=0.01,
                  t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, vertical="lowest",
-                 r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, **kw):
+                 r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, f_free=3.0, f_width=1.0, **kw):
+        self.f_free = None if f_free is None else float(f_free)
+        self.f_width = float(f_width)
         self.floor_gate = float(floor_gate)
         self.lp_switch = None if lp_switch is None else float(lp_switch)
         if vertical not in ("lowest", "lock"):
@@ -261,6 +265,12 @@ class ContactTracker(Tracker):
                 fa = np.asarray(fl)
                 dh = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
             L = prior * Lv * (np.exp(self._m_half_inv_fs2 * (dh * dh)) + self.floor_eps)
+            if self.f_free is not None:
+                # free fall: the pelvis's specific force |a − g| ≈ 0 means no
+                # ground reaction — nothing can be planted (run, jump flights)
+                fx, fy, fz = float(a[0]), float(a[1]), float(a[2]) + _G
+                fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
+                L *= 1.0 / (1.0 + math.exp(-(fmag - self.f_free) / self.f_width))
             probs = L / (L + self._L0)
             self._new_floor(posture, prior, Lv, dh, dt)
             # ---- lock management
