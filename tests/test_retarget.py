@@ -73,6 +73,21 @@ MIXAMO = [  # (bone, parent, head point, tail point) named by the source's point
 ]
 
 
+#: The same skeleton with Rigify-like names (metarig / DEF- layer style).
+RIGIFY_NAMES = {
+    "Hips": "spine", "Spine": "spine.001", "Spine1": "spine.002", "Spine2": "spine.003",
+    "Neck": "spine.004", "Head": "spine.006",
+    **{f"{S}{a}": f"{b}.{s}" for S, s in (("Left", "L"), ("Right", "R")) for a, b in (
+        ("Shoulder", "shoulder"), ("Arm", "upper_arm"), ("ForeArm", "forearm"), ("Hand", "hand"),
+        ("UpLeg", "thigh"), ("Leg", "shin"), ("Foot", "foot"), ("ToeBase", "toe"))},
+}
+
+
+def bone_name(naming, bone):
+    """A bone of the test skeleton under a naming convention."""
+    return "mixamorig:" + bone if naming == "mixamo" else "DEF-" + RIGIFY_NAMES[bone]
+
+
 def a_pose_points(body):
     """The performer's rest points (floor at z = 0), arms lowered 45° about
     the forward axis at the shoulders → an A-pose."""
@@ -103,7 +118,7 @@ def _point(P, spec):
     return P[spec]
 
 
-def build_mixamo_rig(body, name="mixamo_target", seed=11):
+def build_mixamo_rig(body, name="mixamo_target", seed=11, naming="mixamo"):
     """Mixamo-style armature (see the module docstring); returns the object."""
     P = a_pose_points(body)
     rng = np.random.default_rng(seed)
@@ -119,7 +134,7 @@ def build_mixamo_rig(body, name="mixamo_target", seed=11):
     bpy.ops.object.mode_set(mode="EDIT")
     made = {}
     for bone, parent, h, t in MIXAMO:
-        eb = arm.edit_bones.new("mixamorig:" + bone)
+        eb = arm.edit_bones.new(bone_name(naming, bone))
         eb.head = Vector(to_data @ _point(P, h))
         eb.tail = Vector(to_data @ _point(P, t))
         eb.roll = float(rng.uniform(-np.pi, np.pi))        # a different roll on every bone
@@ -131,14 +146,18 @@ def build_mixamo_rig(body, name="mixamo_target", seed=11):
     return obj
 
 
-@pytest.fixture(scope="module")
-def scene():
+@pytest.fixture(scope="module", params=["mixamo", "rigify"])
+def scene(request):
+    """The A-pose rig with Mixamo names (preset given) or Rigify-like
+    ``DEF-`` names (bone map auto-detected)."""
+    naming = request.param
     bpy.ops.wm.read_factory_settings(use_empty=True)
     body = BodyModel.builtin(1.75)
     seg, pelvis = source_motion(body)
-    rig = build_mixamo_rig(body)
+    rig = build_mixamo_rig(body, naming=naming)
     frames = np.arange(1, N + 1, dtype=float)
-    act, res = R.apply_retarget(rig, body, frames, seg, pelvis, "retarget_test", preset="mixamo")
+    act, res = R.apply_retarget(rig, body, frames, seg, pelvis, "retarget_test",
+                                preset="mixamo" if naming == "mixamo" else None)
     sc = bpy.context.scene
     sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
     # Blender's evaluation of the keyed pose, every 3rd frame
@@ -151,7 +170,8 @@ def scene():
         for i, nm in enumerate(names):
             mats[k, i] = np.array(mw @ rig.pose.bones[nm].matrix)
     idx = {nm: i for i, nm in enumerate(names)}
-    return dict(body=body, seg=seg, pelvis=pelvis, rig=rig, res=res, act=act, sample=sample, mats=mats, idx=idx)
+    return dict(body=body, seg=seg, pelvis=pelvis, rig=rig, res=res, act=act, sample=sample, mats=mats, idx=idx,
+                name=lambda b: bone_name(naming, b))
 
 
 def _unit(v):
@@ -168,8 +188,9 @@ SEG_BONE = {
 
 def test_mapping_detected_and_scale(scene):
     res = scene["res"]
-    assert res.mapping["thigh_l"] == "mixamorig:LeftUpLeg"
-    assert res.mapping["pelvis"] == "mixamorig:Hips"
+    assert res.mapping["thigh_l"] == scene["name"]("LeftUpLeg")
+    assert res.mapping["pelvis"] == scene["name"]("Hips")
+    assert res.mapping["chest"] == scene["name"]("Spine1")
     assert abs(res.scale - K) < 0.01          # leg-length ratio recovered from the rig
 
 
@@ -182,14 +203,14 @@ def test_bone_directions_follow_source(scene):
     worst = 0.0
     for segname, (bone, child) in SEG_BONE.items():
         d_src = _unit(jw[s, SEGMENT_INDEX[child]] - jw[s, SEGMENT_INDEX[segname]])
-        m = scene["mats"][:, scene["idx"]["mixamorig:" + bone]]
+        m = scene["mats"][:, scene["idx"][scene["name"](bone)]]
         d_tgt = _unit(m[:, :3, 1])                      # bone Y axis in the world
         ang = np.degrees(np.arccos(np.clip(np.sum(d_src * d_tgt, -1), -1, 1)))
         worst = max(worst, ang.max())
     assert worst < 2.0, worst
     # the trunk and head too: spine1 along chest→head, head along its end site
     d_src = _unit(jw[s, SEGMENT_INDEX["head"]] - jw[s, SEGMENT_INDEX["chest"]])
-    d_tgt = _unit(scene["mats"][:, scene["idx"]["mixamorig:Spine1"], :3, 1])
+    d_tgt = _unit(scene["mats"][:, scene["idx"][scene["name"]("Spine1")], :3, 1])
     assert np.degrees(np.arccos(np.clip(np.sum(d_src * d_tgt, -1), -1, 1))).max() < 2.0
 
 
@@ -206,9 +227,9 @@ def test_feet_planted_where_the_source_feet_are(scene):
         fi = SEGMENT_INDEX[f"foot_{side}"]
         ankle_src = origin + k * jw[s, fi]
         toe_src = origin + k * (jw[s, fi] + Q.rotate(seg[s, fi], ends[f"foot_{side}"]))
-        foot = scene["mats"][:, scene["idx"][f"mixamorig:{S}Foot"]]
-        toe = scene["mats"][:, scene["idx"][f"mixamorig:{S}ToeBase"]]
-        toe_len = rig.data.bones[f"mixamorig:{S}ToeBase"].length * 0.01
+        foot = scene["mats"][:, scene["idx"][scene["name"](f"{S}Foot")]]
+        toe = scene["mats"][:, scene["idx"][scene["name"](f"{S}ToeBase")]]
+        toe_len = rig.data.bones[scene["name"](f"{S}ToeBase")].length * 0.01
         toe_tip = toe[:, :3, 3] + _unit(toe[:, :3, 1]) * toe_len
         assert np.linalg.norm(foot[:, :3, 3] - ankle_src, axis=1).max() < 0.02
         assert np.linalg.norm(toe_tip - toe_src, axis=1).max() < 0.02
@@ -239,7 +260,7 @@ def test_action_is_slotted_and_keyed(scene):
         from bpy_extras import anim_utils
         bag = anim_utils.action_get_channelbag_for_slot(act, ad.action_slot)
         paths = {fc.data_path for fc in bag.fcurves}
-        assert 'pose.bones["mixamorig:Hips"].location' in paths
+        assert f'pose.bones["{scene["name"]("Hips")}"].location' in paths
         assert all(len(fc.keyframe_points) == N for fc in bag.fcurves if "pose.bones" in fc.data_path)
 
 
