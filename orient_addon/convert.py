@@ -456,8 +456,11 @@ class _Worker:
 
     def send(self, i, path):
         self.job = (i, path, time.perf_counter())
-        self.proc.stdin.write((json.dumps({"path": os.fspath(path)}) + "\n").encode())
-        self.proc.stdin.flush()
+        try:
+            self.proc.stdin.write((json.dumps({"path": os.fspath(path)}) + "\n").encode())
+            self.proc.stdin.flush()
+        except OSError:          # already dead: its stdout's EOF reports the failure
+            pass
 
     def close(self):
         try:

@@ -247,3 +247,23 @@ def test_workers_in_the_extension_layout(tmp_path):
                        timeout=240)
     assert p.returncode == 0, p.stderr[-2000:]
     assert (tmp_path / "o" / "ea.blend").is_file() and (tmp_path / "o" / "eb.blend").is_file()
+
+
+def test_crashing_workers_fail_their_file_and_never_hang(tmp_path, monkeypatch):
+    """A worker process that dies (here: exits at once with status 3, as a
+    crash in Blender would) fails only the file it was given, is replaced
+    for the next file, and the batch still ends with every file reported."""
+    from orient_addon import convert
+
+    files = []
+    for k in range(3):
+        f = tmp_path / f"t{k}.otake"
+        f.write_bytes(b"x")
+        files.append(str(f))
+    monkeypatch.setattr(convert, "_worker_command",
+                        lambda opts: [sys.executable, "-c", "import sys; sys.stderr.write('boom\\n'); sys.exit(3)"])
+    lines = []
+    res = convert.run_batch(files, convert.ConvertOptions(outdir=str(tmp_path / "o")), jobs=2, log=lines.append)
+    assert [r.file for r in res] == files
+    assert all(not r.ok and "status 3" in r.error and "boom" in r.error for r in res)
+    assert len(lines) == 3
