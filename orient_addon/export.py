@@ -22,6 +22,12 @@ every frame, only the take's Action (not the NLA stash), keys forced at the
 first and last frame, bone axes Y/X (Blender's, which its importer and the
 engines' importers read back without re-orientation).
 
+Animation is written by the fast path (:func:`export_fbx` ``fast=True``):
+Blender's exporter writes the file from two frames and every frame's curves
+are filled in from the Action with numpy, after checking the two frames
+against the exporter's own values; anything the fast path cannot reproduce
+falls back to the exporter's frame-by-frame bake.
+
 The centimetre presets scale the armature data and its location keys by
 100 and set the scene's unit scale to 0.01 for the duration of the export
 (the same recipe as Epic's Send to Unreal "automatically scale bones"),
