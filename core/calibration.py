@@ -45,15 +45,22 @@ ARM_CHAINS = {
 STILL_LIMIT_DEG = 4.0
 
 
-def average_quat(q, axis=0):
+def average_quat(q, axis=0, weights=None):
     """Chordal mean of unit quaternions along ``axis`` (sign-invariant).
 
-    The principal eigenvector of ``Σ q qᵀ`` (Markley 2007, eq. 13); the
+    The principal eigenvector of ``Σ wₙ qₙ qₙᵀ`` (Markley 2007, eq. 13); the
     result has ``w >= 0``.  ``q`` (..., 4) → one quaternion per remaining
-    index.
+    index.  ``weights``: None (all 1) or non-negative weights shaped like
+    ``q`` without its last axis (``axis`` in the same place); a weight of 0
+    leaves that sample out.
     """
-    q = Q.normalize(np.moveaxis(np.asarray(q, dtype=float), axis, 0))
-    M = np.einsum("n...i,n...j->...ij", q, q)
+    q = np.asarray(q, dtype=float)
+    w = np.ones(q.shape[:-1]) if weights is None else np.broadcast_to(np.asarray(weights, dtype=float), q.shape[:-1])
+    if axis < 0:
+        axis += q.ndim
+    q = Q.normalize(np.moveaxis(q, axis, 0))
+    w = np.moveaxis(w, axis, 0)
+    M = np.einsum("n...,n...i,n...j->...ij", w, q, q)
     _, vecs = np.linalg.eigh(M)
     return Q.positive_w(vecs[..., :, -1])
 
@@ -119,13 +126,6 @@ def heading_from_sacrum(q_pelvis_dev, body: BodyModel):
     return float(np.arctan2(m[0] * fwd[1] - m[1] * fwd[0], m[0] * fwd[0] + m[1] * fwd[1]))
 
 
-def still_spread(q_dev):
-    """Largest angle (radians) between any device sample and that device's
-    mean over the window; ``q_dev`` (M, 15, 4) → (15,)."""
-    mean = average_quat(q_dev, axis=0)
-    return Q.angle_between(q_dev, mean[None]).max(axis=0)
-
-
 def compute_mounts(
     q_dev,
     body: BodyModel,
@@ -170,11 +170,7 @@ def compute_mounts(
     missing = np.flatnonzero(~valid.any(axis=0))
     if missing.size:
         raise OrientInputError(source, f"device {int(missing[0])}", "at least one received sample in the calibration window", "none")
-    # weight held samples out: zeroed quaternions add nothing to Σ q qᵀ
-    qw = np.where(valid[..., None], q, 0.0)
-    M = np.einsum("nsi,nsj->sij", qw, qw)
-    _, vecs = np.linalg.eigh(M)
-    q_mean = Q.positive_w(vecs[:, :, -1])  # (15, 4)
+    q_mean = average_quat(q, axis=0, weights=valid)  # (15, 4); held samples weigh 0
     ang = np.where(valid, Q.angle_between(q, q_mean[None]), 0.0).max(axis=0)
     worst = int(np.argmax(ang))
     if np.degrees(ang[worst]) > still_limit_deg:

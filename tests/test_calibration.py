@@ -60,7 +60,10 @@ def test_calibrated_take_reproduces_pose_and_motion():
     mount = _random_quats(rng, N_SEGMENTS)
     n_still, n_move = 64, 64
     heading = -1.1
-    seg_still = expected_segments(body, "T", heading)
+    # the T-pose written out by hand: the built-in body rests in a T-pose with
+    # every segment frame aligned with the world, so each segment is the yaw
+    assert np.allclose(body.rest_quat, Q.IDENTITY)
+    seg_still = np.tile(Q.from_axis_angle([0, 0, 1], heading), (N_SEGMENTS, 1))
     seg = np.repeat(seg_still[None], n_still + n_move, axis=0)
     # then the left forearm flexes 90° about world X
     ang = np.linspace(0, np.pi / 2, n_move)
@@ -110,3 +113,18 @@ def test_average_sign_invariant():
     q[1] *= -1
     m = average_quat(q)
     assert np.degrees(Q.angle_between(m, Q.from_axis_angle([0, 1, 0], np.radians(10.0)))) < 1e-3
+
+
+def test_average_weights_leave_samples_out():
+    """Weight 0 drops a sample; along axis 1 with per-sample weights the
+    mean is the analytic one (a 10° turn about Y)."""
+    good = Q.from_axis_angle([0, 1, 0], np.radians([9.0, 10.0, 11.0]))
+    bad = Q.from_axis_angle([1, 0, 0], 2.0)
+    q = np.stack([np.vstack([good, bad[None]])] * 2, axis=0)  # (2, 4 samples, 4)
+    w = np.array([1.0, 1.0, 1.0, 0.0])
+    m = average_quat(q, axis=1, weights=w[None])
+    want = Q.from_axis_angle([0, 1, 0], np.radians(10.0))
+    assert m.shape == (2, 4)
+    assert np.degrees(Q.angle_between(m, want[None])).max() < 1e-3
+    # unweighted, the outlier pulls the mean away
+    assert np.degrees(Q.angle_between(average_quat(q, axis=1)[0], want)) > 5.0
