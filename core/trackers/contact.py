@@ -14,26 +14,35 @@ a-priori velocity, flight when none is — and adds:
    update of Section 4.1 applied to whichever body point is planted.
 2. **Position constraint while a contact holds**: at touchdown the anchor's
    world position ``A = x + p_j`` becomes a filter state and each frame
-   measures ``p_j(k) = A − x_k`` (posture noise ``r_pos``).  The anchor
-   stays where it touched down — no foot skate, no vertical drift.
-3. **Soft multi-hypothesis weighting** between contacts: with no anchor
+   measures ``p_j(k) = A − x_k`` horizontally (posture noise ``r_pos``).
+   The anchor stays where it touched down — no foot skate.  Inside a
+   contact Listing 1's rule runs: a still-plausible point ``lp_switch``
+   lower than the anchor takes over (a rolling foot, heel → ball → toe).
+3. **Vertical from the floor**: while in contact the body's lowest point is
+   on the nearest learned floor level, ``x_z = L − min_j p_jz`` (Listing 1's
+   ``aPos.height = floor`` as a measurement, noise ``r_lowz``), gated by
+   ``max(floor_tol, floor_gate·σ_z)`` — no vertical drift.
+4. **Soft multi-hypothesis weighting** between contacts: with no anchor
    locked, every point j is a hypothesis "j is stationary" with weight
    ``β_j ∝ π_j exp(−d_j²/2)`` against "none is" (flight) with weight
    ``exp(−gate²/2)`` — probabilistic data association (Bar-Shalom's PDA
    filter) of the candidate velocities ``v_j``, ``d_j`` the Mahalanobis
    distance of Eq. 5 with the innovation covariance.  ``π_j`` is a posture
-   prior: ``exp(−e_j / height_scale)``, ``e_j`` the point's height above the
-   body's lowest point (the lowest point idea of Listing 1, made soft).
-4. **Learned floor heights**: at each touchdown the anchor's height snaps to
-   the nearest known floor level within ``floor_tol``; a touchdown of the
-   lowest point far from every known level creates a new one (steps,
-   platforms).  The first level is the initial lowest point.
-5. **A gate that cannot lock out for ever**: after ``t_lockout`` seconds
+   prior ``exp(−e_j / height_scale)``, ``e_j`` the point's height above the
+   body's lowest point (the lowest point idea, made soft), times a world
+   prior on its height above the nearest floor level (``floor_sigma``,
+   ``floor_eps``), times a free-fall cue: a pelvis specific force
+   ``|a − g|`` near 0 (under ``f_free``) means no ground reaction at all.
+5. **Learned floor heights**: the first level is the initial lowest point;
+   a new one is learned where the lowest point has looked stationary for
+   ``t_newfloor`` s further than ``floor_tol`` from every known level
+   (steps, platforms).
+6. **A gate that cannot lock out for ever**: after ``t_lockout`` seconds
    without any contact measurement (longer than a plausible flight) the
    velocity process noise is inflated (``sigma_reacq``) until the
-   candidates re-enter the gate; with the posture prior, the lowest point
-   is then re-acquired.
-6. **Forward–backward smoothing** for batch conversion
+   candidates re-enter the gate; with the priors, the lowest point is then
+   re-acquired.
+7. **Forward–backward smoothing** for batch conversion
    (``run(..., smooth=True)``): a Rauch–Tung–Striebel pass over the stored
    forward filter.  The forward (causal) pass equals streaming ``step``.
 
@@ -48,18 +57,18 @@ input::
 Parameters (units; defaults tuned on ``../shared/data`` clips only, see
 ``docs/trackers.md``):
 
-``sigma_acc`` (m/s², 2.0)
+``sigma_acc`` (m/s², 0.5)
     white noise of the acceleration input (sensor noise + unmodelled leak).
 ``sigma_bias`` (m/s²/√s, 0.05)
     random walk of the bias (how fast the gravity leak wanders).
-``sigma_bias0`` (m/s², 0.3)
-    initial bias standard deviation (≈ 1.7° of tilt).
+``sigma_bias0`` (m/s², 0.15)
+    initial bias standard deviation (≈ 0.9° of tilt).
 ``sigma_vel0`` (m/s, 1.0)
     initial velocity standard deviation (starts at ``start_vel``).
 ``r_vel`` (m/s, 0.25)
     noise of a candidate velocity ``v_j`` (posture jitter / dt and the
     rolling of a foot).
-``r_pos`` (m, 0.01)
+``r_pos`` (m, 0.02)
     noise of the anchor's posture position ``p_j`` under a lock.
 ``sigma_slip`` (m/√s, 0.01)
     random walk of a locked anchor (allows a little compliance).
@@ -70,8 +79,21 @@ Parameters (units; defaults tuned on ``../shared/data`` clips only, see
 ``p_lock`` (probability, 0.8), ``p_release`` (0.3)
     lock a point when its contact probability reaches ``p_lock``; release it
     when it falls under ``p_release`` (hysteresis).
-``floor_tol`` (m, 0.08), ``r_floor`` (m, 0.01)
-    snap distance to a known floor level and the snap's noise.
+``lp_switch`` (m, 0.005)
+    Listing-1 switch inside a contact (``None``: off).
+``vertical`` ("lowest" or "lock", "lowest"), ``r_lowz`` (m, 0.02)
+    vertical from the lowest point on the floor (see 3.), or the anchor's
+    height held and snapped to the floor at touchdown (``r_floor``).
+``floor_tol`` (m, 0.08), ``floor_gate`` (σ, 5.0), ``r_floor`` (m, 0.01)
+    floor association distance ``max(floor_tol, floor_gate·σ_z)``; snap noise
+    of ``vertical="lock"``.
+``floor_sigma`` (m, 0.12), ``floor_eps`` (0.01)
+    world-height prior ``exp(−½(Δh/floor_sigma)²) + floor_eps``.
+``t_newfloor`` (s, 0.25)
+    stillness of the lowest point needed to learn a new floor level.
+``f_free`` (m/s², 3.0), ``f_width`` (m/s², 1.0)
+    free-fall cue: contact likelihoods × ``1/(1 + e^(−(|a−g| − f_free)/f_width))``
+    (``f_free=None``: off).
 ``t_lockout`` (s, 0.4), ``sigma_reacq`` (m/s/√s, 5.0)
     lock-out recovery: velocity process noise added after ``t_lockout``
     seconds without a contact measurement.
