@@ -38,7 +38,10 @@ def ext_zip():
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     if r.returncode != 0:
         if not cached and ("pip" in r.stderr or "download" in r.stderr):
-            pytest.skip(f"cannot fetch the wheels (offline?): {r.stderr.strip()[-300:]}")
+            why = f"cannot fetch the wheels the extension bundles (offline?): {r.stderr.strip()[-300:]}"
+            if os.environ.get("CI") == "true":  # CI must build and test the extension, never skip it
+                raise AssertionError(why)
+            pytest.skip(why + " — run tools/build_extension.py once online, or this test is not run")
         raise AssertionError(f"build failed:\n{r.stdout}\n{r.stderr}")
     zips = glob.glob(str(ROOT / "dist" / "orient_mocap-*-linux_x64.zip"))
     assert len(zips) == 1, zips

@@ -12,8 +12,10 @@ import pytest
 bpy = pytest.importorskip("bpy", reason="needs the bpy wheel (pip install bpy==5.0.1)")
 
 from core import quat as Q  # noqa: E402
-from core.body import N_SEGMENTS, SEGMENTS, SEGMENT_INDEX  # noqa: E402
-from orient_addon import armature, bonemap, keying  # noqa: E402
+from core.body import N_SEGMENTS, SEGMENTS, SEGMENT_INDEX, BodyModel  # noqa: E402
+from core.take import Take  # noqa: E402
+from core.takefile import read_take  # noqa: E402
+from orient_addon import armature, bonemap, importer, keying, live  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -197,11 +199,6 @@ def test_two_takes_side_by_side_in_nla():
 def test_importer_retargets_onto_foreign_rig():
     """orient_addon.importer on a rig that is not Orient's (A-pose arms, odd
     rolls, extra bones): limbs point where the source segments point."""
-    pytest.importorskip("core.trackers")
-    from core.body import BodyModel
-    from core.take import Take
-    from orient_addon import importer
-
     body = BodyModel.builtin()
     n = 128
     seg, _ = smooth_motion(n, seed=9)
@@ -245,12 +242,6 @@ def test_live_session_tick_and_recording_failure(tmp_path):
     reader thread would, tick() as the timer would.  The pose is the newest
     frame's; a recording that fails (frame counter going backwards) stops
     with a message while the preview goes on."""
-    pytest.importorskip("core.takefile")
-    from core.body import BodyModel
-    from core.take import Take
-    from core.takefile import read_take
-    from orient_addon import live
-
     body = BodyModel.builtin()
     n = 40
     seg, _ = smooth_motion(n, seed=4)
