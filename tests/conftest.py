@@ -1,4 +1,8 @@
-"""Shared fixtures: where ../shared/data is, and skips when it is absent."""
+"""Shared fixtures: where ../shared/data is, and skips when it is absent.
+
+Set ``ORIENT_REQUIRE_DATA=1`` (CI does) to turn those skips into failures,
+so that a moved or renamed reference file cannot silently skip its tests.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +20,10 @@ def shared_path(*parts) -> Path:
     the reference data is not there (a user's fresh clone has none)."""
     p = SHARED_DATA.joinpath(*parts)
     if not p.exists():
-        pytest.skip(f"reference data not available: {p} (needs ../shared/data beside the repo)")
+        reason = f"reference data not available: {p} (needs ../shared/data beside the repo)"
+        if os.environ.get("ORIENT_REQUIRE_DATA"):
+            pytest.fail(reason + "; ORIENT_REQUIRE_DATA is set, so this is a failure")
+        pytest.skip(reason)
     return p
 
 

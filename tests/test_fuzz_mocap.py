@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from core.errors import OrientInputError
 from core.mocap import load_mocap
 
-from conftest import SHARED_DATA
+from conftest import shared_path
 
 def _tiny_bvh() -> str:
     """A small but complete humanoid BVH (Mixamo-style names, cm, Y up)."""
@@ -108,10 +108,7 @@ def test_bvh_reader_fuzz(tmp_path, ops):
 
 
 def _character():
-    p = SHARED_DATA / "deepmimic" / "character_humanoid3d.txt"
-    if not p.exists():
-        pytest.skip(f"reference data not available: {p}")
-    return p
+    return shared_path("deepmimic", "character_humanoid3d.txt")
 
 
 @FUZZ
@@ -121,10 +118,7 @@ def test_deepmimic_reader_fuzz(tmp_path, ops):
 
 
 def _real_head(rel, nbytes):
-    p = SHARED_DATA / rel
-    if not p.exists():
-        pytest.skip(f"reference data not available: {p}")
-    return p.read_bytes()[:nbytes]
+    return shared_path(*rel.split("/")).read_bytes()[:nbytes]
 
 
 @FUZZ

@@ -226,7 +226,7 @@ def test_raw_mode_device_fused_on_the_host():
     from core.net.assembler import raw_samples
     from core.net.protocol import ACC_SCALE, GYR_SCALE, MAG_SCALE
 
-    of = pytest.importorskip("core.orientation_filter")
+    from core import orientation_filter as of
     q_true = Q.from_euler("xyz", [0.3, -0.2, 0.0])  # tilted, facing magnetic north (+X)
     f_world = np.array([0.0, 0.0, 9.80665])  # specific force at rest
     m_world = np.array([20.0, 0.0, -40.0])  # µT: north and down

@@ -16,9 +16,6 @@ import tty
 import numpy as np
 import pytest
 
-pytest.importorskip("core.trackers")
-pytest.importorskip("core.performer")
-
 from core.net.basestation import SCENARIOS, BaseStation  # noqa: E402
 from core.net.capture import capture  # noqa: E402
 

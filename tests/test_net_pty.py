@@ -246,7 +246,6 @@ def test_pyserial_urls_loop_and_socket():
 
 
 def test_live_tracking_and_status_line(tmp_path):
-    pytest.importorskip("core.trackers")
     from core.net.live import LiveTracker
 
     tk = make_take(64 * 4, seed=8)

@@ -139,9 +139,8 @@ def test_sample_data_regenerates_bit_for_bit(tmp_path):
 
     committed = ROOT / "sample_data"
     names = [n for n in available() if (committed / f"{n}.otake").exists()]
-    if not names:
-        pytest.skip("sample_data/ not committed yet")
-    name = names[0] if len(names) == 1 else "walk"
+    assert names, "sample_data/ holds no sample take: run `make sample-data` and commit it"
+    name = "walk" if "walk" in names else names[0]
     got = write_samples(tmp_path, [name])
     (path, digest), = got.items()
     assert digest == hashlib.sha256((committed / f"{name}.otake").read_bytes()).hexdigest(), (
@@ -153,8 +152,7 @@ def test_sample_data_is_small_and_readable():
     from core.takefile import read_take
 
     files = sorted((ROOT / "sample_data").glob("*.otake"))
-    if not files:
-        pytest.skip("sample_data/ not committed yet")
+    assert len(files) >= 4, "sample_data/ should hold the walk, run, roll and handstand takes"
     assert sum(f.stat().st_size for f in files) < 5e6
     for f in files:
         t = read_take(f)
