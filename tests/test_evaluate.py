@@ -85,3 +85,36 @@ def test_clip_catalogue_covers_the_data():
     assert {"cmu16_15_walk", "cmu16_35_run", "dm_long_walk1", "dm_backflip", "dm_crawl"} <= names
     assert len(CLIPS) == 10
     assert set(TARGET_PCT) == {c.kind for c in CLIPS}
+
+
+def test_paper_picture_on_the_cmu_trials(shared):
+    """Integration with the readers and the simulator (ideal, 64 Hz): the
+    paper's sanity bounds — CTKF ends within 5 % of distance on 16_15 and
+    3 % on 16_35; LP is worse than CTKF on both; ICT and LP fail on the run
+    (constant contact assumed) while the CTKF rejects the velocity update
+    through most of the run's flight frames."""
+    from core.evaluate import evaluate
+
+    shared("cmu", "16_15.bvh")
+    rows = evaluate(clips=CLIPS[:2], trackers=("lp", "ict", "ctkf"), noises=("ideal",), seeds=(0,))
+    m = {(r["clip"], r["tracker"]): r for r in rows}
+    assert m[("cmu16_15_walk", "ctkf")]["pct"] < 5.0
+    assert m[("cmu16_35_run", "ctkf")]["pct"] < 3.0
+    for clip in ("cmu16_15_walk", "cmu16_35_run"):
+        assert m[(clip, "lp")]["pct"] > m[(clip, "ctkf")]["pct"]
+    assert m[("cmu16_35_run", "lp")]["pct"] > 10 and m[("cmu16_35_run", "ict")]["pct"] > 10
+    assert m[("cmu16_35_run", "ctkf")]["flight_rejected"] > 0.8
+
+
+def test_orient_evaluate_cli(shared, tmp_path, capsys):
+    from core.cli import main
+
+    shared("cmu", "16_35.bvh")
+    out = tmp_path / "acc.md"
+    rc = main(["evaluate", "--clips", "cmu16_35_run", "--trackers", "lp,contact", "--noise", "ideal",
+               "--seeds", "1", "-o", str(out)])
+    assert rc == 0
+    text = out.read_text()
+    assert "| cmu16_35_run" in text and "| contact |" in text and "| lp |" in text
+    assert main(["evaluate", "--clips", "nope"]) == 2
+    assert "clip names" in capsys.readouterr().err
