@@ -230,8 +230,11 @@ class ContactTracker(Tracker):
             vj = None
         else:
             vj = -(posture - self._prev) / (self._gap + dt)
-        prior = self._prior(posture)
-        out = self._advance(posture, acc_world, dt, valid, vj, prior)
+        z = posture[:, 2]
+        ilow = int(z.argmin())
+        zmin = float(z[ilow])
+        prior = np.exp(-(z - zmin) / self.height_scale)
+        out = self._advance(posture, acc_world, dt, valid, vj, prior, ilow, zmin)
         if valid or self._prev is None:
             self._prev = posture.copy()
             self._gap = 0.0
@@ -239,7 +242,7 @@ class ContactTracker(Tracker):
             self._gap += dt
         return out
 
-    def _advance(self, posture, a, dt, valid, vj, prior):
+    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin):
         """One frame of the filter, from precomputed candidate velocities
         ``vj`` (P, 3) (None on the first or an invalid frame) and posture
         prior (P,).  Shared by :meth:`step` and :meth:`run`."""
@@ -294,7 +297,7 @@ class ContactTracker(Tracker):
                 fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
                 L *= 1.0 / (1.0 + math.exp(-(fmag - self.f_free) / self.f_width))
             probs = L / (L + self._L0)
-            self._new_floor(posture, prior, Lv, dh, dt)
+            self._new_floor(ilow, zmin, Lv, dh, dt)
             # ---- lock management
             lock = self._lock
             if lock >= 0 and probs[lock] < self.p_release:
@@ -333,7 +336,7 @@ class ContactTracker(Tracker):
                 if self.vertical == "lock":
                     self._scalar_update(self._H_POS, posture[lock], self.r_pos ** 2)
                 else:
-                    zl = self._lowest_z(posture)
+                    zl = self._lowest_z(zmin)
                     if zl is None:
                         self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
                     else:
@@ -352,7 +355,7 @@ class ContactTracker(Tracker):
                         anchor = int(np.argmax(beta))
                         used = True
                         if self.vertical == "lowest" and prior[anchor] > 0.5:
-                            zl = self._lowest_z(posture)
+                            zl = self._lowest_z(zmin)
                             if zl is not None:
                                 self._scalar_update(self._H_Z, np.array([zl]), self.r_lowz ** 2, axes=slice(2, 3))
         elif rec is not None:
@@ -387,28 +390,26 @@ class ContactTracker(Tracker):
 
     _H_Z = np.array([1.0, 0.0, 0.0, 0.0])
 
-    def _lowest_z(self, posture):
+    def _lowest_z(self, zmin):
         """Vertical from the posture while in contact: the body's lowest
         point is on the nearest learned floor level (Listing 1's
         ``aPos.height = 0`` as a measurement): ``x_z = L − min_j p_jz``
         (noise ``r_lowz``).  ``None`` when the nearest level is further than
         ``floor_tol`` (a new level is being learned)."""
-        zmin = float(posture[:, 2].min())
         h = float(self._s[2, _X]) + zmin
         fl = self._floors
         L = fl[0] if len(fl) == 1 else min(fl, key=lambda f: abs(h - f))
         gate = max(self.floor_tol, self.floor_gate * math.sqrt(self._P[2, _X, _X] + self.r_lowz ** 2))
         return L - zmin if abs(h - L) <= gate else None
 
-    def _new_floor(self, posture, prior, Lv, dh, dt):
+    def _new_floor(self, i, zmin, Lv, dh, dt):
         """Learn a floor level where the lowest point has looked stationary
         (velocity evidence alone, ``exp(−d²/2) > 0.5``) for ``t_newfloor``
         seconds while far (> floor_tol) from every known level."""
-        i = int(np.argmax(prior))
         if Lv[i] > 0.5 and abs(dh[i]) > self.floor_tol:
             self._t_still += dt
             if self._t_still >= self.t_newfloor and len(self._floors) < self.max_floors:
-                self._floors.append(float(self._s[2, _X] + posture[i, 2]))
+                self._floors.append(float(self._s[2, _X]) + zmin)
                 self._t_still = 0.0
         else:
             self._t_still = 0.0
@@ -447,29 +448,33 @@ class ContactTracker(Tracker):
         gap[0] = dt
         vj = -(p - p[prev_valid]) / gap[:, None, None]
         z = p[:, :, 2]
-        prior = np.exp(-(z - z.min(axis=1, keepdims=True)) / self.height_scale)
+        ilow = z.argmin(axis=1)
+        zmin = z[np.arange(n), ilow]
+        prior = np.exp(-(z - zmin[:, None]) / self.height_scale)
+        ilow_l, zmin_l = ilow.tolist(), zmin.tolist()
+        valid_l = valid.tolist()
         rec = _Record(n) if smooth else None
         self._record = rec
-        pos = np.empty((n, 3))
-        vel = np.empty((n, 3))
-        bias = np.empty((n, 3))
+        states = np.empty((n, 3, 4))
         probs = np.empty((n, npts))
         anchor = np.empty(n, np.int64)
-        rejected = np.zeros(n, bool)
         locked = np.zeros(n, bool)
         try:
+            st = self._s
             for k in range(n):
-                v_k = vj[k] if (k > 0 and valid[k]) else None
-                r = self._advance(p[k], acc[k], dt, valid[k], v_k, prior[k])
-                pos[k] = r.pos
-                vel[k] = self._s[:, _V]
-                bias[k] = self._s[:, _B]
+                v_k = vj[k] if (k > 0 and valid_l[k]) else None
+                r = self._advance(p[k], acc[k], dt, valid_l[k], v_k, prior[k], ilow_l[k], zmin_l[k])
+                states[k] = st
                 probs[k] = r.contact_prob
                 anchor[k] = r.anchor
-                rejected[k] = r.anchor < 0 and k > 0
                 locked[k] = self._lock >= 0
         finally:
             self._record = None
+        pos = states[:, :, _X].copy()
+        vel = states[:, :, _V].copy()
+        bias = states[:, :, _B].copy()
+        rejected = anchor < 0
+        rejected[0] = False
         if valid[-1]:
             self._prev, self._gap = p[-1].copy(), 0.0
         else:
