@@ -37,6 +37,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: OS errors that are a user's mistake (a path), with how to say so; tried in
+#: order (subclasses before their base).
+_OS_ERRORS = (
+    (FileNotFoundError, "no such file"),
+    (IsADirectoryError, "is a directory, expected a file"),
+    (PermissionError, "permission denied"),
+)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -48,14 +57,9 @@ def main(argv=None) -> int:
     except OrientInputError as exc:
         print(f"orient: error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
-        print(f"orient: error: {exc.filename or exc}: no such file", file=sys.stderr)
-        return 2
-    except IsADirectoryError as exc:
-        print(f"orient: error: {exc.filename}: is a directory, expected a file", file=sys.stderr)
-        return 2
-    except PermissionError as exc:
-        print(f"orient: error: {exc.filename or exc}: permission denied", file=sys.stderr)
+    except tuple(t for t, _ in _OS_ERRORS) as exc:
+        what = next(msg for t, msg in _OS_ERRORS if isinstance(exc, t))
+        print(f"orient: error: {exc.filename or exc}: {what}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("orient: interrupted", file=sys.stderr)
@@ -66,7 +70,6 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
