@@ -173,7 +173,6 @@ def slerp(a, b, t):
     t = np.asarray(t, dtype=float)[..., None]
     dot = np.sum(a * b, axis=-1, keepdims=True)
     b = np.where(dot < 0, -b, b)
-    dot = np.abs(dot)
     rel = mul(conj(a), b)
     return normalize(mul(a, from_rotvec(to_rotvec(rel) * t)))
 
