@@ -318,8 +318,11 @@ def standard_points(joints_rest, ends_rest, forward):
     named ``joint:<segment>`` (the segment's proximal joint), end sites
     ``end:<segment>``.  Surface offsets scale with the body's height and are
     rough anthropometric values (foot: heel 25 % of the ankle–toe length
-    behind the ankle, ball at 70 %, sole at the toe tip's rest height; back
-    surface 10 % of height behind the spine, etc.).
+    behind the ankle, ball at 70 %, sole at the toe tip's rest height; sacrum
+    6 % and mid / upper back 7 % of height behind the spine; knees 3 % in
+    front, elbows 2 % behind; shoulder tops 2.5 % above the shoulder joint;
+    back of head 5 % behind, forehead 6 % in front of and 3 % above the skull's
+    midpoint).
     """
     jr = np.asarray(joints_rest, dtype=float)
     fwd = np.asarray(forward, dtype=float).copy()
