@@ -165,25 +165,43 @@ def main(argv=None):
             bvhs.append(p)
         frames = next((int(ln.split(":")[1]) for ln in open(src[0]) if ln.startswith("Frames:")), 0)
 
-        # A: orient convert, --jobs N, .blend + .fbx
-        out = d / "out"
-        t0 = time.perf_counter()
-        results = convert.run_batch([str(p) for p in takes],
+        # A: orient convert, --jobs N, .blend + .fbx;  B: Blender's BVH
+        # importer on the same motions, same number of processes.  Run in
+        # the order A B B A (with --full) so that a drifting background load
+        # on a shared machine affects both alike; means are reported.
+        def run_a(k):
+            out = d / f"out{k}"
+            t0 = time.perf_counter()
+            res = convert.run_batch([str(p) for p in takes],
                                     convert.ConvertOptions(outdir=str(out), formats="blend,fbx"), jobs=a.jobs,
                                     log=lambda s: None)
-        wall_a = time.perf_counter() - t0
-        bad = [r for r in results if not r.ok]
-        if bad:
-            print("conversion failures:", [r.error for r in bad])
-            return 1
+            wall = time.perf_counter() - t0
+            shutil.rmtree(out, ignore_errors=True)
+            return wall, res
+
+        order = "ABBA" if a.full else "AB"
+        walls_a, walls_b, per_b, results = [], [], [], []
+        for k, which in enumerate(order):
+            if which == "A":
+                w, res = run_a(k)
+                bad = [r for r in res if not r.ok]
+                if bad:
+                    print("conversion failures:", [r.error for r in bad])
+                    return 1
+                walls_a.append(w)
+                results += res
+            else:
+                w, times = bvh_import_bench(bvhs, a.jobs)
+                walls_b.append(w)
+                per_b += times
+        wall_a, wall_b = statistics.mean(walls_a), statistics.mean(walls_b)
         per_a = [r.seconds for r in results]
         phases = {}
         for r in results:
             for k, v in r.timings.items():
                 phases.setdefault(k, []).append(v)
-
-        # B: Blender's BVH importer, same motions, same number of processes
-        wall_b, per_b = bvh_import_bench(bvhs, a.jobs)
+        print(f"runs: {order} (wall A {', '.join(f'{w:.1f}' for w in walls_a)} s; "
+              f"wall B {', '.join(f'{w:.1f}' for w in walls_b)} s)")
 
         print(f"\n{n} takes, {minutes:.1f} min of capture, {results[0].frames} frames each at 64 Hz, "
               f"--jobs {a.jobs}  (BVH: {frames} frames, 15 joints)")
