@@ -15,6 +15,19 @@ Threads and what they touch
   ``foreach_set`` over the pose bones): the viewport shows the latest pose,
   never a backlog.
 
+What the two threads share, and how
+* Calibration: the main thread posts a request (:meth:`start_calibration`)
+  under ``_clock``; the reader thread picks it up at its next frame, owns
+  the sample window alone, and publishes the result — the new
+  ``calibration``, mounts and restarted tracker, swapped together — under
+  the same lock, unless a newer request came in meanwhile (then the window
+  that was cut short is thrown away).
+* Recording: the writer is used under ``_wlock`` by both threads.
+* Stopping: :meth:`stop` signals, joins, and closes the source only once the
+  reader has exited; a reader still inside ``read`` closes it itself when
+  it ends.  The take file is closed under ``_wlock`` either way, so it is
+  complete on disk when :meth:`stop` returns.
+
 Under ``blender -b`` timers do not run; tests call :meth:`tick` directly.
 
 A *source* is any object with ``read(timeout) -> list[LiveFrame]`` (empty on
@@ -33,8 +46,42 @@ import numpy as np
 
 from .compat import Q, body as B, core_module
 
-GRAVITY = np.array([0.0, 0.0, -9.80665])
-PELVIS = 0
+_take = core_module("take")
+GRAVITY = _take.GRAVITY
+PELVIS = _take.PELVIS
+
+
+class FrameSignals:
+    """One frame of what :class:`core.take.Take` derives for a whole take,
+    for the live path: the same building blocks (``core.quat``,
+    ``BodyModel.fk``, ``core.take.GRAVITY``) in the same order as
+    ``Take.segment_quat`` / ``Take.posture`` / ``Take.pelvis_acc_world``
+    (core/take.py), so live and batch agree (tests/test_blender_keying.py
+    checks it).  Keeps the last valid pelvis acceleration, as the batch
+    path holds it over missing accelerometer samples.
+    """
+
+    def __init__(self, body, mount):
+        self.body = body
+        self.mount_conj = Q.conj(np.asarray(mount, dtype=float))
+        self._acc_held = np.zeros(3)
+
+    def segments(self, quat):
+        """Segment world orientations (15, 4): ``q_dev ⊗ conj(q_mount)``."""
+        return Q.mul(Q.normalize(np.asarray(quat, dtype=float)), self.mount_conj)
+
+    def posture(self, seg):
+        """Contact points relative to the pelvis, world axes (P, 3), m."""
+        return self.body.fk(seg)
+
+    def pelvis_acc_world(self, quat, acc, acc_valid):
+        """Pelvis acceleration, world frame, gravity removed (3,), m/s²:
+        ``R_dev f + g``; a missing sample holds the previous valid one
+        (zero before the first)."""
+        if acc_valid:
+            q = Q.normalize(np.asarray(quat, dtype=float)[PELVIS])
+            self._acc_held = Q.rotate(q, np.asarray(acc, dtype=float)) + GRAVITY
+        return self._acc_held
 
 
 @dataclass
@@ -274,7 +321,7 @@ class LiveSession:
         self.queue = queue.Queue(maxsize=queue_size)
         self.calibration = dict(calibration or {})
         self.calibration.setdefault("mount", np.tile(Q.IDENTITY, (B.N_SEGMENTS, 1)))
-        self._mount_conj = Q.conj(np.asarray(self.calibration["mount"], dtype=float))
+        self._signals = FrameSignals(body, self.calibration["mount"])
         self.tracker_name = tracker
         self.tracker_params = dict(tracker_params or {})
         # default start: standing, pelvis origin above the floor (z = 0) at its rest height
@@ -287,9 +334,15 @@ class LiveSession:
         self.writer = None
         self.record_path = None
         self.record_error = None
-        self._wlock = threading.Lock()
-        self._calib = None  # (pose, n_needed, list of quats, list of valid)
+        self._wlock = threading.Lock()  # the writer (both threads)
+        self._clock = threading.Lock()  # calibration request, result and model swap (both threads)
+        self._calib_req = None  # (serial, pose, n_needed): posted by the main thread
+        self._calib_serial = 0  # serial of the newest request
+        self._calib = None  # (serial, pose, n_needed, quats, valid, frame indices): the reader's window
         self.calib_result = None
+        self._slock = threading.Lock()
+        self._source_closed = False
+        self.last_processed = None  # frame_index of the newest frame the reader processed
         self._stop = threading.Event()
         self._thread = None
         self._timer_registered = False
@@ -309,32 +362,51 @@ class LiveSession:
     def start(self, timers=True):
         """Start the reader thread (and, in the UI, the timer)."""
         self._stop.clear()
+        self.status = {"state": "running"}  # before the thread: a short source may end at once
         self._thread = threading.Thread(target=self._run, name="orient-live-reader", daemon=True)
         self._thread.start()
-        self.status = {"state": "running"}
         if timers:
             import bpy
 
             bpy.app.timers.register(self._timer, first_interval=0.0)
             self._timer_registered = True
 
-    def stop(self):
-        """Stop reading, close the recording and the source."""
+    def stop(self, timeout=2.0):
+        """Stop reading, close the recording and the source.
+
+        Signals the reader thread and waits up to ``timeout`` s for it.  The
+        take file is closed either way (under the writer lock, so the take
+        is complete on disk when this returns).  The source is closed only
+        once the reader has exited: if it is still inside ``read``, it
+        closes the source itself when it ends, and ``status`` says so.
+        Returns True if the reader has exited."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        self.stop_recording()
-        try:
-            self.source.close()
-        except OSError:
-            pass
         if self._timer_registered:
             import bpy
 
             if bpy.app.timers.is_registered(self._timer):
                 bpy.app.timers.unregister(self._timer)
             self._timer_registered = False
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+        self.stop_recording()
+        if self.running:
+            self.status = dict(self.status, state="stopping",
+                               message="the reader is still waiting on the source; it closes it when it ends")
+            return False
+        self._close_source()
         self.status = dict(self.status, state="stopped")
+        return True
+
+    def _close_source(self):
+        with self._slock:
+            if self._source_closed:
+                return
+            self._source_closed = True
+        try:
+            self.source.close()
+        except OSError:
+            pass
 
     @property
     def running(self):
@@ -344,27 +416,48 @@ class LiveSession:
         """Write every frame from now on to ``path`` (crash-safe take file,
         flushed at least every second by the writer)."""
         takefile = core_module("takefile")
+        with self._clock:  # the mounts in force now (the reader thread may be swapping them)
+            calibration = self.calibration
         hdr = {"source": "live", "recorded_with": "orient_mocap", "start_pos": self.start_pos.tolist(),
-               "calibrated": bool(self.calibration.get("method"))}
+               "calibrated": bool(calibration.get("method"))}
         hdr.update(header or {})
-        w = takefile.TakeWriter(path, self.body, self.rate, calibration=self.calibration, header=hdr)
+        w = takefile.TakeWriter(path, self.body, self.rate, calibration=calibration, header=hdr)
         with self._wlock:
             self.writer = w
             self.record_path = path
+            self.record_error = None  # a new take: an earlier take's failure no longer applies
 
     def stop_recording(self):
+        """Close the take file (idempotent).  A failure closing it (disk
+        full) goes to :attr:`record_error`.  Returns the take's path."""
         with self._wlock:
             w, self.writer = self.writer, None
-        if w is not None:
-            w.close()
+            if w is not None:
+                try:
+                    w.close()
+                except (OSError, ValueError) as exc:
+                    self._recording_failed(exc, None)
         return self.record_path
+
+    def _recording_failed(self, exc, w):
+        """Record ``exc`` as the recording's error, abort-close ``w`` (held
+        under ``_wlock``): the frames written so far stay readable."""
+        self.record_error = f"recording stopped: {exc}"
+        self.status = dict(self.status, message=self.record_error)
+        if w is not None:
+            try:
+                w.close(aborted=True)
+            except (OSError, ValueError):
+                pass
 
     def start_calibration(self, pose="T", seconds=1.0):
         """Collect ``seconds`` of frames, then compute the mounts
         (:func:`core.calibration.compute_mounts`) in the reader thread; the
         result (or the user error) appears in :attr:`calib_result`."""
-        self.calib_result = None
-        self._calib = (pose, max(int(round(seconds * self.rate)), 2), [], [])
+        with self._clock:
+            self._calib_serial += 1
+            self._calib_req = (self._calib_serial, pose, max(int(round(seconds * self.rate)), 2))
+            self.calib_result = None
 
     # ---------------------------------------------------- reader thread side
     def _run(self):
@@ -383,7 +476,14 @@ class LiveSession:
         finally:
             with self._wlock:
                 if self.writer is not None:
-                    self.writer.flush()
+                    try:
+                        self.writer.flush()
+                    except (OSError, ValueError) as exc:  # disk full: report it, keep what is on disk
+                        w, self.writer = self.writer, None
+                        self._recording_failed(exc, w)
+            if self._stop.is_set():  # stop() may have given up waiting: close what it left
+                self.stop_recording()
+                self._close_source()
 
     def process(self, fr: LiveFrame):
         """Everything per frame that needs no Blender (reader thread)."""
@@ -396,25 +496,22 @@ class LiveSession:
                 except (OSError, ValueError) as exc:
                     # disk full, file removed, counter went backwards: stop recording, keep previewing;
                     # the frames written so far stay readable (append-only format)
-                    self.record_error = f"recording stopped: {exc}"
-                    self.status = dict(self.status, message=self.record_error)
-                    try:
-                        self.writer.close(aborted=True)
-                    except (OSError, ValueError):
-                        pass
-                    self.writer = None
-        if self._calib is not None:
+                    w, self.writer = self.writer, None
+                    self._recording_failed(exc, w)
+        if self._calib_req is not None or self._calib is not None:
             self._collect_calibration(fr)
-        q_dev = Q.normalize(np.asarray(fr.quat, dtype=float))
-        seg = Q.mul(q_dev, self._mount_conj)
+        sig, tracker = self._signals, self.tracker  # replaced only by this thread (_collect_calibration)
+        seg = sig.segments(fr.quat)
         pos = None
         prob = None
-        if self.tracker is not None:
-            posture = self.body.fk(seg)
-            acc_w = Q.rotate(q_dev[PELVIS], np.asarray(fr.acc, dtype=float)) + GRAVITY
-            ok = bool(fr.acc_valid) and bool(np.all(fr.valid))
-            r = self.tracker.step(posture, acc_w, 1.0 / self.rate, valid=ok)
+        acc_w = sig.pelvis_acc_world(fr.quat, fr.acc, bool(fr.acc_valid))
+        if tracker is not None:
+            # as core.trackers.track_take: a frame is measured when the pelvis unit's quaternion and
+            # accelerometer sample both arrived; other devices' dropouts are held quaternions
+            ok = bool(fr.acc_valid) and bool(np.asarray(fr.valid)[PELVIS])
+            r = tracker.step(sig.posture(seg), acc_w, 1.0 / self.rate, valid=ok)
             pos, prob = r.pos, r.contact_prob
+        self.last_processed = fr.frame_index
         self.stats.add(np.asarray(fr.valid, dtype=bool))
         if self.stats.frames % 16 == 1:
             snap = self.stats.snapshot()
@@ -432,9 +529,18 @@ class LiveSession:
             self.queue.put_nowait(item)
 
     def _collect_calibration(self, fr):
-        pose, need, qs, vs = self._calib
+        """Reader thread: take up the newest request (dropping a window cut
+        short by it), add this frame, and once the window is full compute
+        the mounts and publish them — unless a newer request arrived while
+        computing."""
+        with self._clock:
+            req, self._calib_req = self._calib_req, None
+        if req is not None:
+            self._calib = req + ([], [], [])
+        serial, pose, need, qs, vs, fis = self._calib
         qs.append(np.asarray(fr.quat, dtype=float))
         vs.append(np.asarray(fr.valid, dtype=bool))
+        fis.append(int(fr.frame_index))
         if len(qs) < need:
             return
         self._calib = None
@@ -443,12 +549,18 @@ class LiveSession:
         try:
             cal = cal_mod.compute_mounts(np.stack(qs), self.body, pose, valid=np.stack(vs), source="live")
         except errors.OrientInputError as exc:
-            self.calib_result = exc
-            return
-        self.calibration = cal
-        self._mount_conj = Q.conj(cal["mount"])
-        self.tracker = self._make_tracker()  # restart the path from the start position
-        self.calib_result = cal
+            cal = exc
+        else:
+            cal["window_frames"] = [fis[0], fis[-1]]
+            sig = FrameSignals(self.body, cal["mount"])
+            sig._acc_held = self._signals._acc_held.copy()
+            tracker = self._make_tracker()  # restart the path from the start position
+        with self._clock:
+            if serial != self._calib_serial:  # superseded while computing: the new window decides
+                return
+            if not isinstance(cal, Exception):
+                self.calibration, self._signals, self.tracker = cal, sig, tracker
+            self.calib_result = cal
 
     # ------------------------------------------------------- main-thread side
     def tick(self):

@@ -319,8 +319,13 @@ class ORIENT_OT_disconnect(Operator):
         sess = live.current()
         path = sess.record_path if sess.writer is not None else None
         live.set_current(None)
-        sess.stop()
-        self.report({"INFO"}, "Orient: disconnected" + (f", take saved to {path}" if path else ""))
+        exited = sess.stop()
+        if path and sess.record_error:
+            self.report({"ERROR"}, f"Orient: {path}: {sess.record_error} (the frames before it are kept)")
+        if not exited:
+            self.report({"WARNING"}, "Orient: disconnected; the port closes when its last read returns")
+        else:
+            self.report({"INFO"}, "Orient: disconnected" + (f", take saved to {path}" if path else ""))
         return {"FINISHED"}
 
 
@@ -367,8 +372,12 @@ class ORIENT_OT_stop_record(Operator):
         return s is not None and s.writer is not None
 
     def execute(self, context):
-        path = live.current().stop_recording()
-        self.report({"INFO"}, f"Orient: take saved to {path}")
+        sess = live.current()
+        path = sess.stop_recording()
+        if sess.record_error:
+            self.report({"ERROR"}, f"Orient: {path}: {sess.record_error} (the frames before it are kept)")
+        else:
+            self.report({"INFO"}, f"Orient: take saved to {path}")
         return {"FINISHED"}
 
 

@@ -6,6 +6,8 @@ evaluation of the pose (pose-bone world matrices after ``frame_set``) is
 compared with the segment orientations and pelvis path we fed in.
 """
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -267,3 +269,200 @@ def test_live_session_tick_and_recording_failure(tmp_path):
     assert sess.tick() == 2 and sess.last_frame_index == 30  # preview goes on
     back = read_take(str(path))
     assert back.n_frames == 30 and np.array_equal(back.frame_index, np.arange(30))
+
+
+# ------------------------------------------------------------------ live path
+
+SACRUM = Q.from_matrix(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
+
+
+def still_t_pose_take(seconds, mount, heading=0.4, rate=64.0):
+    """The performer standing still in the T-pose, facing ``heading`` (rad
+    about +Z): the built-in body rests in a T-pose with every segment frame
+    on the world axes, so each segment is that yaw; devices read
+    ``q_seg ⊗ q_mount``."""
+    body = BodyModel.builtin()
+    n = int(seconds * rate)
+    seg = np.tile(Q.from_axis_angle([0, 0, 1], heading), (n, N_SEGMENTS, 1))
+    acc = np.tile([0.0, 0.0, 9.80665], (n, 1))
+    acc = Q.rotate_inv(Q.mul(seg[:, 0], mount[0]), acc)  # specific force in the pelvis sensor's frame
+    return Take(rate, np.arange(n), Q.mul(seg, mount[None]), np.ones((n, N_SEGMENTS), bool), acc,
+                np.ones(n, bool), body)
+
+
+def wait_for(cond, timeout=10.0):
+    import time
+
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_live_frame_signals_equal_take_batch():
+    """live's per-frame segments, posture and pelvis acceleration equal
+    Take.segment_quat()/posture()/pelvis_acc_world() on the same take, also
+    with missing accelerometer samples (held) and a calibration."""
+    rng = np.random.default_rng(11)
+    body = BodyModel.builtin()
+    n = 96
+    seg, _ = smooth_motion(n, seed=6)
+    mount = Q.positive_w(Q.normalize(rng.normal(size=(N_SEGMENTS, 4))))
+    acc = rng.normal(size=(n, 3)) * 3.0
+    acc_valid = rng.random(n) > 0.2
+    acc_valid[0] = False  # nothing to hold yet: zero
+    take = Take(64.0, np.arange(n), Q.mul(seg, mount[None]), np.ones((n, N_SEGMENTS), bool), acc, acc_valid,
+                body, calibration={"mount": mount})
+    sig = live.FrameSignals(body, mount)
+    s_live = np.stack([sig.segments(take.quat[i]) for i in range(n)])
+    a_live = np.stack([sig.pelvis_acc_world(take.quat[i], take.acc[i], take.acc_valid[i]).copy()
+                       for i in range(n)])
+    p_live = np.stack([sig.posture(s_live[i]) for i in range(n)])
+    s_take = take.segment_quat()
+    sign = np.sign(np.sum(s_live * s_take, axis=-1, keepdims=True))  # q and −q: the same rotation
+    assert np.abs(s_live - sign * s_take).max() < 1e-12
+    assert np.abs(p_live - take.posture()).max() < 1e-12
+    assert np.abs(a_live - take.pelvis_acc_world()).max() < 1e-12
+    assert np.all(a_live[0] == 0.0) and np.abs(a_live[~acc_valid][1:]).max() > 0  # held, not zeroed
+
+
+def test_live_calibration_requested_again_mid_window():
+    """Calibrate clicked repeatedly while frames flow through the reader
+    thread: the reader survives, the result is the newest request's (its
+    pose, a window that starts after the request) and the mounts are the
+    true ones."""
+    rng = np.random.default_rng(12)
+    mount = Q.positive_w(Q.normalize(rng.normal(size=(N_SEGMENTS, 4))))
+    mount[0] = Q.mul(SACRUM, Q.from_axis_angle([0, 0, 1], 0.3))  # pelvis unit on the sacrum
+    take = still_t_pose_take(30.0, mount)
+    sess = live.LiveSession(live.TakeReplaySource(take, realtime=True), take.body, take.rate, None,
+                            tracker="contact")
+    sess.start(timers=False)
+    try:
+        sess.start_calibration("N", 2.0)  # would be rejected: the performer is in a T-pose
+        assert wait_for(lambda: sess.last_processed is not None and sess.last_processed > 10)
+        fi0 = None
+        for _ in range(25):  # a burst of clicks, each mid-window of the one before
+            fi0 = sess.last_processed
+            sess.start_calibration("T", 0.25)
+            wait_for(lambda: False, timeout=0.004)
+        assert wait_for(lambda: sess.calib_result is not None)
+        cal = sess.calib_result
+        assert sess.error is None and sess.running
+        assert isinstance(cal, dict), cal
+        assert cal["method"] == "T-pose"
+        assert cal["window_frames"][0] > fi0 and cal["window_frames"][1] - cal["window_frames"][0] == 15
+        assert np.degrees(Q.angle_between(cal["mount"], mount)).max() < 0.01
+        assert sess.calibration is cal
+    finally:
+        sess.stop()
+    assert not sess.running
+
+
+class _FlushFailsWriter:
+    def __init__(self):
+        self.appended = 0
+        self.aborted = None
+
+    def append(self, *a):
+        self.appended += 1
+
+    def flush(self):
+        raise OSError(28, "No space left on device")
+
+    def close(self, aborted=False):
+        self.aborted = aborted
+
+
+def test_live_final_flush_failure_reported():
+    """The reader's last flush fails (disk full): the thread still ends
+    cleanly, the error is in record_error, the writer is abort-closed."""
+    take = still_t_pose_take(0.5, np.tile(Q.IDENTITY, (N_SEGMENTS, 1)))
+    sess = live.LiveSession(live.TakeReplaySource(take, realtime=False), take.body, take.rate, None, tracker=None)
+    w = _FlushFailsWriter()
+    sess.writer, sess.record_path = w, "/nowhere/full.otake"
+    sess.start(timers=False)
+    sess._thread.join(5.0)
+    assert not sess.running
+    assert sess.status["state"] == "ended" and sess.error is None
+    assert w.appended == take.n_frames
+    assert "No space left on device" in sess.record_error and w.aborted is True
+    assert sess.writer is None
+    assert sess.stop()
+
+
+class _BlockingSource:
+    """``n_before`` frames, then a read that blocks until ``release`` is
+    set (a port stuck in read)."""
+
+    def __init__(self, take, n_before):
+        self.inner = live.TakeReplaySource(take, realtime=False)
+        self.n_before = n_before
+        self.blocked, self.release = threading.Event(), threading.Event()
+        self.closed_by = None
+
+    def read(self, timeout=0.05):
+        if self.inner.k >= self.n_before:
+            self.blocked.set()
+            self.release.wait()
+            return []
+        return self.inner.read(timeout)
+
+    def close(self):
+        self.closed_by = threading.current_thread().name
+
+
+def test_live_stop_closes_source_only_after_reader_exits(tmp_path):
+    take = still_t_pose_take(20.0, np.tile(Q.IDENTITY, (N_SEGMENTS, 1)))
+    src = _BlockingSource(take, 50)
+    sess = live.LiveSession(src, take.body, take.rate, None, tracker=None)
+    path = tmp_path / "stuck.otake"
+    sess.start_recording(str(path))
+    sess.start(timers=False)
+    assert src.blocked.wait(5.0) and sess.stats.frames == 50
+    assert sess.stop(timeout=0.2) is False  # the reader is stuck in read
+    assert sess.status["state"] == "stopping" and src.closed_by is None  # source left to the reader
+    back = read_take(str(path))  # the take is complete on disk already
+    assert "recovered" not in back.header and back.n_frames == sess.stats.frames
+    src.release.set()
+    sess._thread.join(5.0)
+    assert not sess.running and src.closed_by == "orient-live-reader"
+
+
+@pytest.mark.parametrize("how", ["disable", "revert"])
+def test_live_take_complete_when_addon_disabled_or_file_reverted(tmp_path, how):
+    """Issue 8 §3: disabling the add-on (unregister) or reverting the .blend
+    mid-recording stops the capture and leaves a complete take on disk."""
+    import orient_addon
+
+    orient_addon.register()
+    registered = True
+    try:
+        if how == "revert":
+            blend = tmp_path / "scene.blend"
+            bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+        take = still_t_pose_take(30.0, np.tile(Q.IDENTITY, (N_SEGMENTS, 1)))
+        sess = live.LiveSession(live.TakeReplaySource(take, realtime=True), take.body, take.rate, None,
+                                tracker="contact")
+        live.set_current(sess)
+        path = tmp_path / "live.otake"
+        sess.start_recording(str(path))
+        sess.start(timers=False)
+        assert wait_for(lambda: sess.stats.frames >= 20)
+        if how == "disable":
+            orient_addon.unregister()
+            registered = False
+        else:
+            bpy.ops.wm.revert_mainfile()
+        assert live.current() is None and not sess.running and sess.writer is None
+        back = read_take(str(path))
+        assert "recovered" not in back.header and not back.header.get("aborted")
+        assert back.n_frames >= 20 and back.n_frames == sess.stats.frames
+        assert np.array_equal(back.frame_index, np.arange(back.n_frames))
+        assert np.degrees(Q.angle_between(back.quat, take.quat[:back.n_frames])).max() < 0.05  # int16 on disk
+    finally:
+        live.set_current(None)
+        if registered:
+            orient_addon.unregister()
