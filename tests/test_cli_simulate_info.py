@@ -164,6 +164,18 @@ def test_simulate_real_bvh_end_to_end(tmp_path):
     assert res.returncode == 0 and "truth         yes" in res.stdout and "consumer" in res.stdout
 
 
+def test_simulate_duration_between_frames(tmp_path):
+    """--duration reaches both the loader's crop and simulate(): a duration
+    that is not on the clip's 120 Hz grid must work (it was refused)."""
+    from conftest import shared_path
+
+    out = tmp_path / "walk.otake"
+    res = orient("simulate", shared_path("cmu", "16_15.bvh"), "--noise", "ideal", "--duration", "2.004", "-o", out)
+    assert res.returncode == 0, res.stderr
+    t = TF.read_take(out)
+    assert t.n_frames == 129 and t.duration == pytest.approx(2.0)  # frames 0 … 128/64 s ≤ 2.004 s
+
+
 @needs_pipeline
 def test_simulate_unknown_format_is_one_line(tmp_path):
     src = tmp_path / "motion.xyz"

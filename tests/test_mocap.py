@@ -861,3 +861,39 @@ def test_asf_axis_and_dof_convention_by_hand(tmp_path):
     assert np.allclose(ends[0, 0], np.add([1, 2, 3], [0, 0, -2]), atol=1e-9)
     # frame 2: the root turned 90° about y carries the bone the same way
     assert np.allclose(ends[1, 0], np.add([1, 2, 3], [0, 0, -2]), atol=1e-9)
+
+
+def test_crop_covers_a_duration_between_frames(cmu_bvh):
+    """``--duration`` is honoured once: the loader's crop keeps the frame
+    after a non-frame-aligned duration, so simulate() of the same duration
+    fits in the cropped clip (it used to refuse it as too long)."""
+    from core.sim import simulate
+
+    d = 2.016  # between the 120 Hz frames 2.00833 and 2.01667 s
+    c = crop(cmu_bvh, d)
+    assert c.n_frames == 243 and c.times[-1] == pytest.approx(242 / 120) and c.duration >= d
+    assert crop(cmu_bvh, 2.0).n_frames == 241  # frame-aligned: exactly 2 s
+    take = simulate(c, "ideal", duration=d)
+    # 64 Hz frames up to 2.016 s: 0 … 129/64 = 2.015625 s
+    assert take.n_frames == 130 and take.times[-1] == pytest.approx(129 / 64)
+    # the truth at the last frame lies between the clip's frames around it
+    p = take.truth.pelvis_pos[-1]
+    lo, hi = cmu_bvh.pelvis_pos[241], cmu_bvh.pelvis_pos[242]
+    assert np.all(p >= np.minimum(lo, hi) - 2e-3) and np.all(p <= np.maximum(lo, hi) + 2e-3)
+
+
+def test_deepmimic_duration_between_frames_is_covered(tmp_path, character):
+    from core.sim import simulate
+
+    p = _synthetic_dm(tmp_path, character)  # 1 s loop, root at 1.5 m/s
+    d = 2.3456  # not on the 120 Hz grid
+    clip = load_mocap(p, character=character, duration=d)
+    assert clip.times[-1] == pytest.approx(np.ceil(d * 120) / 120) and clip.duration >= d
+    assert np.allclose(np.diff(clip.times), 1 / 120)
+    take = simulate(clip, "ideal", duration=d)
+    assert take.n_frames == int(np.floor(d * 64)) + 1
+    assert np.allclose(take.truth.pelvis_pos[:, 0], 1.5 * take.times, atol=1e-6)
+    # a one-shot clip asked for its full length ends on its last keyframe
+    one = _synthetic_dm(tmp_path, character, loop="none")
+    c1 = load_mocap(one, character=character, duration=1.0)
+    assert c1.times[-1] == pytest.approx(1.0) and np.all(np.diff(c1.times) > 0)

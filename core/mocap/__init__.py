@@ -99,7 +99,12 @@ def load_mocap(path, character=None, duration=None, scale=None, fmt=None, **opti
 
 
 def crop(clip, duration, path=None):
-    """The first ``duration`` seconds of a clip (a new Clip)."""
+    """The first ``duration`` seconds of a clip (a new Clip).
+
+    The result ends on the first frame at or after ``duration`` (within
+    1 µs), so ``crop(clip, d).duration >= d`` and a simulation of ``d``
+    seconds fits in it; a frame-aligned ``d`` gives exactly ``d``.
+    """
     import numpy as np
 
     from ..clip import Clip
@@ -114,6 +119,12 @@ def crop(clip, duration, path=None):
         raise OrientInputError(path, "option duration", f"at most the clip's {clip.duration:.3f} s "
                                "(only DeepMimic loops can be tiled)", duration)
     keep = clip.times <= duration + 1e-6
+    # cover the duration: when it falls between two frames keep the one
+    # after it too, so that the cropped clip is at least ``duration`` long
+    # (a simulation of exactly ``duration`` s then fits inside it)
+    n_keep = int(np.count_nonzero(keep))
+    if clip.times[n_keep - 1] < duration - 1e-6 and n_keep < clip.n_frames:
+        keep[n_keep] = True
     return Clip(
         times=clip.times[keep], pelvis_pos=clip.pelvis_pos[keep], seg_quat=clip.seg_quat[keep],
         body=clip.body, name=clip.name, source=clip.source, joint_names=clip.joint_names,

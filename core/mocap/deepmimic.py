@@ -256,7 +256,9 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
     ----------
     character: path of ``character_humanoid3d.txt`` (required).
     duration: seconds; a looped clip is tiled to cover it, any clip is cut to
-        it (a one-shot clip shorter than ``duration`` is an error).
+        it (a one-shot clip shorter than ``duration`` is an error).  The
+        clip then ends on the first output frame at or after ``duration``
+        (or on the last keyframe), so a simulation of ``duration`` s fits.
     rate: dense output rate in Hz (C² spline interpolation); ``None`` keeps
         the keyframes as they are.
     cycle_yaw: heading change per tiled cycle, degrees (default 0: the
@@ -334,13 +336,20 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
         rate = float(rate)
         if not (rate > 0):
             raise OrientInputError(path, "option rate", "a positive rate in Hz", rate)
-        new_t = np.arange(int(np.floor(end * rate + 1e-9)) + 1) / rate
+        if duration is None:  # whole frames within the keyframes
+            new_t = np.arange(int(np.floor(end * rate + 1e-9)) + 1) / rate
+        else:  # cover the requested duration (the last frame at or after it)
+            new_t = np.arange(int(np.ceil(end * rate - 1e-9)) + 1) / rate
+            new_t[-1] = min(new_t[-1], times[-1])  # never beyond the keyframes
         root_pos, q_local = resample(times, root_pos, q_local, new_t)
         times = new_t
         meta["rate"] = rate
         meta["interpolation"] = "C2: CubicSpline (root position, revolute angles), RotationSpline (rotations)"
     else:
         keep = times <= end + 1e-9
+        n_keep = int(np.count_nonzero(keep))
+        if times[n_keep - 1] < end - 1e-9 and n_keep < len(times):
+            keep[n_keep] = True  # cover the duration with the next keyframe
         times, root_pos, q_local = times[keep], root_pos[keep], q_local[keep]
     trans = np.broadcast_to(char["attach"], (len(times),) + char["attach"].shape).copy()
     trans[:, 0] = root_pos
