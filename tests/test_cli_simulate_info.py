@@ -136,19 +136,6 @@ def test_simulate_plumbing_with_stubbed_pipeline(tmp_path, monkeypatch, capsys):
     assert r.raw is not None and "wrote" in capsys.readouterr().out
 
 
-def _have_pipeline():
-    try:
-        from core.mocap import load_mocap  # noqa: F401
-        from core.sim import simulate  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-needs_pipeline = pytest.mark.skipif(not _have_pipeline(), reason="core.mocap.load_mocap / core.sim.simulate not built yet")
-
-
-@needs_pipeline
 def test_simulate_real_bvh_end_to_end(tmp_path):
     from conftest import shared_path
 
@@ -176,7 +163,6 @@ def test_simulate_duration_between_frames(tmp_path):
     assert t.n_frames == 129 and t.duration == pytest.approx(2.0)  # frames 0 … 128/64 s ≤ 2.004 s
 
 
-@needs_pipeline
 def test_simulate_unknown_format_is_one_line(tmp_path):
     src = tmp_path / "motion.xyz"
     src.write_text("this is not mocap\n1 2 3\n")
