@@ -152,7 +152,6 @@ def test_filter_world_aligned_with_clip_world(declination):
     quaternions land in the clip's world (true north on +X) within a degree,
     whatever the declination — the alignment Rz(−declination) is applied
     outside the filter."""
-    pytest.importorskip("core.orientation_filter")
     preset = PRESETS["ideal"].with_(name="filter-only", use_filter=True, warmup=5.0)
     clip = _standing_clip(seconds=6.0, yaw_rate=0.4, tilt=0.3)
     take = simulate(clip, preset, seed=0, field=MagneticField(50.0, 70.0, declination))
@@ -174,7 +173,6 @@ def test_field_model():
 def test_consumer_orientation_error_is_realistic():
     """The consumer preset through the filter: errors of a few degrees —
     not zero (that would be kinder than a real part) and not broken."""
-    pytest.importorskip("core.orientation_filter")
     clip = _standing_clip(seconds=6.0, yaw_rate=0.4, tilt=0.3)
     take = simulate(clip, "consumer", seed=2)
     err = np.degrees(Q.angle_between(take.segment_quat(), take.truth.seg_quat))
@@ -220,7 +218,6 @@ def test_still_powerup_calibration_removes_turn_on_offset():
     removed before the filter: the device quaternions stay as good as
     without it, and the header records the calibration (≈ the drawn
     offset, rad/s)."""
-    pytest.importorskip("core.orientation_filter")
     from core.sim.imu import draw_errors
 
     clip = _standing_clip(seconds=6.0, yaw_rate=0.4, tilt=0.3)

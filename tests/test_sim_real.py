@@ -20,6 +20,7 @@ import pytest
 from conftest import shared_path
 from core import quat as Q
 from core.body import SEGMENT_INDEX
+from core.mocap import load_mocap
 from core.sim import PRESETS, simulate
 from core.sim.imu import effective_density
 from core.sim.trajectory import Trajectory
@@ -38,10 +39,7 @@ def _bench():
 @pytest.fixture(scope="module")
 def cmu_walk():
     amc = shared_path("cmu", "16_15.amc")
-    mocap = pytest.importorskip("core.mocap")
-    if hasattr(mocap, "load_mocap"):
-        return mocap.load_mocap(amc)
-    return pytest.importorskip("core.mocap.asf_amc").read_amc(amc)
+    return load_mocap(amc)
 
 
 def test_cmu_pelvis_smoothing_residual_and_noise(cmu_walk):
@@ -86,7 +84,6 @@ def test_cmu_truth_contacts_follow_the_gait(cmu_walk):
 
 
 def test_cmu_consumer_take_is_noisy_but_sane(cmu_walk):
-    pytest.importorskip("core.orientation_filter")
     take = simulate(cmu_walk, "consumer", seed=3)
     legs = [SEGMENT_INDEX[s] for s in ("pelvis", "thigh_l", "shank_l", "thigh_r", "shank_r", "chest")]
     err = np.degrees(Q.angle_between(take.segment_quat()[:, legs], take.truth.seg_quat[:, legs]))
@@ -145,10 +142,7 @@ def test_orient3_not_kinder_than_the_orient3_devices():
 def _deepmimic(name):
     motion = shared_path("deepmimic", f"humanoid3d_{name}.txt")
     char = shared_path("deepmimic", "character_humanoid3d.txt")
-    mocap = pytest.importorskip("core.mocap")
-    if hasattr(mocap, "load_mocap"):
-        return mocap.load_mocap(motion, character=char)
-    return pytest.importorskip("core.mocap.deepmimic").read_deepmimic(motion, char)
+    return load_mocap(motion, character=char)
 
 
 def test_truth_contacts_on_deepmimic_crawl_and_jump():
