@@ -195,8 +195,33 @@ def main():
     print(f"for scale: keyframe_insert per frame, {m} frames timed, extrapolated to {n}: ≈ {t_ins:.0f} s")
     if args.e2e_minutes > 0:
         end_to_end(body, args.e2e_minutes)
+    quat_helpers(seg)
     print(f"machine load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     assert act.name == "bench"
+
+
+def quat_helpers(seg):
+    """CPU time of keying's local float32 helpers against core.quat on the
+    take's segment quaternions (why keying keeps them)."""
+    a = seg.astype(np.float32)
+    b = np.roll(a, 1, axis=1)
+
+    def cpu(f, k=5):
+        best = np.inf
+        for _ in range(k):
+            t0 = time.process_time()
+            f()
+            best = min(best, time.process_time() - t0)
+        return best
+
+    t_local = cpu(lambda: keying._conj_mul(a, b))
+    t_core = cpu(lambda: Q.mul(Q.conj(a), b).astype(np.float32))
+    print(f"conj(a) ⊗ b on {a.shape}: keying._conj_mul float32 {t_local * 1e3:.0f} ms CPU, "
+          f"core.quat + cast {t_core * 1e3:.0f} ms")
+    r = a.copy()
+    t_local = cpu(lambda: keying._make_continuous_inplace(r))
+    t_core = cpu(lambda: Q.make_continuous(r, axis=0).astype(np.float32))
+    print(f"make_continuous: keying in-place float32 {t_local * 1e3:.0f} ms CPU, core.quat + cast {t_core * 1e3:.0f} ms")
 
 
 def end_to_end(body, minutes):

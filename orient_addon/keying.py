@@ -175,6 +175,8 @@ class BoneSolver:
         return cache
 
 
+# Kept local (not core.quat): float32 without float64 temporaries, 3.3x faster than Q.mul(Q.conj(a), b) on a
+# 10-min take (16 vs 54 ms CPU, bench/bench_keying.py); tests/test_blender_keying.py checks it equals core.quat.
 def _conj_mul(a, b):
     """conj(a) ⊗ b for (…, 4) arrays, written out (fewer temporaries than
     ``Q.mul(Q.conj(a), b)``)."""
@@ -188,6 +190,7 @@ def _conj_mul(a, b):
     return out
 
 
+# Kept local: in place in float32 (7 vs 26 ms CPU for Q.make_continuous + cast); checked against core.quat in tests.
 def _make_continuous_inplace(r):
     """Flip signs along axis 0 so consecutive quaternions have dot ≥ 0."""
     if len(r) < 2:

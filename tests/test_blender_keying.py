@@ -466,3 +466,18 @@ def test_live_take_complete_when_addon_disabled_or_file_reverted(tmp_path, how):
         live.set_current(None)
         if registered:
             orient_addon.unregister()
+
+
+def test_local_float32_quat_helpers_equal_core_quat():
+    """keying keeps float32 variants of conj(a) ⊗ b and make_continuous for
+    speed; they must agree with core.quat."""
+    rng = np.random.default_rng(13)
+    a = Q.normalize(rng.normal(size=(200, 15, 4)))
+    b = Q.normalize(rng.normal(size=(200, 15, 4)))
+    got = keying._conj_mul(a.astype(np.float32), b.astype(np.float32))
+    assert got.dtype == np.float32
+    assert np.abs(got - Q.mul(Q.conj(a), b)).max() < 1e-6
+    r = (a * np.where(rng.random((200, 15, 1)) < 0.5, -1.0, 1.0)).astype(np.float32)
+    want = Q.make_continuous(r.astype(float), axis=0)
+    out = keying._make_continuous_inplace(r)
+    assert out is r and np.abs(r - want).max() < 1e-6
