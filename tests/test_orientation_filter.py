@@ -45,9 +45,10 @@ def inclination_error(q_est, q_true):
 
 
 def heading_error(q_est, q_true):
-    """|yaw| of the world-frame error quaternion q_est ⊗ q_true* (rad)."""
+    """|yaw| of the world-frame error quaternion q_est ⊗ q_true* (rad), in
+    [0, π]; arctan2 keeps it defined when the error's w is 0 (yaw = π)."""
     d = Q.mul(q_est, Q.conj(q_true))
-    return np.abs(2 * np.arctan(d[..., 3] / d[..., 0]))
+    return 2 * np.arctan2(np.abs(d[..., 3]), np.abs(d[..., 0]))
 
 
 # ------------------------------------------------------------------ static
