@@ -223,6 +223,26 @@ def _start_session(op, context, source, body, rate, calibration=None):
     return sess
 
 
+def _connect(op, context, open_source, cannot_open, connected):
+    """The body shared by Connect and Start Simulated Network: open the
+    source (``open_source() -> (source, body, rate)``), start the live
+    session on it, report.  A user mistake (OrientInputError) or an OS
+    error opening it (``cannot_open(exc) -> message``) is a one-line report;
+    the source is closed again if the session cannot start."""
+    try:
+        src, body, rate = open_source()
+    except OrientInputError as exc:
+        return _user_error(op, exc)
+    except OSError as exc:
+        op.report({"ERROR"}, cannot_open(exc))
+        return {"CANCELLED"}
+    if _start_session(op, context, src, body, rate) is None:
+        src.close()
+        return {"CANCELLED"}
+    op.report({"INFO"}, connected(src))
+    return {"FINISHED"}
+
+
 class ORIENT_OT_connect(Operator):
     bl_idname = "orient.connect"
     bl_label = "Connect"
@@ -233,21 +253,14 @@ class ORIENT_OT_connect(Operator):
         if not s.port:
             self.report({"ERROR"}, "Choose the base station's serial port (Refresh lists them)")
             return {"CANCELLED"}
-        try:
+
+        def open_source():
             src = live.open_serial_source(s.port)
-        except OrientInputError as exc:
-            return _user_error(self, exc)
-        except OSError as exc:
-            self.report({"ERROR"}, f"{s.port}: cannot open ({exc.strerror or exc})")
-            return {"CANCELLED"}
-        B = core_module("body")
-        body = armature.body_of(s.target) if s.target is not None else None
-        sess = _start_session(self, context, src, body or B.BodyModel.builtin(), src.rate)
-        if sess is None:
-            src.close()
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Orient: connected to {s.port}")
-        return {"FINISHED"}
+            body = armature.body_of(s.target) if s.target is not None else None
+            return src, body or core_module("body").BodyModel.builtin(), src.rate
+
+        return _connect(self, context, open_source, lambda exc: f"{s.port}: cannot open ({exc.strerror or exc})",
+                        lambda src: f"Orient: connected to {s.port}")
 
 
 class ORIENT_OT_simulate(Operator):
@@ -262,19 +275,13 @@ class ORIENT_OT_simulate(Operator):
         if not path:
             self.report({"ERROR"}, "Choose a take to serve")
             return {"CANCELLED"}
-        try:
+
+        def open_source():
             src, take = live.open_simulated_source(path)
-        except OrientInputError as exc:
-            return _user_error(self, exc)
-        except OSError as exc:
-            self.report({"ERROR"}, f"cannot start the simulated network: {exc}")
-            return {"CANCELLED"}
-        sess = _start_session(self, context, src, take.body, take.rate)
-        if sess is None:
-            src.close()
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Orient: serving {os.path.basename(path)} on {getattr(src, 'port', 'a pty')}")
-        return {"FINISHED"}
+            return src, take.body, take.rate
+
+        return _connect(self, context, open_source, lambda exc: f"cannot start the simulated network: {exc}",
+                        lambda src: f"Orient: serving {os.path.basename(path)} on {getattr(src, 'port', 'a pty')}")
 
 
 class ORIENT_OT_preview_take(Operator):

@@ -29,6 +29,8 @@ class ORIENT_UL_bonemap(UIList):
 
 
 class _OrientPanel:
+    """Common to the Orient panels: the sidebar tab and the poll."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Orient"
@@ -38,13 +40,25 @@ class _OrientPanel:
         return getattr(context.scene, "orient", None) is not None
 
 
+def prop_row(layout, data, prop, operator=None, icon="NONE", text="", **kw):
+    """One aligned row: ``data.prop`` (label ``text``; None keeps the
+    property's own name) and, after it, ``operator`` as an icon-only button.
+    ``kw`` goes to ``prop`` (e.g. ``expand=True``).  Returns the row."""
+    row = layout.row(align=True)
+    if text is not None:
+        kw["text"] = text
+    row.prop(data, prop, **kw)
+    if operator:
+        row.operator(operator, text="", icon=icon)
+    return row
+
+
 class ORIENT_PT_main(_OrientPanel, Panel):
     bl_idname = "ORIENT_PT_main"
     bl_label = "Orient Motion Capture"
 
     def draw(self, context):
-        s = context.scene.orient
-        layout = self.layout
+        s, layout = context.scene.orient, self.layout
         layout.prop(s, "source", expand=True)
         box = layout.box()
         sess = live.current()
@@ -76,6 +90,8 @@ def draw_status(layout, sess):
     state = st.get("state", "")
     if state == "error":
         col.label(text=f"Error: {st.get('message', '')}", icon="ERROR")
+    elif state == "stopping":
+        col.label(text=st.get("message", "stopping"), icon="INFO")
     n_live = st.get("live")
     if n_live is not None:
         col.label(text=f"{n_live}/15 devices live, {st.get('frames', 0)} frames", icon="OUTLINER_DATA_LIGHTPROBE")
@@ -106,18 +122,13 @@ class ORIENT_PT_target(_OrientPanel, Panel):
     bl_parent_id = "ORIENT_PT_main"
 
     def draw(self, context):
-        s = context.scene.orient
-        layout = self.layout
-        row = layout.row(align=True)
-        row.prop(s, "target", text="")
-        row.operator("orient.create_armature", text="", icon="ADD")
+        s, layout = context.scene.orient, self.layout
+        prop_row(layout, s, "target", "orient.create_armature", icon="ADD")
         obj = s.target
         if obj is None or obj.type != "ARMATURE":
             return
         m = obj.orient_map
-        row = layout.row(align=True)
-        row.prop(m, "preset", text="Bones")
-        row.operator("orient.bonemap_detect", text="", icon="VIEWZOOM")
+        prop_row(layout, m, "preset", "orient.bonemap_detect", icon="VIEWZOOM", text="Bones")
         layout.template_list("ORIENT_UL_bonemap", "", m, "items", m, "active", rows=5)
 
 
@@ -128,11 +139,9 @@ class ORIENT_PT_calibration(_OrientPanel, Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        s = context.scene.orient
-        row = self.layout.row(align=True)
-        row.prop(s, "calib_pose", expand=True)
-        row = self.layout.row(align=True)
-        row.prop(s, "calib_seconds")
+        s, layout = context.scene.orient, self.layout
+        prop_row(layout, s, "calib_pose", text=None, expand=True)
+        row = prop_row(layout, s, "calib_seconds", text=None)
         row.operator("orient.calibrate", icon="ARMATURE_DATA")
 
 
@@ -142,11 +151,8 @@ class ORIENT_PT_tracker(_OrientPanel, Panel):
     bl_parent_id = "ORIENT_PT_main"
 
     def draw(self, context):
-        s = context.scene.orient
-        layout = self.layout
-        row = layout.row(align=True)
-        row.prop(s, "tracker", text="")
-        row.operator("orient.reset_tracker_params", text="", icon="LOOP_BACK")
+        s, layout = context.scene.orient, self.layout
+        prop_row(layout, s, "tracker", "orient.reset_tracker_params", icon="LOOP_BACK")
         col = layout.column(align=True)
         for p in s.tracker_params:
             col.prop(p, "value", text=p.name.replace("_", " "))
@@ -159,8 +165,7 @@ class ORIENT_PT_record(_OrientPanel, Panel):
     bl_parent_id = "ORIENT_PT_main"
 
     def draw(self, context):
-        s = context.scene.orient
-        layout = self.layout
+        s, layout = context.scene.orient, self.layout
         layout.prop(s, "record_dir")
         row = layout.row(align=True)
         row.operator("orient.record", icon="REC")
