@@ -481,3 +481,46 @@ def test_local_float32_quat_helpers_equal_core_quat():
     want = Q.make_continuous(r.astype(float), axis=0)
     out = keying._make_continuous_inplace(r)
     assert out is r and np.abs(r - want).max() < 1e-6
+
+
+def test_connect_and_simulate_operators(tmp_path):
+    """The Connect and Start Simulated Network operators (one shared body):
+    user mistakes are one-line errors and leave no session; a take served
+    over the simulated network previews live and Disconnect ends it."""
+    import orient_addon
+    from core.takefile import TakeWriter
+
+    orient_addon.register()
+    try:
+        s = bpy.context.scene.orient
+        s.port = ""
+        with pytest.raises(RuntimeError, match="serial port"):
+            bpy.ops.orient.connect()
+        s.port = str(tmp_path / "no_such_port")
+        with pytest.raises(RuntimeError, match="no_such_port"):
+            bpy.ops.orient.connect()
+        assert live.current() is None
+        take = still_t_pose_take(4.0, np.tile(Q.IDENTITY, (N_SEGMENTS, 1)))
+        path = tmp_path / "served.otake"
+        with TakeWriter(str(path), take.body, take.rate) as w:
+            w.append(take.frame_index, take.quat, take.valid, take.acc, take.acc_valid)
+        s.sim_take_path = str(path)
+        s.target = None
+        with pytest.raises(RuntimeError, match="target armature"):
+            bpy.ops.orient.simulate()
+        assert live.current() is None
+        s.sim_take_path = str(tmp_path / "missing.otake")
+        with pytest.raises(RuntimeError, match="missing.otake"):
+            bpy.ops.orient.simulate()
+        s.sim_take_path = str(path)
+        s.target = armature.create_body_armature(bpy.context)
+        assert bpy.ops.orient.simulate() == {"FINISHED"}
+        sess = live.current()
+        assert sess is not None and sess.running
+        assert wait_for(lambda: sess.stats.frames >= 10)
+        assert sess.tick() > 0 and sess.last_frame_index is not None
+        assert bpy.ops.orient.disconnect() == {"FINISHED"}
+        assert live.current() is None and not sess.running
+    finally:
+        live.set_current(None)
+        orient_addon.unregister()
