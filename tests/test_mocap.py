@@ -5,6 +5,7 @@ with known properties, and malformed files with known error positions."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -897,3 +898,49 @@ def test_deepmimic_duration_between_frames_is_covered(tmp_path, character):
     one = _synthetic_dm(tmp_path, character, loop="none")
     c1 = load_mocap(one, character=character, duration=1.0)
     assert c1.times[-1] == pytest.approx(1.0) and np.all(np.diff(c1.times) > 0)
+
+
+_ASF_ONE_BONE = """:version 1.10
+:units
+  mass 1.0
+  length 1.0
+  angle deg
+:root
+   order {root_order}
+   axis {root_axis}
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+  begin
+     id 1
+     name b
+     direction 1 0 0
+     length 2
+     axis {axis}
+    dof {dof}
+  end
+:hierarchy
+  begin
+    root b
+  end
+"""
+
+
+@pytest.mark.parametrize("field, value, where, expected", [
+    ("axis", "0 0 90 XXY", "line 17", "no axis twice in a row"),
+    ("root_axis", "ZZX", ":root axis", "no axis twice in a row"),
+    ("dof", "rx ry rx ry", "line 18", "each dof at most once"),
+    ("root_order", "TX TY TZ RX RZ", ":root order", "do not repeat an axis in a row"),
+])
+def test_asf_euler_orders_scipy_cannot_take_are_input_errors(tmp_path, field, value, where, expected):
+    """Axis orders are composed by core.quat.from_euler (scipy), which
+    refuses an axis twice in a row: such files are named, not a traceback."""
+    from core.mocap.asf_amc import read_asf
+
+    fields = {"root_order": "TX TY TZ RX RY RZ", "root_axis": "XYZ", "axis": "0 0 90 XYZ", "dof": "rx"}
+    if field == "root_order":
+        fields["root_axis"] = "XYX"  # legal alone; without RY the used axes are X X
+    fields[field] = value
+    asf = write(tmp_path, "t.asf", _ASF_ONE_BONE.format(**fields))
+    with pytest.raises(OrientInputError, match=rf"t.asf: {re.escape(where)}: expected .*{expected}"):
+        read_asf(asf)

@@ -570,24 +570,3 @@ def yup_to_zup(pos=None, quat=None):
         qm = np.broadcast_to(YUP_TO_ZUP_Q, np.shape(quat))
         out.append(Q.mul(Q.mul(qm, quat), Q.conj(qm)))
     return out[0] if len(out) == 1 else tuple(out)
-
-
-def axis_quat(axis_letter, angle_rad):
-    """Quaternions for rotations about a principal axis ('X', 'Y', 'Z')."""
-    a = np.asarray(angle_rad, dtype=float)
-    q = np.zeros(a.shape + (4,))
-    q[..., 0] = np.cos(a / 2)
-    q[..., 1 + "XYZ".index(axis_letter.upper())] = np.sin(a / 2)
-    return q
-
-
-def euler_quat(order, angles_rad):
-    """Rotation applying the principal rotations in ``order`` (e.g. "XYZ":
-    X first, then Y, then Z, about fixed axes — R = Rz Ry Rx).
-    ``angles_rad`` (..., len(order))."""
-    angles_rad = np.asarray(angles_rad, dtype=float)
-    q = np.zeros(angles_rad.shape[:-1] + (4,))
-    q[..., 0] = 1.0
-    for k, ax in enumerate(order):
-        q = Q.mul(axis_quat(ax, angles_rad[..., k]), q)
-    return q

@@ -40,6 +40,12 @@ from .. import quat as Q
 from ..errors import OrientInputError
 from . import _common as C
 
+def _euler_order_ok(order: str) -> bool:
+    """An Euler axis order of X/Y/Z letters with no axis twice in a row
+    (what :func:`core.quat.from_euler` accepts), e.g. ``XYZ`` or ``ZXZ``."""
+    return bool(re.fullmatch(r"[XYZ]{3}", order)) and order[0] != order[1] and order[1] != order[2]
+
+
 _DOF_AXIS = {"rx": "X", "ry": "Y", "rz": "Z", "tx": "X", "ty": "Y", "tz": "Z", "l": None}
 
 
@@ -141,14 +147,16 @@ def read_asf(path) -> ASFSkeleton:
                 cur["length"] = _floats(path, ln, parts[1:2], 1, "a number for length")[0]
             elif kw == "axis":
                 order = parts[4].upper() if len(parts) > 4 else "XYZ"
-                if not re.fullmatch(r"[XYZ]{3}", order):
-                    raise OrientInputError(path, f"line {ln}", "an axis order like XYZ", order)
+                if not _euler_order_ok(order):
+                    raise OrientInputError(path, f"line {ln}", "an axis order like XYZ (no axis twice in a row)", order)
                 cur["axis"] = (_floats(path, ln, parts[1:4], 3, "3 axis angles"), order)
             elif kw == "dof":
                 d = [p.lower() for p in parts[1:]]
                 for x in d:
                     if x not in _DOF_AXIS:
                         raise OrientInputError(path, f"line {ln}", "dof names rx ry rz tx ty tz l", x)
+                if len(set(d)) != len(d):
+                    raise OrientInputError(path, f"line {ln}", "each dof at most once", " ".join(d))
                 cur["dof"] = d
             # limits / bodymass / cofmass: not needed
         elif section == "hierarchy":
@@ -195,15 +203,19 @@ def read_asf(path) -> ASFSkeleton:
     axis_q = np.tile(Q.IDENTITY, (len(names), 1))
     dofs = [[] for _ in names]
     root_axis = root["axis"]
-    if not re.fullmatch(r"[XYZ]{3}", root_axis):
-        raise OrientInputError(path, ":root axis", "an axis order like XYZ", root_axis)
-    axis_q[0] = C.euler_quat(root_axis, np.asarray(root["orientation"]) * to_rad)
+    if not _euler_order_ok(root_axis):
+        raise OrientInputError(path, ":root axis", "an axis order like XYZ (no axis twice in a row)", root_axis)
+    used = "".join(ax for ax in root_axis if "R" + ax in root["order"])
+    if any(a == b for a, b in zip(used, used[1:])):
+        raise OrientInputError(path, ":root order", f"root rotations that do not repeat an axis in a row "
+                               f"in the axis order {root_axis}", " ".join(root["order"]))
+    axis_q[0] = Q.from_euler(root_axis.lower(), np.asarray(root["orientation"]) * to_rad)
     for b in bones:
         i = index[b["name"]]
         direction[i] = b["direction"]
         length[i] = b["length"]
         ang, ordr = b["axis"]
-        axis_q[i] = C.euler_quat(ordr, np.asarray(ang) * to_rad)
+        axis_q[i] = Q.from_euler(ordr.lower(), np.asarray(ang) * to_rad)
         dofs[i] = b["dof"]
     perm = np.array(order)
     # CMU convention: length unit = inches / length (mass 1.0)
@@ -316,7 +328,7 @@ def amc_world(skel: ASFSkeleton, values):
         if key in skel.root_order:
             rot_angles.append(rv[:, skel.root_order.index(key)])
             rot_order += ax
-    Er = C.euler_quat(rot_order, np.stack(rot_angles, -1) * to_rad) if rot_order else np.tile(Q.IDENTITY, (n, 1))
+    Er = Q.from_euler(rot_order.lower(), np.stack(rot_angles, -1) * to_rad) if rot_order else np.tile(Q.IDENTITY, (n, 1))
     Cr = np.broadcast_to(skel.axis_q[0], (n, 4))
     W[:, 0] = Q.mul(Q.mul(Cr, Er), Q.conj(Cr))
     start[:, 0] = root_t
@@ -327,7 +339,7 @@ def amc_world(skel: ASFSkeleton, values):
         rots = [(i, d) for i, d in enumerate(dof) if d.startswith("r")]
         if rots and skel.names[j] in values:
             v = values[skel.names[j]]
-            E = C.euler_quat("".join(_DOF_AXIS[d] for _, d in rots),
+            E = Q.from_euler("".join(_DOF_AXIS[d] for _, d in rots).lower(),
                              np.stack([v[:, i] for i, _ in rots], -1) * to_rad)
         else:
             E = np.tile(Q.IDENTITY, (n, 1))

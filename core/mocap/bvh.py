@@ -40,6 +40,8 @@ from ..errors import OrientInputError
 from . import _common as C
 
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
+#: Unit axis of each rotation channel's letter.
+_AXIS = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
 @dataclass
@@ -273,7 +275,7 @@ def bvh_local(data: BVHData, motion=None):
             if ch.endswith("position"):
                 t[:, j, "XYZ".index(axis)] = col
             else:
-                q[:, j] = Q.mul(q[:, j], C.axis_quat(axis, np.radians(col)))
+                q[:, j] = Q.mul(q[:, j], Q.from_axis_angle(_AXIS[axis], np.radians(col)))
     return q, t
 
 

@@ -126,13 +126,13 @@ def _joint_frames(char, frames, path):
         elif t == "spherical":
             q[:, j] = v
         elif t == "revolute":
-            q[:, j] = C.axis_quat("Z", v[:, 0])
+            q[:, j] = Q.from_axis_angle([0.0, 0.0, 1.0], v[:, 0])
         col += w
         th = char["attach_theta"][j]
         if np.any(th != 0):
             # DeepMimic: child frame = parent · R(AttachTheta) · R(joint);
             # the rest rotation is removed again after FK (see read_deepmimic)
-            q[:, j] = Q.mul(np.broadcast_to(C.euler_quat("XYZ", th), (n, 4)), q[:, j])
+            q[:, j] = Q.mul(np.broadcast_to(Q.from_euler("xyz", th), (n, 4)), q[:, j])
     norms = np.linalg.norm(q, axis=-1)
     bad = np.argwhere(norms < 1e-6)
     if len(bad):
@@ -179,7 +179,7 @@ def tile_cycles(times, root_pos, q_local, n_cycles, cycle_yaw=0.0, contact_fk=No
     """
     K = len(times)
     period = times[-1] - times[0]
-    H = C.axis_quat("Y", np.array(cycle_yaw))
+    H = Q.from_axis_angle([0.0, 1.0, 0.0], float(cycle_yaw))
     # ---- loop closure
     target = q_local[0].copy()
     target[0] = Q.mul(H, q_local[0, 0])
@@ -358,7 +358,7 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
     if np.any(theta != 0):
         # report rest-relative orientations (segment frames world-aligned at
         # rest): q ⊗ q_rest*, q_rest from FK of the AttachTheta rotations alone
-        q_th = C.euler_quat("XYZ", theta)[None]
+        q_th = Q.from_euler("xyz", theta)[None]
         _, q_rest = C.world_from_local(char["parents"], q_th, char["attach"][None])
         qw = Q.mul(qw, Q.conj(q_rest))
     pos, qw = C.yup_to_zup(pos, qw)
