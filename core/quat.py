@@ -82,9 +82,7 @@ def from_matrix(m):
     """Unit quaternions (w >= 0) from rotation matrices (..., 3, 3)."""
     m = np.asarray(m, dtype=float)
     shape = m.shape[:-2]
-    xyzw = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat()
-    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1).reshape(shape + (4,))
-    return positive_w(q)
+    return positive_w(from_scipy(Rotation.from_matrix(m.reshape(-1, 3, 3)), shape))
 
 
 def from_rotvec(r):
@@ -123,10 +121,8 @@ def from_euler(seq, angles, degrees=False):
     """Quaternions from Euler angles, ``seq`` as in scipy ('XYZ' intrinsic,
     'xyz' extrinsic); ``angles`` (..., len(seq))."""
     angles = np.asarray(angles, dtype=float)
-    shape = angles.shape[:-1]
-    xyzw = Rotation.from_euler(seq, angles.reshape(-1, len(seq)), degrees=degrees).as_quat()
-    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
-    return q.reshape(shape + (4,))
+    rot = Rotation.from_euler(seq, angles.reshape(-1, len(seq)), degrees=degrees)
+    return from_scipy(rot, angles.shape[:-1])
 
 
 def to_scipy(q):
