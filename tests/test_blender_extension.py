@@ -449,6 +449,23 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["op_take_frames"] = int(C("takefile").read_take(op_take_path).n_frames)
         OUT["op_after"] = live.current() is None
         OUT["rec_match"] = bool(np.allclose(back.quat, served.quat[np.searchsorted(served.frame_index, back.frame_index)], atol=2e-4))
+        # issue 8 §3: disabling the add-on mid-recording stops the capture; the take is complete on disk
+        ob2 = armature.create_body_armature(bpy.context, take.body)
+        sc = bpy.context.scene
+        sc.orient.target, sc.orient.sim_take_path = ob2, path
+        sc.orient.record_dir = os.path.join(WORK, "takes2")
+        assert bpy.ops.orient.simulate() == {"FINISHED"}
+        s4 = live.current()
+        assert bpy.ops.orient.record() == {"FINISHED"}
+        t_end = time.monotonic() + 5.0
+        while time.monotonic() < t_end and s4.stats.frames < 40:
+            time.sleep(0.02)
+        rec4 = sc.orient.take_path
+        bpy.ops.preferences.addon_disable(module=PKG)
+        OUT["disabled_stopped"] = not s4.running and s4.writer is None
+        t4 = C("takefile").read_take(rec4)
+        OUT["disabled_take"] = {"frames": int(t4.n_frames), "complete": "recovered" not in t4.header
+                                and not t4.header.get("aborted"), "seen": int(s4.stats.frames)}
     ''', tmp_path, ext_zip)
     print("live:", {k: res[k] for k in ("applied", "ticks_ms", "status_live", "recorded", "served", "battery")},
           "max err deg", max(res["checks"]))
@@ -468,3 +485,6 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert res["mount_err_deg"] < 0.5, res["mount_err_deg"]
     assert res["thigh_moved_deg"] > 20  # the checked segment really moves
     assert res["recorded"] >= 0.4 * res["served"] and res["rec_match"]
+    assert res["disabled_stopped"]
+    dt = res["disabled_take"]
+    assert dt["complete"] and dt["frames"] >= 30 and dt["frames"] <= dt["seen"], dt
