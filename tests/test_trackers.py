@@ -327,3 +327,29 @@ def test_free_fall_cue_releases_contacts_at_take_off(jump):
     assert with_cue.contact_prob[fl[0], feet].max() < 0.01
     assert without.contact_prob[fl[0], feet].max() > 0.05
     assert with_cue.info["rejected"][fl].mean() >= without.info["rejected"][fl].mean()
+
+
+def test_track_take_fills_missing_frames(walk):
+    """A take with frames missing from the file (no device heard for 5
+    frames): the trackers see the held slots as invalid frames at constant
+    dt, and the result has one row per frame of the take."""
+    sc = {k: (v[:320] if isinstance(v, np.ndarray) and len(v) == len(walk["pos"]) else v)
+          for k, v in walk.items()}
+    full = _take_from(sc)
+    keep = np.ones(320, bool)
+    keep[100:105] = False
+    quat = full.quat[keep]
+    gap = Take(rate=64.0, frame_index=full.frame_index[keep], quat=quat, valid=full.valid[keep],
+               acc=full.acc[keep], acc_valid=full.acc_valid[keep], body=full.body, header={},
+               truth=Truth(times=sc["times"][keep], pelvis_pos=sc["pos"][keep], pelvis_vel=sc["vel"][keep],
+                           seg_quat=quat, contacts=sc["contacts"][keep], point_names=sc["body"].point_names))
+    for name in ("int", "contact"):
+        r = track_take(gap, name)
+        assert r.pos.shape == (keep.sum(), 3) and r.anchor.shape == (keep.sum(),)
+        ref = track_take(full, name).pos[keep]
+        np.testing.assert_allclose(r.pos[:100], ref[:100], atol=1e-12)   # identical before the gap
+    # the contact tracker re-anchors after the gap (its time axis was kept):
+    # within 2 cm of the uninterrupted run, while Int carried the held
+    # acceleration through the gap
+    assert np.abs(track_take(gap, "contact").pos - track_take(full, "contact").pos[keep]).max() < 0.02
+    assert np.abs(track_take(gap, "int").pos - track_take(full, "int").pos[keep]).max() > 0.05

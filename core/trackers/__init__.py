@@ -111,11 +111,31 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
     trk = tracker if isinstance(tracker, Tracker) else cls(take.body, take.rate, **params)
     if isinstance(tracker, Tracker):
         trk.reset(start_pos=params["start_pos"], start_vel=params.get("start_vel"))
+    if smooth and name != "contact":
+        raise OrientInputError("--smooth", None, "the contact tracker (the only one with a smoother)", name)
     valid = np.asarray(take.valid, bool)[:, 0] & np.asarray(take.acc_valid, bool)
     posture = take.posture()
     acc = take.pelvis_acc_world()
-    if smooth:
-        if name != "contact":
-            raise OrientInputError("--smooth", None, "the contact tracker (the only one with a smoother)", name)
-        return trk.run(posture, acc, 1.0 / take.rate, truth_vel=truth_vel, valid=valid, smooth=True)
-    return trk.run(posture, acc, 1.0 / take.rate, truth_vel=truth_vel, valid=valid)
+    # frames missing from the take (no device heard): fill the slots so the
+    # trackers see a constant dt — held data, flagged invalid — and map back
+    fi = np.asarray(take.frame_index, np.int64)
+    rows = None
+    if len(fi) > 1 and np.any(np.diff(fi) != 1):
+        if np.any(np.diff(fi) <= 0):
+            raise OrientInputError(take.header.get("path", "<take>") if take.header else "<take>", None,
+                                   "strictly increasing frame indices", "a repeated or decreasing index")
+        rows = fi - fi[0]
+        slot_src = np.searchsorted(rows, np.arange(rows[-1] + 1), side="right") - 1
+        posture, acc = posture[slot_src], acc[slot_src]
+        filled = np.zeros(rows[-1] + 1, bool)
+        filled[rows] = valid
+        valid = filled
+        if truth_vel is not None:
+            truth_vel = truth_vel[slot_src]
+    kw = {"smooth": True} if smooth else {}
+    res = trk.run(posture, acc, 1.0 / take.rate, truth_vel=truth_vel, valid=valid, **kw)
+    if rows is not None:
+        res = TrackResult(res.pos[rows], None if res.contact_prob is None else res.contact_prob[rows],
+                          res.anchor[rows], {k: (v[rows] if isinstance(v, np.ndarray) and len(v) == len(slot_src)
+                                                 else v) for k, v in res.info.items()})
+    return res
