@@ -353,3 +353,13 @@ def test_track_take_fills_missing_frames(walk):
     # acceleration through the gap
     assert np.abs(track_take(gap, "contact").pos - track_take(full, "contact").pos[keep]).max() < 0.02
     assert np.abs(track_take(gap, "int").pos - track_take(full, "int").pos[keep]).max() > 0.05
+
+
+def test_vertical_lock_mode(walk):
+    """``vertical="lock"``: the anchor's height is held and snapped to the
+    floor at touchdown — on the analytic walk the height stays within 1 cm."""
+    r = _run("contact", walk, vertical="lock")
+    assert np.abs(r.pos[:, 2] - walk["pos"][:, 2]).max() < 0.01
+    assert _err(r, walk).max() < 0.05
+    with pytest.raises(ValueError):
+        make_tracker("contact", walk["body"], 64.0, vertical="floor")

@@ -219,11 +219,6 @@ class ContactTracker(Tracker):
     _H_FLOOR = np.array([0.0, 0.0, 0.0, 1.0])   # A_z = floor level
     _H_VEL = np.array([0.0, 1.0, 0.0, 0.0])
 
-    def _prior(self, posture):
-        """Posture prior π_j (P,): exp(−height above the lowest point / scale)."""
-        z = posture[:, 2]
-        return np.exp(-(z - z.min()) / self.height_scale)
-
     # ------------------------------------------------------------- step
     def _step(self, posture, acc_world, dt, valid):
         if self._prev is None or not valid:
@@ -245,7 +240,8 @@ class ContactTracker(Tracker):
     def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin):
         """One frame of the filter, from precomputed candidate velocities
         ``vj`` (P, 3) (None on the first or an invalid frame) and posture
-        prior (P,).  Shared by :meth:`step` and :meth:`run`."""
+        prior (P,), the index and height of the lowest point (ilow, zmin, m).
+        Shared by :meth:`step` and :meth:`run`."""
         rec = self._record
         s, P = self._s, self._P
         npts = posture.shape[0]
@@ -395,7 +391,7 @@ class ContactTracker(Tracker):
         point is on the nearest learned floor level (Listing 1's
         ``aPos.height = 0`` as a measurement): ``x_z = L − min_j p_jz``
         (noise ``r_lowz``).  ``None`` when the nearest level is further than
-        ``floor_tol`` (a new level is being learned)."""
+        ``max(floor_tol, floor_gate·σ_z)`` (a new level is being learned)."""
         h = float(self._s[2, _X]) + zmin
         fl = self._floors
         L = fl[0] if len(fl) == 1 else min(fl, key=lambda f: abs(h - f))
@@ -415,8 +411,8 @@ class ContactTracker(Tracker):
             self._t_still = 0.0
 
     def _snap_floor(self, lock, prior):
-        """At touchdown: snap the anchor height to the nearest floor level,
-        or learn a new level if the lowest point lands far from all."""
+        """``vertical="lock"`` at touchdown: snap the anchor height to the
+        nearest floor level within ``floor_tol`` (noise ``r_floor``)."""
         h = float(self._s[2, _A])
         floors = self._floors
         if floors:
