@@ -342,6 +342,8 @@ class LiveSession:
         self.calib_result = None
         self._slock = threading.Lock()
         self._source_closed = False
+        self._reader_done = False  # the reader thread has finished (set under _slock)
+        self._abandoned = False  # stop() returned while the reader still ran (set under _slock)
         self.last_processed = None  # frame_index of the newest frame the reader processed
         self._stop = threading.Event()
         self._thread = None
@@ -362,6 +364,7 @@ class LiveSession:
     def start(self, timers=True):
         """Start the reader thread (and, in the UI, the timer)."""
         self._stop.clear()
+        self._reader_done = self._abandoned = False
         self.status = {"state": "running"}  # before the thread: a short source may end at once
         self._thread = threading.Thread(target=self._run, name="orient-live-reader", daemon=True)
         self._thread.start()
@@ -390,19 +393,21 @@ class LiveSession:
         if self._thread is not None:
             self._thread.join(timeout=timeout)
         self.stop_recording()
-        if self.running:
-            self.status = dict(self.status, state="stopping",
-                               message="the reader is still waiting on the source; it closes it when it ends")
-            return False
-        self._close_source()
+        with self._slock:
+            if self._thread is not None and not self._reader_done:
+                self._abandoned = True  # the reader closes the source when it ends
+                self.status = dict(self.status, state="stopping",
+                                   message="the reader is still waiting on the source; it closes it when it ends")
+                return False
+            self._close_source()
         self.status = dict(self.status, state="stopped")
         return True
 
     def _close_source(self):
-        with self._slock:
-            if self._source_closed:
-                return
-            self._source_closed = True
+        """Close the source once (caller holds ``_slock``)."""
+        if self._source_closed:
+            return
+        self._source_closed = True
         try:
             self.source.close()
         except OSError:
@@ -481,9 +486,11 @@ class LiveSession:
                     except (OSError, ValueError) as exc:  # disk full: report it, keep what is on disk
                         w, self.writer = self.writer, None
                         self._recording_failed(exc, w)
-            if self._stop.is_set():  # stop() may have given up waiting: close what it left
-                self.stop_recording()
-                self._close_source()
+            with self._slock:
+                self._reader_done = True
+                if self._abandoned:  # stop() gave up waiting for this thread: close what it left
+                    self.stop_recording()
+                    self._close_source()
 
     def process(self, fr: LiveFrame):
         """Everything per frame that needs no Blender (reader thread)."""
