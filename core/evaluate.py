@@ -92,20 +92,10 @@ def load_clip(spec: ClipSpec, data_dir=None):
     path = data / spec.path
     if not path.exists():
         raise OrientInputError(path, None, "the reference data file (../shared/data)", "no such file")
-    try:
-        from .mocap import load_mocap
-    except ImportError:  # readers without the dispatcher
-        load_mocap = None
+    from .mocap import load_mocap
+
     character = str(data / spec.character) if spec.character else None
-    if load_mocap is not None:
-        return load_mocap(str(path), character=character, duration=spec.duration)
-    if path.suffix == ".bvh":
-        from .mocap.bvh import read_bvh
-
-        return read_bvh(path)
-    from .mocap.deepmimic import read_deepmimic
-
-    return read_deepmimic(path, character, duration=spec.duration)
+    return load_mocap(str(path), character=character, duration=spec.duration)
 
 
 def _runs(mask):
