@@ -42,6 +42,7 @@ Metrics (per take and tracker)
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,8 +51,9 @@ import numpy as np
 
 from .errors import OrientInputError
 
-#: Where the reference data lives relative to the repository root.
-DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+#: Where the reference data lives: ``$ORIENT_SHARED_DATA`` or ``../shared/data``
+#: beside the repository (as tests/conftest.py).
+DEFAULT_DATA = Path(os.environ.get("ORIENT_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 
 
 @dataclass(frozen=True)
