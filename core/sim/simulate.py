@@ -35,8 +35,9 @@ filter's, over precomputed arrays):
    … orientation estimation inaccuracy").
 5. At each 64 Hz TDMA frame ``n`` (time ``n / rate``) every device sends its
    latest sample: the quaternion quantised to 16-bit fixed point
-   (``round(32767 q) / 32767``) and, for the pelvis unit, the accelerometer
-   (16 bit over ``±wire_acc_range``); ``ideal`` skips wire quantisation.
+   (:func:`core.takefile.quantise_quat`: ``round(32767 q)``, clipped to
+   ±32767, then :func:`~core.takefile.dequantise_quat`) and, for the pelvis
+   unit, the accelerometer (16 bit over ``±wire_acc_range``); ``ideal`` skips wire quantisation.
 6. Packet loss: Bernoulli per device-frame with probability ``loss``; a lost
    sample has ``valid = False`` and repeats the last valid quaternion
    (identity before the first valid one); the pelvis accelerometer travels
@@ -57,15 +58,12 @@ from .. import quat as Q
 from ..body import N_SEGMENTS, SEGMENTS
 from ..errors import OrientInputError
 from ..take import GRAVITY, PELVIS, RawSamples, Take, Truth
+from ..takefile import dequantise_quat, quantise_quat
 from . import contacts as C
 from .imu import apply_errors, clock_errors, draw_errors, mount_errors
 from .mounting import default_mounting
 from .presets import PRESETS, MagneticField, NoisePreset, get_preset
 from .trajectory import DEFAULT_CUTOFF_HZ, Trajectory
-
-#: Fixed-point scale of a wire quaternion component.
-WIRE_Q_SCALE = 32767.0
-
 
 def field_world(field: MagneticField):
     """Earth field (3,) µT in the clip world (X true north, Y west, Z up)."""
@@ -244,7 +242,7 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
     acc_frame = acc_m[kn[:, PELVIS], PELVIS]
     wire_acc_lsb = preset.wire_acc_range / 32768.0
     if preset.wire_quant:
-        quat = np.round(quat * WIRE_Q_SCALE) / WIRE_Q_SCALE
+        quat = dequantise_quat(quantise_quat(quat))  # the take format's (= the wire's) 16-bit fixed point
         acc_frame = np.clip(np.round(acc_frame / wire_acc_lsb), -32768, 32767) * wire_acc_lsb
 
     # ---- packet loss
