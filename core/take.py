@@ -33,6 +33,29 @@ GRAVITY = np.array([0.0, 0.0, -9.80665])
 PELVIS = SEGMENT_INDEX["pelvis"]
 
 
+def hold_last_valid(values, valid, fill):
+    """Repeat the last valid sample along axis 0 ("held" dropouts).
+
+    ``values`` (N, ...) and ``valid`` (N,) bool — one stream — or
+    ``values`` (N, D, ...) and ``valid`` (N, D) — D streams held
+    independently.  Samples before a stream's first valid one become
+    ``fill`` (broadcast against one sample).  Vectorised: the index of the
+    last valid sample is a running maximum over frames.
+    """
+    values = np.asarray(values)
+    valid = np.asarray(valid, dtype=bool)
+    n = valid.shape[0]
+    frames = np.arange(n).reshape((n,) + (1,) * (valid.ndim - 1))
+    idx = np.maximum.accumulate(np.where(valid, frames, -1), axis=0)
+    safe = np.maximum(idx, 0)
+    if valid.ndim == 1:
+        held = values[safe]
+    else:
+        held = np.take_along_axis(values, safe.reshape(safe.shape + (1,) * (values.ndim - valid.ndim)), axis=0)
+    have = (idx >= 0).reshape(idx.shape + (1,) * (values.ndim - valid.ndim))
+    return np.where(have, held, fill)
+
+
 @dataclass
 class Truth:
     """What a simulation knows and a tracker must not use (except ICT).
@@ -157,7 +180,5 @@ class Take:
         missing hold the previous valid value (zero before the first)."""
         a = Q.rotate(Q.normalize(self.quat[:, PELVIS]), self.acc) + GRAVITY
         if not self.acc_valid.all():
-            idx = np.where(self.acc_valid, np.arange(self.n_frames), -1)
-            idx = np.maximum.accumulate(idx)
-            a = np.where((idx >= 0)[:, None], a[np.maximum(idx, 0)], 0.0)
+            a = hold_last_valid(a, self.acc_valid, 0.0)
         return a

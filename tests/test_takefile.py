@@ -365,3 +365,20 @@ def test_disk_stays_full_take_so_far_is_kept(tmp_path):
         w.close()  # the ENDS chunk cannot be written either
     r = TF.read_take(p)
     assert r.n_frames == 2 * TF.CHUNK_FRAMES and r.header["recovered"]["closed"] is False
+
+
+def test_hold_last_valid_one_and_many_streams():
+    """core.take.hold_last_valid — the one "held dropout" rule used by the
+    simulation's packet loss and Take.pelvis_acc_world — by hand."""
+    from core.take import hold_last_valid
+
+    v = np.arange(5.0)[:, None] * [1.0, 10.0]            # (5, 2) one stream
+    ok = np.array([False, True, False, False, True])
+    np.testing.assert_array_equal(hold_last_valid(v, ok, -1.0),
+                                  [[-1, -1], [1, 10], [1, 10], [1, 10], [4, 40]])
+    q = np.arange(4 * 2 * 4, dtype=float).reshape(4, 2, 4)  # (N, D, 4) two streams
+    okd = np.array([[True, False], [False, True], [True, False], [False, False]])
+    out = hold_last_valid(q, okd, np.array([1.0, 0, 0, 0]))
+    np.testing.assert_array_equal(out[:, 0], q[[0, 0, 2, 2], 0])
+    np.testing.assert_array_equal(out[0, 1], [1, 0, 0, 0])
+    np.testing.assert_array_equal(out[1:, 1], q[[1, 1, 1], 1])

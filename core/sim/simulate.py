@@ -57,7 +57,7 @@ from .. import __version__
 from .. import quat as Q
 from ..body import N_SEGMENTS, SEGMENTS
 from ..errors import OrientInputError
-from ..take import GRAVITY, PELVIS, RawSamples, Take, Truth
+from ..take import GRAVITY, PELVIS, RawSamples, Take, Truth, hold_last_valid
 from ..takefile import dequantise_quat, quantise_quat
 from . import contacts as C
 from .imu import apply_errors, clock_errors, draw_errors, mount_errors
@@ -87,19 +87,6 @@ def _effective_raw_rate(preset: NoisePreset, rate: float) -> float:
     if abs(m - round(m)) < 1e-9 and round(m) >= 1:
         return fr
     return rate * max(1, round(m))
-
-
-def _hold(values, valid, fill):
-    """Repeat the last valid value along axis 0 (``fill`` before the first)."""
-    n = valid.shape[0]
-    idx = np.where(valid, np.arange(n)[:, None] if valid.ndim == 2 else np.arange(n), -1)
-    idx = np.maximum.accumulate(idx, axis=0)
-    safe = np.maximum(idx, 0)
-    if valid.ndim == 2:
-        held = np.take_along_axis(values, safe[..., None], axis=0)
-    else:
-        held = values[safe]
-    return np.where((idx >= 0)[..., None], held, fill)
 
 
 def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, duration=None,
@@ -252,10 +239,10 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
 
         for i, d in enumerate(devices):
             valid[:, i] = device_rng(seed, d, "loss").random(n_frames) >= loss
-        quat = _hold(quat, valid, Q.IDENTITY)
+        quat = hold_last_valid(quat, valid, Q.IDENTITY)
     acc_valid = valid[:, PELVIS].copy()
     if loss > 0:
-        acc_frame = _hold(acc_frame, acc_valid, np.zeros(3))
+        acc_frame = hold_last_valid(acc_frame, acc_valid, np.zeros(3))
 
     # ---- truth at the frames
     seg_quat = np.stack([traj.orientation(s, T) for s in range(N_SEGMENTS)], axis=1)
