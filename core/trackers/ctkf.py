@@ -29,13 +29,13 @@ Parameters (defaults tuned on the ``../shared/data`` clips only; see
     is ``q_a = sigma_acc² (1 − e^(−2 dt/τ))`` per frame.
 ``sigma_vel_proc`` (m/s/√s, 0.0)
     extra white process noise on the velocity (0 in the paper's model).
-``r_vel`` (m/s, 0.3)
+``r_vel`` (m/s, 0.1)
     standard deviation of the anchor velocity measurement.
 ``r_acc`` (m/s², 0.2)
     standard deviation of the accelerometer measurement.
-``reject`` (probability, 0.2)
+``reject`` (probability, 0.05)
     rejection threshold on ``P(H0j*)``.
-``sigma`` ("pvv" or "pvv+r", "pvv")
+``sigma`` ("pvv" or "pvv+r", "pvv+r")
     Σ in Eq. 5: the a-priori velocity covariance ``P⁻_vv`` (the paper's
     "covariance estimated by the Kalman filter prediction") or the
     innovation covariance ``P⁻_vv + R_v``.
@@ -68,8 +68,8 @@ def p_h0(d):
 class CTKFTracker(Tracker):
     name = "ctkf"
 
-    def __init__(self, body, rate, tau=0.1, sigma_acc=5.0, sigma_vel_proc=0.0, r_vel=0.3, r_acc=0.2,
-                 reject=0.2, sigma="pvv", sigma_vel0=0.05, **kw):
+    def __init__(self, body, rate, tau=0.1, sigma_acc=5.0, sigma_vel_proc=0.0, r_vel=0.1, r_acc=0.2,
+                 reject=0.05, sigma="pvv+r", sigma_vel0=0.05, **kw):
         if sigma not in ("pvv", "pvv+r"):
             raise ValueError("sigma must be 'pvv' or 'pvv+r'")
         self.tau = float(tau)
