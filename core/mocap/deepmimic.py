@@ -235,7 +235,18 @@ def plant_correction(times, before, after, floor_band=0.02, slow=0.2):
 
 
 def resample(times, root_pos, q_local, new_times):
-    """C² interpolation of keyframes at ``new_times`` (within the range)."""
+    """C² interpolation of keyframes at ``new_times`` (within the range).
+
+    Root position: a cubic not-a-knot spline; rotations: scipy's
+    ``RotationSpline`` (as :class:`core.sim.trajectory.Trajectory`).  The
+    position spline is deliberately *not* the trajectory's quintic: these
+    are sparse authored keyframes (30–60 Hz), where a quintic interpolant
+    swings further between them — on the shared DeepMimic clips it departs
+    from the cubic by up to 12 mm (backflip) and changes the root
+    acceleration by 1–7 m/s² RMS (42 on the roll), i.e. it would change
+    the truth materially.  The trajectory's quintic then runs through these
+    dense (120 Hz) samples, where its extra smoothness costs nothing.
+    """
     pos = CubicSpline(times, root_pos, axis=0)(new_times)
     J = q_local.shape[1]
     out = np.empty((len(new_times), J, 4))

@@ -38,6 +38,8 @@ Then
 * the **pelvis position**: a quintic interpolating spline per world axis
   (``make_interp_spline``, not-a-knot; C⁴, so acceleration and jerk are
   continuous).  A polynomial path of degree ≤ 5 is reproduced exactly.
+  (:func:`core.mocap.deepmimic.resample` interpolates sparse keyframes
+  with a cubic instead — see there why the two differ.)
 * each **segment orientation**: scipy's ``RotationSpline``, a C² cubic
   spline on the rotation-vector tangent space between consecutive samples
   (the rotation vector of ``q_i⁻¹ q(t)`` is a cubic in ``t`` on each
