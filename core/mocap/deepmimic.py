@@ -240,7 +240,7 @@ def resample(times, root_pos, q_local, new_times):
     Root position: a cubic not-a-knot spline; rotations: scipy's
     ``RotationSpline`` (as :class:`core.sim.trajectory.Trajectory`).  The
     position spline is deliberately *not* the trajectory's quintic: these
-    are sparse authored keyframes (30–60 Hz), where a quintic interpolant
+    are sparse authored keyframes (16–60 Hz), where a quintic interpolant
     swings further between them — on the shared DeepMimic clips it departs
     from the cubic by up to 12 mm (backflip) and changes the root
     acceleration by 1–7 m/s² RMS (42 on the roll), i.e. it would change
