@@ -22,44 +22,27 @@ NOISE_CHOICES = ("ideal", "orient3", "consumer")
 DEFAULT_NOISE = "consumer"
 
 
-def _probability(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1), found {text!r}") from None
-    if not (0.0 <= v < 1.0):
-        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1), found {text!r}")
-    return v
+def _number(kind, what, ok):
+    """An argparse ``type=``: parse ``text`` with ``kind`` (float/int) and
+    accept it when ``ok(value)``; otherwise one line "expected <what>"."""
+
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            v = None
+        if v is None or not ok(v):
+            raise argparse.ArgumentTypeError(f"expected {what}, found {text!r}")
+        return v
+
+    parse.__name__ = what  # argparse names the type in its own messages
+    return parse
 
 
-def _positive(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}") from None
-    if not (v > 0.0 and v < 1e7):
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, found {text!r}")
-    return v
-
-
-def _seed(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, found {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, found {text!r}")
-    return v
-
-
-def _rate(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a frame rate in Hz, found {text!r}") from None
-    if not (1.0 <= v <= 1000.0):
-        raise argparse.ArgumentTypeError(f"expected a frame rate between 1 and 1000 Hz, found {text!r}")
-    return v
+_probability = _number(float, "a probability in [0, 1)", lambda v: 0.0 <= v < 1.0)
+_positive = _number(float, "a positive number of seconds", lambda v: 0.0 < v < 1e7)
+_seed = _number(int, "a non-negative integer seed", lambda v: v >= 0)
+_rate = _number(float, "a frame rate between 1 and 1000 Hz", lambda v: 1.0 <= v <= 1000.0)
 
 
 def add_parser(subparsers):
