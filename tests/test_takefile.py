@@ -382,3 +382,25 @@ def test_hold_last_valid_one_and_many_streams():
     np.testing.assert_array_equal(out[:, 0], q[[0, 0, 2, 2], 0])
     np.testing.assert_array_equal(out[0, 1], [1, 0, 0, 0])
     np.testing.assert_array_equal(out[1:, 1], q[[1, 1, 1], 1])
+
+
+def test_take_format_doc_matches_the_record_dtypes():
+    """docs/take-format.md is the format's specification for other tools:
+    its record sizes and the frame record's offsets, fields and types must
+    be core.takefile's."""
+    import re as _re
+    from pathlib import Path
+
+    from core.takefile import FRAME_DTYPE, RAW_DTYPE
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "take-format.md").read_text(encoding="utf-8")
+    size = int(_re.search(r"### Frame record \(`FRMS`\), (\d+) bytes", doc).group(1))
+    assert size == FRAME_DTYPE.itemsize
+    assert f"{FRAME_DTYPE.itemsize} bytes each" in doc and f"payload / {FRAME_DTYPE.itemsize}" in doc
+    raw = int(_re.search(r"### Raw record \(`RAWS`\), (\d+) bytes", doc).group(1))
+    assert raw == RAW_DTYPE.itemsize and f"{RAW_DTYPE.itemsize} bytes each" in doc
+    rows = _re.findall(r"^\| (\d+) \| `(\w+)` \| (\w+)(?: \[(\d+)\](?:\[(\d+)\])?)? \|", doc, flags=_re.M)
+    kinds = {"int64": "<i8", "int16": "<i2", "uint16": "<u2", "float32": "<f4", "uint8": "|u1"}
+    got = [(int(off), name, kinds[t], tuple(int(x) for x in (a, b) if x)) for off, name, t, a, b in rows]
+    want = [(FRAME_DTYPE.fields[n][1], n, FRAME_DTYPE[n].base.str, FRAME_DTYPE[n].shape) for n in FRAME_DTYPE.names]
+    assert got == want

@@ -158,8 +158,11 @@ def clock_errors(preset: NoisePreset, devices, seed: int):
 
 def mount_errors(preset: NoisePreset, devices, seed: int):
     """Residual mounting misalignment per device (D, 4): a rotation of
-    ``mount_error_deg`` about a random axis (so the RMS over devices is
-    exactly the preset's figure)."""
+    ``mount_error_deg`` about a random axis drawn from the device's own
+    stream (``device_rng(seed, d, "mount")``).  Only the axis is random —
+    every device is off by the same angle — so the RMS angle over devices
+    is exactly the preset's figure (not just on average), and the error is
+    isotropic in direction."""
     from .. import quat as Q
 
     D = len(devices)

@@ -1,7 +1,10 @@
 """Simulate the 15-WIMU network from a truth clip: ``simulate(clip) → Take``.
 
-Pipeline (all vectorised over samples; the only time loop is the device
-filter's, over precomputed arrays):
+Pipeline (all vectorised over samples: the only loop over time is the
+device filter's, over precomputed arrays; the other Python loops run over
+the 15 devices or segments — kinematics per device, one packet-loss stream
+per device, truth orientation per segment — each handling all samples at
+once):
 
 1. Fit C² splines to the clip (:class:`~core.sim.trajectory.Trajectory`).
 2. Each device ``d`` samples at its own raw instants
