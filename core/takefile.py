@@ -12,8 +12,9 @@ all little-endian.  The first chunk is ``HEAD`` (UTF-8 JSON: body model,
 device map, rate, calibration, units, provenance); ``FRMS`` chunks carry
 blocks of fixed-size frame records (:data:`FRAME_DTYPE`, device quaternions
 as int16 fixed point exactly as on the wire); ``RAWI``/``RAWS`` carry
-optional raw 9-axis samples; ``TRTH`` the optional truth; ``ENDS`` marks a
-clean close.  A capture killed mid-take leaves a file whose last chunk is
+optional raw 9-axis samples; ``TRTH`` the optional truth; ``STAT`` optional
+closing statistics (``take.header["link_stats"]``); ``ENDS`` marks a clean
+close.  A capture killed mid-take leaves a file whose last chunk is
 incomplete: :func:`read_take` returns every complete chunk's frames and
 notes the loss in ``take.header["recovered"]``.  Damage anywhere else raises
 :class:`core.errors.OrientInputError` naming the byte offset.
@@ -90,7 +91,11 @@ ARRAY_DTYPES = ("<f8", "<f4", "<i8", "<i4", "<i2", "|u1", "|b1")
 
 TAG_HEAD, TAG_FRMS, TAG_RAWI, TAG_RAWS, TAG_TRTH, TAG_ENDS = (
     b"HEAD", b"FRMS", b"RAWI", b"RAWS", b"TRTH", b"ENDS")
-KNOWN_TAGS = (TAG_HEAD, TAG_FRMS, TAG_RAWI, TAG_RAWS, TAG_TRTH, TAG_ENDS)
+#: Optional closing statistics (UTF-8 JSON object, e.g. a capture's link
+#: counters), written by ``TakeWriter.close(stats=...)`` just before ``ENDS``
+#: and exposed by :func:`read_take` as ``take.header["link_stats"]``.
+TAG_STAT = b"STAT"
+KNOWN_TAGS = (TAG_HEAD, TAG_FRMS, TAG_RAWI, TAG_RAWS, TAG_TRTH, TAG_ENDS, TAG_STAT)
 _BITS = (1 << np.arange(N_SEGMENTS)).astype(np.uint16)
 
 UNITS = {
@@ -369,12 +374,20 @@ class TakeWriter:
         self._sync()
 
     # -------------------------------------------------------------- close
-    def close(self, aborted=False):
-        """Flush, write the ``ENDS`` chunk and close.  Idempotent."""
+    def close(self, aborted=False, stats=None):
+        """Flush, write the ``ENDS`` chunk and close.  Idempotent.
+
+        stats: optional JSON-able dict of closing statistics (a capture's
+        link counters: CRC errors, late/duplicate packets, sequence gaps,
+        per-device loss), written as a ``STAT`` chunk before ``ENDS``;
+        :func:`read_take` returns it as ``take.header["link_stats"]``."""
         if self.closed:
             return
+        stat = None if stats is None else _dumps(dict(stats))  # a TypeError here leaves the writer open
         try:
             self._write_buffer(partial=False, sync=False)
+            if stat is not None:
+                self._write(_chunk(TAG_STAT, stat))
             end = {"frames": self.n_frames, "raw_samples": self.n_raw, "truth": self.has_truth}
             if aborted:
                 end["aborted"] = True
@@ -588,7 +601,7 @@ def parse_take(data: bytes, path="<take>") -> Take:
         raise OrientInputError(path, f"byte {a}", "a valid HEAD chunk (rate, body, calibration)",
                                f"{type(exc).__name__}: {exc}") from None
 
-    frames, raws, raw_rate, truth, end, skipped = [], [], None, None, None, []
+    frames, raws, raw_rate, truth, end, skipped, link_stats = [], [], None, None, None, [], None
     for tag, a, b, off in chunks[1:]:
         if tag == TAG_FRMS:
             if (b - a) % FRAME_DTYPE.itemsize:
@@ -614,6 +627,8 @@ def parse_take(data: bytes, path="<take>") -> Take:
             truth = _truth_from(off, *_decode_arrays(data, a, b, path), path=path)
         elif tag == TAG_ENDS:
             end = _json_payload(data, a, b, path, "ENDS")
+        elif tag == TAG_STAT:
+            link_stats = _json_payload(data, a, b, path, "STAT")
         elif tag == TAG_HEAD:
             raise OrientInputError(path, f"byte {off}", "one HEAD chunk at the start", "a second HEAD chunk")
         else:
@@ -651,6 +666,8 @@ def parse_take(data: bytes, path="<take>") -> Take:
         header.setdefault("aborted", True)
     if skipped:
         header["skipped_chunks"] = sorted(set(skipped))
+    if link_stats is not None:
+        header["link_stats"] = link_stats
     return Take(
         rate=rate,
         frame_index=fi,
