@@ -389,6 +389,46 @@ def convert_file(path, opts: ConvertOptions) -> FileResult:
     return r
 
 
+# ------------------------------------------------------------ process exit
+def bpy_exit_crashes() -> bool:
+    """True when this process runs the ``bpy`` *module* (pip wheel, not
+    Blender's own binary) of a version that segfaults at interpreter exit.
+
+    Seen with the bpy 4.2.23 wheel: once any RNA property with a Python
+    callback (``update=``, ``items=``, ``poll=`` — the add-on's
+    PropertyGroups have them) has been registered, even if unregistered
+    again, the process dies with SIGSEGV after Python has finalised
+    (``PyGILState_Ensure`` ← ``bpy_class_free`` ← ``SpaceType::~SpaceType``
+    in libc's exit handlers), i.e. after all work and output are done but
+    with status -11 instead of the real one.  bpy 5.0.1 exits cleanly.
+    4.3–4.5 were not tested and are treated as affected (ending such a
+    process with :func:`os._exit` after flushing only skips the teardown)."""
+    bpy = sys.modules.get("bpy")
+    if bpy is None or getattr(bpy.app, "binary_path", ""):
+        return False
+    return tuple(bpy.app.version) < (5, 0, 0)
+
+
+def exit_now_if_bpy_would_crash(code: int) -> None:
+    """End a process that is done (a worker, a script's main) with ``code``
+    straight away if :func:`bpy_exit_crashes` — stdout/stderr flushed, then
+    :func:`os._exit` — so that the bpy 4.2 module's exit-time segfault does
+    not replace the real status; otherwise return and let it exit normally."""
+    if not bpy_exit_crashes():
+        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(int(code))
+
+
+def _props_registered() -> bool:
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and hasattr(bpy.types.Object, "orient_map")
+
+
 # ------------------------------------------------------------------ workers
 def _worker_command(opts: ConvertOptions):
     """Argv of a worker process (see the module docstring): it reads one
@@ -407,7 +447,8 @@ def _worker_command(opts: ConvertOptions):
     extra = [p for p in sys.path if p and os.path.isdir(p)]
     code = ("import sys, importlib; sys.path.insert(0, %r); "
             "sys.path += [p for p in %r if p not in sys.path]; "
-            "importlib.import_module(%r).worker_loop(%r)" % (top, extra, mod, payload))
+            "m = importlib.import_module(%r); m.worker_loop(%r); m.exit_now_if_bpy_would_crash(0)"
+            % (top, extra, mod, payload))
     bpy = sys.modules.get("bpy")                        # inside Blender: its own binary runs workers
     binary = (getattr(bpy.app, "binary_path", "") or "") if bpy is not None else ""
     if binary and os.path.basename(binary).lower().startswith("blender"):
@@ -497,7 +538,14 @@ def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
         extra = f"{r.frames} frames, {r.seconds:.1f} s" if r.ok else r.error
         log(f"[{done}/{total}] {r.file}: {state} ({extra})")
 
-    if jobs <= 1 or total == 1:
+    if (jobs <= 1 or total == 1) and bpy_exit_crashes() and not _props_registered():
+        # Converting here would register the add-on's properties in this
+        # process, and the bpy 4.2 module then segfaults when it exits
+        # (see bpy_exit_crashes): one worker converts instead and ends with
+        # os._exit, so this process (e.g. `orient convert`) exits cleanly
+        # with the real status.
+        jobs = 1
+    elif jobs <= 1 or total == 1:
         for i, f in enumerate(files):
             results[i] = convert_file(f, opts)
             report(results[i])

@@ -30,5 +30,15 @@ def main():
 if __name__ == "__main__":
     code = main()
     sys.stdout.flush()
-    # Blender keeps running after a -P script unless told; leave with the status
-    os._exit(code) if "bpy" in sys.modules and getattr(sys.modules["bpy"].app, "binary_path", "") else sys.exit(code)
+    sys.stderr.flush()
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and getattr(bpy.app, "binary_path", ""):
+        # Blender keeps running after a -P script unless told; leave with the status
+        os._exit(code)
+    # Run with the bpy module (python scripts/orient_convert.py -- ...): the
+    # 4.2 wheel segfaults at interpreter exit once the add-on's properties
+    # were registered; end with the real status (see convert.bpy_exit_crashes)
+    from orient_addon import convert
+
+    convert.exit_now_if_bpy_would_crash(code)
+    sys.exit(code)

@@ -41,3 +41,43 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name.startswith(BLENDER_MODULES):
             item.add_marker(pytest.mark.blender)
+
+
+# --------------------------------------------------------------- bpy 4.2 exit
+# The bpy 4.2 wheel segfaults when the interpreter exits once a property with
+# a Python callback has been registered in the process (the add-on's
+# PropertyGroups, registered by test_blender_keying): SIGSEGV in
+# PyGILState_Ensure <- bpy_class_free <- SpaceType::~SpaceType from libc's exit
+# handlers, after every test passed and the summary was printed, so pytest
+# would end with status 139 instead of its own.  On such a bpy (see
+# orient_addon.convert.bpy_exit_crashes: the module, below 5.0; 5.0.1 exits
+# cleanly) the session ends with pytest's real status via os._exit, after
+# every other plugin's unconfigure has run.
+_SESSION = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _SESSION["session"] = session
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    import sys
+
+    session = _SESSION.get("session")
+    if session is None or "bpy" not in sys.modules:
+        return
+    from orient_addon.convert import bpy_exit_crashes
+
+    if not bpy_exit_crashes():
+        return
+    try:
+        config.get_terminal_writer().flush()
+    except Exception:  # noqa: BLE001 - best effort before leaving
+        pass
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(int(session.exitstatus))
