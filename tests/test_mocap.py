@@ -944,3 +944,84 @@ def test_asf_euler_orders_scipy_cannot_take_are_input_errors(tmp_path, field, va
     asf = write(tmp_path, "t.asf", _ASF_ONE_BONE.format(**fields))
     with pytest.raises(OrientInputError, match=rf"t.asf: {re.escape(where)}: expected .*{expected}"):
         read_asf(asf)
+
+
+# ------------------------------------- readers validate before building
+@pytest.mark.parametrize("value", ["nan", "inf", "-1e400"])
+def test_bvh_non_finite_value_names_line_and_frame(tmp_path, value):
+    text = _good_text(4)
+    lines = text.splitlines()
+    row = lines[-2].split()
+    row[5] = value  # frame 2, a rotation channel
+    lines[-2] = " ".join(row)
+    with pytest.raises(OrientInputError, match=rf"t.bvh: line {len(lines) - 1}: expected finite numbers \(frame 2\)"):
+        read_bvh(write(tmp_path, "t.bvh", "\n".join(lines) + "\n"))
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+def test_bvh_overflowing_skeleton_is_an_input_error(tmp_path):
+    """Finite numbers whose forward kinematics overflows (a 1e308 offset on a
+    1e308 root position) are caught before the clip is built, with the
+    frame and the joint."""
+    text = _good_text(3)
+    lines = text.splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("JOINT Spine"))
+    lines[k + 2] = "    OFFSET 0 1e308 0"
+    row = lines[-1].split()
+    row[1] = "1e308"  # root Yposition, last frame
+    lines[-1] = " ".join(row)
+    with pytest.raises(OrientInputError, match=r"t.bvh: frame 2: expected finite source joint positions, found 'Spine: nan/inf'"):
+        load_mocap(write(tmp_path, "t.bvh", "\n".join(lines) + "\n"), scale=1.0)
+
+
+@pytest.mark.parametrize("dt", [-0.1, 0.0])
+def test_deepmimic_non_positive_dt_names_the_frame(tmp_path, character, dt):
+    rows = json.loads(_synthetic_dm(tmp_path, character, loop="none").read_text())["Frames"]
+    rows[7][0] = dt
+    p = write(tmp_path, "neg.txt", json.dumps({"Loop": "none", "Frames": rows}))
+    with pytest.raises(OrientInputError, match=rf"neg.txt: frame 7: expected a positive frame duration dt, found '{dt}'"):
+        load_mocap(p, character=character)
+
+
+def test_deepmimic_non_finite_value(tmp_path, character):
+    text = _synthetic_dm(tmp_path, character, loop="none").read_text()
+    rows = json.loads(text)["Frames"]
+    rows[4][9] = 1e400  # json.dumps writes Infinity
+    p = write(tmp_path, "inf.txt", json.dumps({"Loop": "none", "Frames": rows}))
+    with pytest.raises(OrientInputError, match=r"inf.txt: frame 4: expected finite numbers"):
+        load_mocap(p, character=character)
+
+
+def test_mvnx_zero_quaternion_and_repeated_time(tmp_path):
+    text = _mvnx_no_legs()
+    zero = text.replace('index="2" type="normal"><orientation>1 0 0 0 1 0 0 0',
+                        'index="2" type="normal"><orientation>1 0 0 0 0 0 0 0', 1)
+    assert zero != text
+    with pytest.raises(OrientInputError, match=r"z.mvnx: frame 2: expected a non-zero segment orientation quaternion, found 'T8: zero'"):
+        load_mocap(write(tmp_path, "z.mvnx", zero))
+    nan = text.replace('index="1" type="normal"><orientation>1 0 0 0', 'index="1" type="normal"><orientation>NaN 0 0 0', 1)
+    with pytest.raises(OrientInputError, match=r"n.mvnx: frame 1: expected"):
+        load_mocap(write(tmp_path, "n.mvnx", nan))
+    rep = text.replace('index="3"', 'index="2"', 1)
+    with pytest.raises(OrientInputError, match=r"r.mvnx: frame 3: expected a time after the previous frame's"):
+        load_mocap(write(tmp_path, "r.mvnx", rep))
+
+
+def test_check_motion_shapes_times_and_values():
+    from core.mocap._common import check_motion
+
+    t = np.arange(4) / 10.0
+    pos = np.zeros((4, 2, 3))
+    q = np.tile([1.0, 0, 0, 0], (4, 2, 1))
+    names = ["a", "b"]
+    check_motion("f", t, pos, q, names)
+    with pytest.raises(OrientInputError, match=r"f: expected source joint positions of shape \(4 frames, 2 joints, 3\)"):
+        check_motion("f", t, pos[:, :1], q, names)
+    with pytest.raises(OrientInputError, match=r"f: frame 2: expected a time after the previous frame's 0.1 s, found '0.1 s'"):
+        check_motion("f", [0, 0.1, 0.1, 0.3], pos, q, names)
+    with pytest.raises(OrientInputError, match=r"f: frame 3: expected a finite frame time"):
+        check_motion("f", [0, 0.1, 0.2, np.nan], pos, q, names)
+    bad = pos.copy()
+    bad[1, 1, 2] = np.inf
+    with pytest.raises(OrientInputError, match=r"f: frame 1: expected finite source joint positions, found 'b: nan/inf'"):
+        check_motion("f", t, bad, q, names)

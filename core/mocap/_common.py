@@ -266,6 +266,53 @@ def fit_local(seg_R, seg_x, pts):
     return np.einsum("...ji,...j->...i", seg_R, d).mean(axis=0)
 
 
+def check_motion(path, times, pos, quat, names=None, what="source joint"):
+    """Validate a reader's motion arrays before a :class:`Clip` is built.
+
+    ``times`` (N,) s, strictly increasing and finite; ``pos`` (N, J, 3)
+    finite; ``quat`` (N, J, 4) finite with a non-zero norm (a zero
+    quaternion would silently become the identity).  Raises
+    :class:`OrientInputError` naming ``path``, the first bad frame and,
+    when ``names`` are given, the joint.  Returns the arrays as float.
+    """
+    t = np.asarray(times, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    quat = np.asarray(quat, dtype=float)
+    if t.ndim != 1:
+        raise OrientInputError(path, None, "one time per frame", f"times of shape {t.shape}")
+    n = len(t)
+    J = len(names) if names is not None else (pos.shape[1] if pos.ndim == 3 else -1)
+    for arr, k, label in ((pos, 3, "positions"), (quat, 4, "orientations")):
+        if arr.shape != (n, J, k):
+            raise OrientInputError(path, None, f"{what} {label} of shape ({n} frames, {J} joints, {k})",
+                                   f"shape {arr.shape}")
+
+    def frame_joint(bad):  # (N, J) bool → "frame i", joint label
+        i, j = (int(x[0]) for x in np.nonzero(bad))
+        return f"frame {i}", (f"{names[j]}: " if names is not None else f"joint {j}: ")
+
+    if not np.all(np.isfinite(t)):
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise OrientInputError(path, f"frame {i}", "a finite frame time", t[i])
+    if n >= 2 and not np.all(np.diff(t) > 0):
+        i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise OrientInputError(path, f"frame {i}", f"a time after the previous frame's {t[i - 1]:.6g} s",
+                               f"{t[i]:.6g} s")
+    bad = ~np.all(np.isfinite(pos), axis=-1)
+    if bad.any():
+        where, joint = frame_joint(bad)
+        raise OrientInputError(path, where, f"finite {what} positions", joint + "nan/inf")
+    bad = ~np.all(np.isfinite(quat), axis=-1)
+    if bad.any():
+        where, joint = frame_joint(bad)
+        raise OrientInputError(path, where, f"finite {what} orientations", joint + "nan/inf")
+    bad = np.linalg.norm(quat, axis=-1) < 1e-6
+    if bad.any():
+        where, joint = frame_joint(bad)
+        raise OrientInputError(path, where, f"a non-zero {what} orientation quaternion", joint + "zero")
+    return t, pos, quat
+
+
 def reduce_to_body(
     times,
     names,
@@ -308,11 +355,19 @@ def reduce_to_body(
     canonical_rest: build the body model's rest pose as a standing T-pose
         (:func:`canonical_rest_pose`) instead of the source's rest pose.
     """
-    pos = np.asarray(pos, dtype=float)
-    quat = Q.normalize(np.asarray(quat, dtype=float))
+    times, pos, quat = check_motion(path, times, pos, quat, names)
+    quat = Q.normalize(quat)
     n = pos.shape[0]
     if n < 1:
         raise OrientInputError(path, None, "at least one frame of motion", "0 frames")
+    for label, traj in list((ends or {}).items()) + [
+            (k, p) for k, (_, p) in (extra_points or {}).items() if np.ndim(p) > 1]:
+        traj = np.asarray(traj, dtype=float)
+        if traj.shape != (n, 3) or not np.all(np.isfinite(traj)):
+            bad = np.flatnonzero(~np.all(np.isfinite(traj.reshape(len(traj), -1)), axis=1)) if traj.ndim else []
+            where = f"frame {int(bad[0])}" if len(bad) else None
+            raise OrientInputError(path, where, f"a finite ({n}, 3) trajectory for {label}",
+                                   "nan/inf" if len(bad) else f"shape {traj.shape}")
     sj = np.asarray(seg_joint, dtype=np.int64)
     seg_x = pos[:, sj]  # (N, 15, 3)
     seg_q = quat[:, sj]  # (N, 15, 4)
@@ -360,8 +415,10 @@ def reduce_to_body(
     body = BodyModel.from_rest(jr, rest_q, ends_rest, forward=forward, extra_points=extra_rest,
                                name=name)
     pelvis = seg_x[:, 0]
+    if not (np.all(np.isfinite(body.offsets)) and np.all(np.isfinite(body.point_local))):
+        raise OrientInputError(path, None, "a skeleton with finite proportions", "nan/inf after fitting")
     clip = Clip(
-        times=np.asarray(times, dtype=float),
+        times=times,
         pelvis_pos=pelvis,
         seg_quat=seg_q,
         body=body,

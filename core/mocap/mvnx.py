@@ -180,12 +180,9 @@ def read_mvnx(path, name=None):
     n = len(ori)
     if n == 0:
         raise OrientInputError(path, "<frames>", "frames of type normal", "none")
-    quat = Q.normalize(np.array(ori).reshape(n, S, 4))
-    posw = np.array(pos).reshape(n, S, 3)
-    times = np.asarray(tms) - tms[0]
-    if n > 1 and not np.all(np.diff(times) > 0):
-        b = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
-        raise OrientInputError(path, f"frame {b}", "strictly increasing frame times", times[b])
+    times, posw, quat = C.check_motion(path, np.asarray(tms) - tms[0], np.array(pos).reshape(n, S, 3),
+                                       np.array(ori).reshape(n, S, 4), seg_names, what="segment")
+    quat = Q.normalize(quat)
     # ---- canonical segments (synthesise missing ones)
     missing = [s for s in SEGMENTS if _MVN_SEGMENT[s] not in sidx]
     if "pelvis" in missing:
