@@ -55,6 +55,12 @@ def test_serve_capture_lossless_equals_source(source, tmp_path):
     assert "recovered" not in got.header  # closed cleanly
     assert_same_frames(got, src)
     np.testing.assert_allclose(got.body.offsets, src.body.offsets)
+    ls = got.header["link_stats"]  # the STAT chunk: a clean link
+    assert ls["crc_errors"] == ls["late"] == ls["duplicates"] == ls["seq_gaps"] == 0
+    assert [d["frames_valid"] for d in ls["devices"]] == [src.n_frames] * 15
+    assert all(d["loss"] == 0.0 for d in ls["devices"])
+    info = orient("info", out)
+    assert info.returncode == 0 and "crc errors 0" in info.stdout, info.stdout
 
 
 def test_lossy_capture_flags_exactly_what_was_dropped(source, tmp_path):
@@ -71,6 +77,11 @@ def test_lossy_capture_flags_exactly_what_was_dropped(source, tmp_path):
     assert_same_frames(got, src, valid=lg["delivered"])
     silent = (got.times >= 1.0) & (got.times < 3.0)
     assert not got.valid[silent, 11].any()
+    # the link counters are stored in the take (STAT chunk) and agree with its frames
+    ls = got.header["link_stats"]
+    assert ls["crc_errors"] > 0 and ls["duplicates"] > 0 and ls["seq_gaps"] > 0
+    np.testing.assert_array_equal([d["frames_valid"] for d in ls["devices"]], got.valid.sum(axis=0))
+    assert ls["devices"][11]["loss"] >= 2.0 / (src.n_frames / 64)  # 2 s silent in the take
     assert re.search(r"foot_l \d+\.\d%", r.stdout)
 
 

@@ -53,6 +53,7 @@ def summarise(take, path=None) -> dict:
         "body": take.body.name,
         "body_points": take.body.n_points,
         "recovered": h.get("recovered"),
+        "link_stats": h.get("link_stats"),
     }
     if take.truth is not None:
         tr = take.truth
@@ -81,6 +82,10 @@ def format_summary(s: dict) -> str:
         r = s["recovered"]
         lines.append(f"recovered     take was not closed properly: {r.get('reason')} at byte {r.get('at_byte')}, "
                      f"{r.get('dropped_bytes')} bytes dropped; {r.get('frames')} complete frames kept")
+    ls = s.get("link_stats")
+    if isinstance(ls, dict):  # closing statistics of a capture (STAT chunk)
+        lines.append("link          " + ", ".join(f"{k.replace('_', ' ')} {ls[k]}" for k in (
+            "packets", "crc_errors", "framing_errors", "duplicates", "late", "seq_gaps", "bad_values") if k in ls))
     lines.append("loss per device:")
     for d in s["devices"]:
         lines.append(f"  {d['id']:2d} {d['segment']:<11s} {100 * d['loss']:5.1f} %")

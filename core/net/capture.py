@@ -153,7 +153,7 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
         summ.stats = rd.stats()
         rd.close()
         try:
-            writer.close(aborted=fault is not None)
+            writer.close(aborted=fault is not None, stats=link_stats(rd, summ.stats))
         except OSError as exc:
             fault = fault or _disk_fault(exc, path)
         if summ.frames and summ.first_frame is not None:
@@ -169,6 +169,27 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
             raise fault
         raise CaptureError(msg, summ)
     return summ
+
+
+def link_stats(rd, st=None) -> dict:
+    """The link's counters as stored in the take's ``STAT`` chunk
+    (``take.header["link_stats"]``, docs/take-format.md): decoder damage,
+    assembler counters and, per device, packets, bad values, duplicates,
+    late packets, sequence gaps and loss (frames without a valid sample
+    since the device was first seen)."""
+    st = rd.stats() if st is None else st
+    keys = ("frames", "packets", "bytes", "crc_errors", "framing_errors", "duplicates", "late", "bad_values",
+            "outliers", "discontinuities", "queue_dropped")
+    out = {k: int(st.get(k, 0)) for k in keys}
+    devs = rd.assembler.dev
+    out["seq_gaps"] = int(sum(d.seq_gaps for d in devs))
+    out["devices"] = [
+        {"id": i, "segment": SEGMENTS[i], "packets": d.packets, "bad_values": d.bad_values, "duplicates": d.duplicates,
+         "late": d.late, "seq_gaps": d.seq_gaps, "frames_valid": d.frames_valid, "frames_total": d.frames_total,
+         "loss": float(d.loss)}
+        for i, d in enumerate(devs)
+    ]
+    return out
 
 
 def _head(block, k):
