@@ -137,8 +137,10 @@ def main(argv=None):
         "`../shared/data`, simulated by `core.sim.simulate` at 64 Hz under each noise preset with seeds "
         f"{', '.join(map(str, seeds))}; values are means over seeds (`worst seed %` the worst one). "
         "Errors are measured from the start of the take, translation-aligned only. Metric definitions: "
-        "`core/evaluate.py`. Int and CTKF start from the true initial velocity, the others at rest "
-        "(see docs/trackers.md).",
+        "`core/evaluate.py`. Int, CTKF and contact start from the true initial velocity (a real take starts "
+        "at rest after the T-pose; these clips start in mid-stride), LP and ICT need none (docs/trackers.md). "
+        "`contact+rts` is the offline smoother: its last frame equals the causal filter's, so the final-error "
+        "columns match and the RMS differs.",
         "",
         f"Run: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, repository at `{head}`, "
         f"{elapsed:.0f} s. The simulator, mocap readers and device filter were still being developed by other "
