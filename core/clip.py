@@ -61,14 +61,30 @@ class Clip:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        self.times = np.asarray(self.times, dtype=float).reshape(-1)
+        """Coerce and check the arrays (shapes, strictly increasing times)
+        and shift ``times`` so that ``times[0] == 0`` (a non-zero start is
+        kept in ``meta["time_offset_s"]``).  Raises ``ValueError``: a Clip is
+        built by code — the mocap readers check users' files first and raise
+        :class:`core.errors.OrientInputError` (see
+        :func:`core.mocap._common.check_motion`)."""
+        self.times = np.asarray(self.times, dtype=float)
+        if self.times.ndim != 1:
+            raise ValueError(f"clip times must be 1-D (N,), got shape {self.times.shape}")
         n = len(self.times)
-        self.pelvis_pos = np.asarray(self.pelvis_pos, dtype=float).reshape(n, 3)
-        self.seg_quat = Q.make_continuous(
-            Q.normalize(np.asarray(self.seg_quat, dtype=float).reshape(n, N_SEGMENTS, 4)), axis=0
-        )
+        pos = np.asarray(self.pelvis_pos, dtype=float)
+        q = np.asarray(self.seg_quat, dtype=float)
+        if pos.size != n * 3:
+            raise ValueError(f"clip pelvis_pos must be ({n}, 3) for {n} frames, got {pos.shape}")
+        if q.size != n * N_SEGMENTS * 4:
+            raise ValueError(f"clip seg_quat must be ({n}, {N_SEGMENTS}, 4) for {n} frames, got {q.shape}")
+        pos, q = pos.reshape(n, 3), q.reshape(n, N_SEGMENTS, 4)
         if n >= 2 and not np.all(np.diff(self.times) > 0):
             raise ValueError("clip times must be strictly increasing")
+        if n and self.times[0] != 0.0:
+            self.meta = {**self.meta, "time_offset_s": float(self.times[0])}
+            self.times = self.times - self.times[0]
+        self.pelvis_pos = pos
+        self.seg_quat = Q.make_continuous(Q.normalize(q), axis=0)
 
     @property
     def n_frames(self) -> int:

@@ -92,3 +92,25 @@ def test_body_dict_round_trip():
     q = Q.normalize(np.random.default_rng(0).normal(size=(5, 15, 4)))
     np.testing.assert_allclose(c.fk(q), b.fk(q), atol=1e-5)
     assert c.point_names == b.point_names
+
+
+def test_clip_starts_at_zero_and_names_bad_shapes():
+    """Clip documents times[0] == 0: a later start is shifted (and kept in
+    meta); wrong shapes / non-increasing times are programming errors with
+    the expected shape in the message."""
+    from core.clip import Clip
+
+    body = BodyModel.builtin()
+    n = 5
+    q = np.tile(Q.IDENTITY, (n, 15, 1))
+    pos = np.arange(n * 3, dtype=float).reshape(n, 3)
+    c = Clip(2.5 + np.arange(n) / 10.0, pos, q, body)
+    assert c.times[0] == 0.0 and np.allclose(c.times, np.arange(n) / 10.0)
+    assert c.meta["time_offset_s"] == 2.5 and c.duration == pytest.approx(0.4)
+    assert "time_offset_s" not in Clip(np.arange(n) / 10.0, pos, q, body).meta
+    with pytest.raises(ValueError, match=r"pelvis_pos must be \(5, 3\) for 5 frames, got \(4, 3\)"):
+        Clip(np.arange(n) / 10.0, pos[:4], q, body)
+    with pytest.raises(ValueError, match=r"seg_quat must be \(5, 15, 4\)"):
+        Clip(np.arange(n) / 10.0, pos, q[:, :14], body)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        Clip([0, 0.1, 0.1, 0.2, 0.3], pos, q, body)
