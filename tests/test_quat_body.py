@@ -114,3 +114,65 @@ def test_clip_starts_at_zero_and_names_bad_shapes():
         Clip(np.arange(n) / 10.0, pos, q[:, :14], body)
     with pytest.raises(ValueError, match="strictly increasing"):
         Clip([0, 0.1, 0.1, 0.2, 0.3], pos, q, body)
+
+
+@pytest.mark.parametrize("seq", ["XYZ", "zyx", "ZXZ", "y"])
+def test_from_euler_matches_scipy_and_hand_products(seq):
+    rng = np.random.default_rng(11)
+    ang = rng.uniform(-np.pi, np.pi, size=(2, 3, len(seq)))
+    q = Q.from_euler(seq, ang)
+    assert q.shape == (2, 3, 4)
+    ref = Rotation.from_euler(seq, ang.reshape(-1, len(seq))).as_matrix().reshape(2, 3, 3, 3)
+    np.testing.assert_allclose(Q.to_matrix(q), ref, atol=1e-12)
+    # by hand: intrinsic (upper case) = apply the axes in the body frame,
+    # left to right: q = q1 ⊗ q2 ⊗ q3; extrinsic (lower case): q3 ⊗ q2 ⊗ q1
+    unit = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}
+    parts = [Q.from_axis_angle(unit[a.lower()], ang[..., k]) for k, a in enumerate(seq)]
+    hand = parts[0] if seq.isupper() else parts[-1]
+    for p in (parts[1:] if seq.isupper() else parts[-2::-1]):
+        hand = Q.mul(hand, p)
+    np.testing.assert_allclose(Q.angle_between(q, hand), 0.0, atol=1e-7)
+    np.testing.assert_allclose(Q.from_euler(seq, np.degrees(ang), degrees=True), q, atol=1e-12)
+
+
+def test_from_two_vectors_general_parallel_and_antiparallel():
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=(50, 3))
+    v = rng.normal(size=(50, 3))
+    q = Q.from_two_vectors(u, v)
+    un, vn = u / np.linalg.norm(u, axis=1, keepdims=True), v / np.linalg.norm(v, axis=1, keepdims=True)
+    np.testing.assert_allclose(Q.rotate(q, un), vn, atol=1e-12)
+    # shortest: the angle is the one between the vectors
+    np.testing.assert_allclose(Q.angle_between(q, Q.IDENTITY), np.arccos(np.sum(un * vn, axis=1)), atol=1e-7)
+    # antiparallel: a half turn about an axis perpendicular to u; includes
+    # u along x (where the first fallback axis u × x vanishes)
+    ua = np.array([[1.0, 0, 0], [0, 0, 2.0], [1.0, 2.0, -0.5], [-3.0, 0, 0]])
+    qa = Q.from_two_vectors(ua, -ua)
+    assert np.all(np.isfinite(qa))
+    una = ua / np.linalg.norm(ua, axis=1, keepdims=True)
+    np.testing.assert_allclose(Q.rotate(qa, una), -una, atol=1e-12)
+    np.testing.assert_allclose(np.abs(qa[:, 0]), 0.0, atol=1e-12)          # a half turn
+    np.testing.assert_allclose(np.sum(qa[:, 1:] * una, axis=1), 0.0, atol=1e-12)  # axis ⊥ u
+    np.testing.assert_allclose(Q.from_two_vectors([0, 0, 1.0], [0, 0, 3.0]), Q.IDENTITY, atol=1e-15)
+
+
+def test_to_rotvec_at_half_turn_and_beyond():
+    for axis in ([1.0, 0, 0], [0, 0, 1.0], [1.0, -2.0, 0.5]):
+        a = np.asarray(axis) / np.linalg.norm(axis)
+        r = Q.to_rotvec(Q.from_axis_angle(a, np.pi))
+        assert np.linalg.norm(r) == pytest.approx(np.pi, abs=1e-12)
+        np.testing.assert_allclose(np.abs(r / np.pi), np.abs(a), atol=1e-12)  # ±axis: the same half turn
+        np.testing.assert_allclose(Q.angle_between(Q.from_rotvec(r), Q.from_axis_angle(a, np.pi)), 0.0, atol=1e-7)
+        # a 3π/2 turn is the −π/2 turn: the angle stays in [0, π]
+        r = Q.to_rotvec(Q.from_axis_angle(a, 1.5 * np.pi))
+        np.testing.assert_allclose(r, -0.5 * np.pi * a, atol=1e-12)
+    np.testing.assert_allclose(Q.to_rotvec(Q.IDENTITY), 0.0, atol=0)
+
+
+def test_normalize_zero_and_non_finite_become_identity():
+    q = np.array([[0.0, 0, 0, 0], [np.nan, 1, 0, 0], [np.inf, 0, 0, 0], [0, 3.0, 0, 4.0], [-2.0, 0, 0, 0]])
+    out = Q.normalize(q)
+    np.testing.assert_array_equal(out[:3], np.tile(Q.IDENTITY, (3, 1)))
+    np.testing.assert_allclose(out[3], [0, 0.6, 0, 0.8])
+    np.testing.assert_allclose(out[4], [-1.0, 0, 0, 0])  # sign kept
+    assert Q.normalize([0.0, 0, 0, 0]).shape == (4,)
