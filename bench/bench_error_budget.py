@@ -1,0 +1,388 @@
+"""Error budget of the position trackers: which sensor/orientation error
+limits position accuracy under the ``consumer`` and ``orient3`` presets.
+
+For each (preset, clip, seed) the take is simulated once with the full preset
+(``core.sim.simulate``) and once with ``ideal`` (the truth: exact device
+quaternions ``q_seg ⊗ q_mount`` and exact pelvis specific force at the frame
+times, same default mounting).  Variants are built from these two takes or
+from re-simulations with one error term zeroed (``dataclasses.replace`` on the
+preset; the random draws of the other terms are unchanged, because
+:mod:`core.sim.imu` draws every sign whatever its magnitude):
+
+=================== ===========================================================
+variant             take given to the trackers
+=================== ===========================================================
+ideal               no error at all (the tracker's own floor)
+full                the preset as it is
+acc only            true device quaternions + true mounting, the preset's
+                    pelvis accelerometer samples (acceleration errors alone)
+orientation only    the preset's device quaternions, true mounting, the ideal
+                    pelvis accelerometer (f exact in the sensor frame; the
+                    pelvis orientation error still tilts it into the world)
+exact world acc     the preset's quaternions and calibration, the pelvis
+                    accelerometer replaced so that ``take.pelvis_acc_world()``
+                    is the true world acceleration (posture errors alone)
+heading only        each device's error ``q_err = q_est ⊗ conj(q_true)``
+                    split ``q_err = q_twist ⊗ q_swing`` (twist about world Z =
+                    heading, swing about a horizontal axis = tilt); truth
+                    ⊗ only the twist, ideal accelerometer, true mounting
+tilt only           the same with only the swing
+no <term>           re-simulated with that term of the preset zeroed
+=================== ===========================================================
+
+Reported per variant: the device orientation error (RMS heading and tilt over
+all devices and frames, and the signed mean heading error of the leg devices
+— the common part that rotates every step), and for each tracker the final
+horizontal error as % of the horizontal path length, the final vertical error,
+and the final error split along / across the true start→end chord (as % of
+the chord).  ``rot`` is the signed angle (deg) from the true chord to the
+estimated one: a heading bias ψ of the legs shows up as rot ≈ ψ and a
+cross-track error ≈ ψ · chord.
+
+    .venv/bin/python bench/bench_error_budget.py            # 4 clips x seed 0, ~5 min
+    .venv/bin/python bench/bench_error_budget.py --full     # 4 clips x 3 seeds, ~15 min
+    options: --presets consumer orient3  --seeds 0 1  --clips cmu16_15_walk ...
+             --write  (rewrite the generated part of docs/error-budget.md)
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from core import evaluate as E  # noqa: E402
+from core import quat as Q  # noqa: E402
+from core.body import SEGMENT_INDEX  # noqa: E402
+from core.sim import simulate  # noqa: E402
+from core.sim.presets import PRESETS  # noqa: E402
+from core.take import GRAVITY, PELVIS, Take  # noqa: E402
+from core.trackers import track_take  # noqa: E402
+
+TRACKERS = ("contact", "ctkf", "lp")
+LEGS = [SEGMENT_INDEX[s] for s in ("thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")]
+DEFAULT_CLIPS = ("cmu16_15_walk", "cmu16_35_run", "dm_walk", "dm_long_walk1")
+
+
+# ----------------------------------------------------------------- helpers
+def twist_swing_z(q):
+    """Split rotations ``q`` (..., 4) as ``q = twist ⊗ swing``: ``twist`` a
+    rotation about world Z (heading), ``swing`` about a horizontal axis
+    (tilt).  For a world-frame error ``q_err`` (``q_est = q_err ⊗ q_true``)
+    the swing angle is exactly the angle between the estimated and the true
+    gravity direction in the sensor frame, and the twist angle is the heading
+    error.  Returns (twist, swing)."""
+    q = Q.positive_w(Q.normalize(q))
+    t = np.zeros_like(q)
+    t[..., 0] = q[..., 0]
+    t[..., 3] = q[..., 3]
+    t = Q.normalize(t)  # w = z = 0 only for a 180° tilt: identity twist
+    s = Q.mul(Q.conj(t), q)
+    return t, s
+
+
+def heading_angle(twist):
+    """Signed heading angle (rad, about +Z, in (-π, π]) of a twist."""
+    return 2.0 * np.arctan2(twist[..., 3], twist[..., 0])
+
+
+def orientation_error(quat_est, quat_true):
+    """Device orientation error of a take: ``q_err = q_est ⊗ conj(q_true)``
+    (N, D, 4) and its heading (signed, rad) and tilt (rad) angles (N, D)."""
+    e = Q.mul(Q.normalize(quat_est), Q.conj(quat_true))
+    t, s = twist_swing_z(e)
+    head = heading_angle(t)
+    tilt = Q.angle_between(s, Q.IDENTITY)
+    return e, t, s, head, tilt
+
+
+def derived_take(base: Take, quat, mount, acc, name) -> Take:
+    """A copy of ``base`` (frames, validity, truth) with other device
+    quaternions, calibration mount and pelvis specific force."""
+    cal = dict(base.calibration)
+    cal["mount"] = np.asarray(mount, float)
+    cal["method"] = f"error-budget variant: {name}"
+    header = dict(base.header)
+    header["error_budget_variant"] = name
+    return Take(rate=base.rate, frame_index=base.frame_index.copy(), quat=quat, valid=base.valid.copy(),
+                acc=acc, acc_valid=base.acc_valid.copy(), body=base.body, calibration=cal, header=header,
+                truth=base.truth)
+
+
+def world_to_sensor_acc(quat_pelvis, a_world):
+    """Specific force (N, 3) the pelvis sensor with orientation
+    ``quat_pelvis`` must read so that ``R f + g = a_world``."""
+    return Q.rotate_inv(Q.normalize(quat_pelvis), a_world - GRAVITY)
+
+
+def chord_split(pos, truth_pos):
+    """Final error split along / across the true start→end chord.
+
+    Returns (along m, cross m, chord m, rot rad): ``along`` the error's
+    component along the chord (+ = overshoot), ``cross`` to its left (+Z ×
+    chord), ``rot`` the signed angle from the true to the estimated chord."""
+    c = truth_pos[-1, :2] - truth_pos[0, :2]
+    ce = pos[-1, :2] - truth_pos[0, :2]
+    L = float(np.linalg.norm(c))
+    if L < 1e-6:
+        return math.nan, math.nan, L, math.nan
+    u = c / L
+    v = np.array([-u[1], u[0]])
+    err = pos[-1, :2] - truth_pos[-1, :2]
+    rot = math.atan2(u[0] * ce[1] - u[1] * ce[0], float(u @ ce))
+    return float(err @ u), float(err @ v), L, rot
+
+
+def presets_variants(preset):
+    """The single-term ablations of ``preset``: name → NoisePreset."""
+    g, a, m = preset.gyr, preset.acc, preset.mag
+    return {
+        "no acc offset": replace(preset, acc=replace(a, bias=0.0, bias_rw=0.0)),
+        "no acc cross-axis": replace(preset, acc=replace(a, cross_axis=0.0)),
+        "no acc scale": replace(preset, acc=replace(a, scale=0.0)),
+        "no acc offset+cross": replace(preset, acc=replace(a, bias=0.0, bias_rw=0.0, cross_axis=0.0)),
+        "no acc noise": replace(preset, acc=replace(a, noise_density=0.0)),
+        "no mag hard iron": replace(preset, mag=replace(m, bias=0.0)),
+        "no mag noise": replace(preset, mag=replace(m, noise_rms=0.0)),
+        "no mag scale+cross": replace(preset, mag=replace(m, scale=0.0, cross_axis=0.0)),
+        "no gyro bias+noise": replace(preset, gyr=replace(g, bias=0.0, bias_rw=0.0, noise_density=0.0),
+                                      g_sensitivity=0.0),
+        "no mounting error": replace(preset, mount_error_deg=0.0),
+        "no clock error": replace(preset, clock_ppm=0.0),
+    }
+
+
+def variant_takes(full: Take, ideal: Take):
+    """The variants built from a full-preset take and the ideal take of the
+    same clip (see the module docstring): name → Take."""
+    mount_true = ideal.calibration["mount"]
+    q_true = ideal.quat
+    e, tw, sw, _, _ = orientation_error(full.quat, q_true)
+    q_head = Q.mul(tw, q_true)
+    q_tilt = Q.mul(sw, q_true)
+    a_true = ideal.pelvis_acc_world()
+    return {
+        "acc only": derived_take(full, q_true, mount_true, full.acc, "acc only"),
+        "orientation only": derived_take(full, full.quat, mount_true, ideal.acc, "orientation only"),
+        "exact world acc": derived_take(full, full.quat, full.calibration["mount"],
+                                        world_to_sensor_acc(full.quat[:, PELVIS], a_true), "exact world acc"),
+        "heading only": derived_take(full, q_head, mount_true, ideal.acc, "heading only"),
+        "tilt only": derived_take(full, q_tilt, mount_true, ideal.acc, "tilt only"),
+    }
+
+
+def measure(take: Take, q_true, trackers=TRACKERS):
+    """Orientation-error and tracker figures of one take (see docstring)."""
+    _, _, _, head, tilt = orientation_error(take.quat, q_true)
+    row = {
+        "hd_rms": math.degrees(float(np.sqrt(np.mean(head ** 2)))),
+        "tilt_rms": math.degrees(float(np.sqrt(np.mean(tilt ** 2)))),
+        "leg_hd": math.degrees(float(np.mean(head[:, LEGS]))),
+        "pel_tilt": math.degrees(float(np.sqrt(np.mean(tilt[:, PELVIS] ** 2)))),
+    }
+    posture = take.posture()
+    tp = take.truth.pelvis_pos
+    for name in trackers:
+        res = track_take(take, name)
+        m = E.track_metrics(res, take.truth, posture)
+        al, cr, L, rot = chord_split(np.asarray(res.pos), tp)
+        row[name] = {"pct": m["pct"], "v": m["final_v"], "along": 100 * al / L, "cross": 100 * cr / L,
+                     "rot": math.degrees(rot), "dist": m["dist"], "chord": L,
+                     "err": np.asarray(res.pos)[-1, :2] - tp[-1, :2],
+                     "u": (tp[-1, :2] - tp[0, :2]) / max(L, 1e-9)}
+    return row
+
+
+def add_vs_ideal(row, ideal_row, trackers=TRACKERS):
+    """The error a variant adds to the ideal take's (same clip, tracker):
+    ``Δe = e_variant − e_ideal`` (final horizontal error vectors), as % of
+    the path length (``add``) and its components along / across the true
+    chord as % of the chord (``add_along``, ``add_cross``, signed).  To
+    first order the tracker is linear in small input errors, so Δe is the
+    part of the final error caused by the error source, separated from the
+    tracker's (and the clip's) own floor."""
+    for t in trackers:
+        d = row[t]["err"] - ideal_row[t]["err"]
+        u = row[t]["u"]
+        v = np.array([-u[1], u[0]])
+        row[t]["add"] = 100 * float(np.linalg.norm(d)) / row[t]["dist"]
+        row[t]["add_along"] = 100 * float(d @ u) / row[t]["chord"]
+        row[t]["add_cross"] = 100 * float(d @ v) / row[t]["chord"]
+
+
+ORDER = ("ideal", "full", "acc only", "orientation only", "exact world acc", "heading only", "tilt only")
+
+
+def run(presets, clips, seeds, trackers=TRACKERS, log=print):
+    """All rows: list of dicts {preset, clip, seed, variant, **measure}."""
+    specs = {s.name: s for s in E.CLIPS}
+    rows = []
+    for cname in clips:
+        clip = E.load_clip(specs[cname])
+        ideal = simulate(clip, "ideal", seed=0)
+        r = measure(ideal, ideal.quat, trackers)
+        for pname in presets:
+            for seed in seeds:
+                rows.append(dict(preset=pname, clip=cname, seed=seed, variant="ideal", **r))
+        for pname in presets:
+            preset = PRESETS[pname]
+            for seed in seeds:
+                t0 = time.perf_counter()
+                full = simulate(clip, preset, seed=seed)
+                takes = {"full": full, **variant_takes(full, ideal)}
+                for vname, vp in presets_variants(preset).items():
+                    takes[vname] = simulate(clip, vp, seed=seed)
+                for vname, tk in takes.items():
+                    rows.append(dict(preset=pname, clip=cname, seed=seed, variant=vname,
+                                     **measure(tk, ideal.quat, trackers)))
+                for row in rows:
+                    if row["clip"] == cname and row["preset"] == pname and row["seed"] == seed:
+                        add_vs_ideal(row, r, trackers)
+                log(f"  {cname} {pname} seed {seed}: {len(takes)} variants, {time.perf_counter() - t0:.0f} s")
+    return rows
+
+
+def summarise(rows, trackers=TRACKERS):
+    """Mean over seeds per (preset, variant, clip) and over clips too."""
+    out = {}
+    keys = sorted({(r["preset"], r["variant"]) for r in rows})
+    for p, v in keys:
+        sel = [r for r in rows if r["preset"] == p and r["variant"] == v]
+        s = {k: float(np.mean([r[k] for r in sel])) for k in ("hd_rms", "tilt_rms", "pel_tilt")}
+        s["leg_hd_abs"] = float(np.mean([abs(r["leg_hd"]) for r in sel]))
+        for t in trackers:
+            s[t] = {k: float(np.mean([abs(r[t][k]) if k in ("v", "cross", "rot") else r[t][k] for r in sel]))
+                    for k in ("pct", "v", "along", "cross", "rot", "add")}
+            s[t]["abs_add_cross"] = float(np.mean([abs(r[t]["add_cross"]) for r in sel]))
+            s[t]["abs_add_along"] = float(np.mean([abs(r[t]["add_along"]) for r in sel]))
+            s[t]["abs_along"] = float(np.mean([abs(r[t]["along"]) for r in sel]))
+            s[t]["per_clip"] = {c: float(np.mean([r[t]["pct"] for r in sel if r["clip"] == c]))
+                                for c in dict.fromkeys(r["clip"] for r in sel)}
+            s[t]["add_clip"] = {c: float(np.mean([r[t]["add"] for r in sel if r["clip"] == c]))
+                                for c in dict.fromkeys(r["clip"] for r in sel)}
+        out[(p, v)] = s
+    return out
+
+
+def _order(variants):
+    return [v for v in ORDER if v in variants] + sorted(v for v in variants if v not in ORDER)
+
+
+def _c(x, fmt=".2f"):
+    return "–" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def tables(summary, clips, trackers=TRACKERS):
+    """Markdown tables, one per preset.  Tracker cells: final horizontal
+    error % of distance, and in brackets the error added to the ideal
+    take's (|Δe| % of distance, see :func:`add_vs_ideal`)."""
+    lines = []
+    for p in dict.fromkeys(k[0] for k in summary):
+        vs = _order([v for (pp, v) in summary if pp == p])
+        lines += [f"### {p}", "",
+                  "| variant | heading RMS ° | tilt RMS ° | \\|leg heading bias\\| ° | "
+                  + " | ".join(f"contact {c}" for c in clips)
+                  + " | **contact mean** | \\|Δ cross\\| % | \\|Δ along\\| % | \\|vert\\| cm | "
+                  + " | ".join(f"{t} mean" for t in trackers if t != "contact") + " |",
+                  "|" + "---|" + "---:|" * (7 + len(clips) + len(trackers) - 1)]
+        for v in vs:
+            s = summary[(p, v)]
+            c = s["contact"]
+            lines.append(
+                f"| {v} | {s['hd_rms']:.2f} | {s['tilt_rms']:.2f} | {s['leg_hd_abs']:.2f} | "
+                + " | ".join(f"{_c(c['per_clip'].get(cl))} ({_c(c['add_clip'].get(cl))})" for cl in clips)
+                + f" | **{c['pct']:.2f} ({c['add']:.2f})** | {c['abs_add_cross']:.2f} | {c['abs_add_along']:.2f} | "
+                  f"{100 * c['v']:.1f} | "
+                + " | ".join(f"{s[t]['pct']:.1f} ({s[t]['add']:.1f})" for t in trackers if t != "contact") + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def correlation(rows, tracker="contact", variants=("heading only", "orientation only", "full")):
+    """Per take: the leg devices' signed mean heading error (deg) and the
+    error the variant adds across / along the chord (% of chord, signed),
+    as ``(preset, clip, seed, variant, leg_hd, add_cross, add_along, pct)``.
+    A common heading bias ψ predicts ``add_cross ≈ 100·ψ`` (ψ in rad;
+    1° → 1.75 %)."""
+    out = []
+    for r in rows:
+        if r["variant"] in variants:
+            t = r[tracker]
+            out.append((r["preset"], r["clip"], r["seed"], r["variant"], r["leg_hd"], t["add_cross"],
+                        t["add_along"], t["pct"]))
+    return out
+
+
+def corr_table(corr):
+    lines = ["| preset | clip | seed | variant | leg heading bias ° | predicted Δcross % (1.75·bias) | "
+             "Δ cross % | Δ along % | contact % |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
+    for p, c, s, v, lh, cr, al, pct in corr:
+        lines.append(f"| {p} | {c} | {s} | {v} | {lh:+.2f} | {100 * math.radians(lh):+.2f} | {cr:+.2f} | "
+                     f"{al:+.2f} | {pct:.2f} |")
+    if corr:
+        x = np.array([100 * math.radians(k[4]) for k in corr])
+        y = np.array([k[5] for k in corr])
+        rr = float(np.corrcoef(x, y)[0, 1]) if len(x) > 2 and x.std() > 0 and y.std() > 0 else math.nan
+        lines += ["", f"Correlation of predicted and measured Δcross over these {len(x)} takes: r = {_c(rr)}."]
+    return "\n".join(lines)
+
+
+def _git(*args):
+    try:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
+    except Exception:
+        return "?"
+
+
+BEGIN = "<!-- BEGIN GENERATED (bench/bench_error_budget.py --write) -->"
+END = "<!-- END GENERATED -->"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--full", action="store_true", help="3 seeds instead of 1 (~15 min)")
+    ap.add_argument("--presets", nargs="+", default=["consumer", "orient3"], choices=sorted(PRESETS))
+    ap.add_argument("--clips", nargs="+", default=None, choices=[c.name for c in E.CLIPS])
+    ap.add_argument("--seeds", nargs="+", type=int, default=None)
+    ap.add_argument("--write", action="store_true", help="rewrite the generated part of docs/error-budget.md")
+    a = ap.parse_args(argv)
+    clips = a.clips or DEFAULT_CLIPS
+    seeds = a.seeds if a.seeds is not None else ([0, 1, 2] if a.full else [0])
+    t0 = time.perf_counter()
+    rows = run(a.presets, clips, seeds)
+    el = time.perf_counter() - t0
+    summ = summarise(rows)
+    cmd = "bench/bench_error_budget.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    head = (f"Run {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, repository at "
+            f"`{_git('log', '-1', '--format=%h %s')}`, {el:.0f} s: `.venv/bin/python {cmd.strip()}` — "
+            f"clips {', '.join(clips)}; seeds {', '.join(map(str, seeds))}; means over seeds "
+            f"(and clips where it says mean); |·| = mean of absolute values over takes.")
+    text = (head + "\n\nCells: final horizontal error, % of the path length (in brackets: the error added to "
+            "the ideal take's, |e − e_ideal| % of path length). Δ cross / Δ along: that added error's components "
+            "across / along the true start→end chord, % of the chord.\n\n" + tables(summ, clips)
+            + "\n#### Per take: leg heading bias vs the added cross-track error (contact tracker)\n\n"
+            + corr_table(correlation(rows)) + "\n")
+    print(text)
+    if a.write:
+        doc = ROOT / "docs" / "error-budget.md"
+        old = doc.read_text() if doc.exists() else f"# Error budget\n\n{BEGIN}\n{END}\n"
+        if BEGIN not in old:
+            old += f"\n{BEGIN}\n{END}\n"
+        pre, rest = old.split(BEGIN, 1)
+        post = rest.split(END, 1)[1] if END in rest else ""
+        doc.write_text(pre + BEGIN + "\n" + text + END + post)
+        print(f"wrote {doc}")
+
+
+if __name__ == "__main__":
+    main()
