@@ -1025,3 +1025,56 @@ def test_check_motion_shapes_times_and_values():
     bad[1, 1, 2] = np.inf
     with pytest.raises(OrientInputError, match=r"f: frame 1: expected finite source joint positions, found 'b: nan/inf'"):
         check_motion("f", t, bad, q, names)
+
+
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def test_asf_multi_angle_axis_and_dofs_analytic(tmp_path):
+    """Acclaim convention by hand: ``axis ax ay az XYZ`` is C = Rz(az) Ry(ay)
+    Rx(ax) (fixed axes, X first), the motion ``rx ry rz`` is E = Rz Ry Rx in
+    the bone's frame, and the bone's world direction is C E Cᵀ d.
+    Non-trivial angles on all three axes, so an order or sign mix-up moves
+    the end.  (Only XYZ, the order every CMU skeleton uses: for other orders
+    readers differ on whether the three angles are x, y, z or follow the
+    letters; ours follows the letters.)"""
+    order = "XYZ"
+    from core.mocap.asf_amc import amc_world, read_amc_values, read_asf
+
+    ax, ay, az = 30.0, -50.0, 70.0
+    a, b, c = 25.0, 40.0, -65.0
+    d = np.array([0.6, -0.48, 0.64])  # unit direction, global rest axes
+    fields = {"root_order": "TX TY TZ RX RY RZ", "root_axis": "XYZ", "axis": f"{ax} {ay} {az} {order}",
+              "dof": "rx ry rz"}
+    text = _ASF_ONE_BONE.format(**fields).replace("direction 1 0 0", "direction " + " ".join(map(str, d)))
+    skel = read_asf(write(tmp_path, "t.asf", text))
+    amc = write(tmp_path, "t.amc", f":FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 0 0 0 0 0\nb {a} {b} {c}\n")
+    vals, _ = read_amc_values(amc, skel)
+    start, W, ends, leaves = amc_world(skel, vals)
+    R = {"X": _rx, "Y": _ry, "Z": _rz}
+    ang = dict(zip("XYZ", np.radians([ax, ay, az])))
+    Cm = np.eye(3)
+    for letter in order:  # first letter applied first: C = R_last … R_first
+        Cm = R[letter](ang[letter]) @ Cm
+    E = _rz(np.radians(c)) @ _ry(np.radians(b)) @ _rx(np.radians(a))
+    expected = 2.0 * Cm @ E @ Cm.T @ d
+    np.testing.assert_allclose(ends[0, 0], expected, atol=1e-9)
+    # and the world orientation itself
+    np.testing.assert_allclose(Q.to_matrix(W[0, 1]), Cm @ E @ Cm.T, atol=1e-9)
+    # a plain reversed reading of the axis order would land elsewhere
+    Crev = np.eye(3)
+    for letter in order[::-1]:
+        Crev = R[letter](ang[letter]) @ Crev
+    assert np.linalg.norm(2.0 * Crev @ E @ Crev.T @ d - expected) > 0.1
