@@ -176,7 +176,8 @@ def test_consumer_orientation_error_is_realistic():
     clip = _standing_clip(seconds=6.0, yaw_rate=0.4, tilt=0.3)
     take = simulate(clip, "consumer", seed=2)
     err = np.degrees(Q.angle_between(take.segment_quat(), take.truth.seg_quat))
-    assert 0.8 < np.sqrt(np.mean(err**2)) < 15.0
+    # measured 7.03° RMS for this clip and seed (2026-12-13); ±30 %
+    assert 4.9 < np.sqrt(np.mean(err**2)) < 9.1
 
 
 # ---------------------------------------------------------------- contacts

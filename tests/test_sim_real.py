@@ -88,10 +88,11 @@ def test_cmu_consumer_take_is_noisy_but_sane(cmu_walk):
     legs = [SEGMENT_INDEX[s] for s in ("pelvis", "thigh_l", "shank_l", "thigh_r", "shank_r", "chest")]
     err = np.degrees(Q.angle_between(take.segment_quat()[:, legs], take.truth.seg_quat[:, legs]))
     rms = np.sqrt(np.mean(err**2))
-    assert 0.5 < rms < 15.0, rms
+    assert 3.0 < rms < 5.5, rms  # measured 4.25° RMS for seed 3 (2026-12-13); ±30 %
     a = take.pelvis_acc_world()
     a_true = Trajectory(cmu_walk).position(take.times, 2)
-    assert np.sqrt(np.mean((a - a_true) ** 2)) < 1.5  # m/s², tilt leakage + noise
+    # m/s², tilt leakage + noise + wire quantisation: measured 0.113 for seed 3 (2026-12-13); ±30 %
+    assert 0.079 < np.sqrt(np.mean((a - a_true) ** 2)) < 0.147
 
 
 # ------------------------------------------------- presets vs real parts
