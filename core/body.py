@@ -104,14 +104,24 @@ class BodyModel:
     name: str = "body"
 
     def __post_init__(self):
-        self.offsets = np.asarray(self.offsets, dtype=float).reshape(N_SEGMENTS, 3)
-        self.rest_quat = Q.normalize(np.asarray(self.rest_quat, dtype=float).reshape(N_SEGMENTS, 4))
+        """Coerce the arrays; a wrong size raises ``ValueError`` naming the
+        expected shape (a BodyModel is built by code: readers of users'
+        files check their input first and raise ``OrientInputError``)."""
+        for attr, k in (("offsets", 3), ("rest_quat", 4)):
+            a = np.asarray(getattr(self, attr), dtype=float)
+            if a.size != N_SEGMENTS * k:
+                raise ValueError(f"body {attr} must be ({N_SEGMENTS}, {k}), got shape {a.shape}")
+            setattr(self, attr, a.reshape(N_SEGMENTS, k))
+        self.rest_quat = Q.normalize(self.rest_quat)
         self.point_segment = np.asarray(self.point_segment, dtype=np.int64).reshape(-1)
         self.point_local = np.asarray(self.point_local, dtype=float).reshape(-1, 3)
         self.point_names = list(self.point_names)
         self.end_local = {k: np.asarray(v, dtype=float).reshape(3) for k, v in self.end_local.items()}
         if not (len(self.point_names) == len(self.point_segment) == len(self.point_local)):
-            raise ValueError("point_names, point_segment and point_local differ in length")
+            raise ValueError(f"point_names, point_segment and point_local differ in length "
+                             f"({len(self.point_names)}, {len(self.point_segment)}, {len(self.point_local)})")
+        if len(self.point_segment) and not np.all((self.point_segment >= 0) & (self.point_segment < N_SEGMENTS)):
+            raise ValueError(f"point_segment must index the {N_SEGMENTS} segments")
 
     # ------------------------------------------------------------------ FK
     @property

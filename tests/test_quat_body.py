@@ -176,3 +176,13 @@ def test_normalize_zero_and_non_finite_become_identity():
     np.testing.assert_allclose(out[3], [0, 0.6, 0, 0.8])
     np.testing.assert_allclose(out[4], [-1.0, 0, 0, 0])  # sign kept
     assert Q.normalize([0.0, 0, 0, 0]).shape == (4,)
+
+
+def test_body_model_bad_shapes_name_the_expected_shape():
+    b = BodyModel.builtin()
+    with pytest.raises(ValueError, match=r"body offsets must be \(15, 3\), got shape \(14, 3\)"):
+        BodyModel(b.offsets[:14], b.rest_quat, b.point_names, b.point_segment, b.point_local)
+    with pytest.raises(ValueError, match=r"differ in length"):
+        BodyModel(b.offsets, b.rest_quat, b.point_names[:-1], b.point_segment, b.point_local)
+    with pytest.raises(ValueError, match=r"point_segment must index"):
+        BodyModel(b.offsets, b.rest_quat, b.point_names, b.point_segment + 15, b.point_local)
