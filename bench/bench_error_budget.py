@@ -69,7 +69,7 @@ from core.sim.presets import PRESETS  # noqa: E402
 from core.take import GRAVITY, PELVIS, Take  # noqa: E402
 from core.trackers import track_take  # noqa: E402
 
-TRACKERS = ("contact", "ctkf", "lp")
+TRACKERS = ("contact", "ctkf", "lp", "oracle")
 LEGS = [SEGMENT_INDEX[s] for s in ("thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")]
 DEFAULT_CLIPS = ("cmu16_15_walk", "cmu16_35_run", "dm_walk", "dm_long_walk1")
 
@@ -181,6 +181,36 @@ def variant_takes(full: Take, ideal: Take):
     }
 
 
+def oracle_track(take: Take):
+    """Horizontal pelvis path (N, 3) of an *oracle anchor* tracker: at
+    every frame the anchor is the truth-contact point that is slowest in
+    the truth (the best possible contact choice), and the pelvis moves by
+    minus that point's displacement in the take's posture (Young 2010,
+    Eq. 1 with a stationary contact point, ``v_pelvis = −d p_j / dt``).  In
+    frames without a truth contact (flight) the last horizontal velocity is
+    held — exact for ballistic flight.  No accelerometer is used, so on a
+    take this measures what its *posture* alone allows; on the ideal take
+    it measures the clip's own contact slip (the floor of every
+    zero-velocity-contact tracker).  z is the true height (not estimated).
+    Needs ``take.truth`` (seg_quat, contacts)."""
+    from core.take import hold_last_valid
+
+    tr = take.truth
+    post = take.posture()
+    true_pts = tr.pelvis_pos[:, None, :] + take.body.fk(tr.seg_quat)
+    slip = np.linalg.norm(np.diff(true_pts[..., :2], axis=0), axis=-1)  # (N-1, P) m per frame
+    cand = np.asarray(tr.contacts, bool)[:-1]
+    j = np.argmin(np.where(cand, slip, np.inf), axis=1)
+    have = cand.any(axis=1)
+    n = np.arange(len(j))
+    step = -(post[n + 1, j, :2] - post[n, j, :2])
+    v0 = tr.pelvis_vel[0, :2] / take.rate
+    step = hold_last_valid(step, have, v0)
+    pos = tr.pelvis_pos.copy()
+    pos[1:, :2] = tr.pelvis_pos[0, :2] + np.cumsum(step, axis=0)
+    return pos
+
+
 def measure(take: Take, q_true, trackers=TRACKERS):
     """Orientation-error and tracker figures of one take (see docstring)."""
     _, _, _, head, tilt = orientation_error(take.quat, q_true)
@@ -193,12 +223,20 @@ def measure(take: Take, q_true, trackers=TRACKERS):
     posture = take.posture()
     tp = take.truth.pelvis_pos
     for name in trackers:
-        res = track_take(take, name)
-        m = E.track_metrics(res, take.truth, posture)
-        al, cr, L, rot = chord_split(np.asarray(res.pos), tp)
+        if name == "oracle":
+            pos = oracle_track(take)
+            eh = np.linalg.norm(pos[:, :2] - tp[:, :2], axis=1)
+            dist = float(np.sum(np.linalg.norm(np.diff(tp[:, :2], axis=0), axis=1)))
+            m = {"pct": 100 * float(eh[-1]) / dist, "final_v": math.nan, "dist": dist}
+            res = None
+        else:
+            res = track_take(take, name)
+            m = E.track_metrics(res, take.truth, posture)
+            pos = np.asarray(res.pos)
+        al, cr, L, rot = chord_split(pos, tp)
         row[name] = {"pct": m["pct"], "v": m["final_v"], "along": 100 * al / L, "cross": 100 * cr / L,
                      "rot": math.degrees(rot), "dist": m["dist"], "chord": L,
-                     "err": np.asarray(res.pos)[-1, :2] - tp[-1, :2],
+                     "err": pos[-1, :2] - tp[-1, :2],
                      "u": (tp[-1, :2] - tp[0, :2]) / max(L, 1e-9)}
     return row
 

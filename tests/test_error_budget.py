@@ -130,3 +130,30 @@ def test_common_heading_rotation_rotates_the_track(run_takes):
     assert rows[1]["contact"]["add_cross"] == pytest.approx(100 * math.sin(psi) * float(w @ u) / L, rel=0.05)
     rot.truth = ideal.truth
     assert B.measure(rot, ideal.quat, ("contact",))["leg_hd"] == pytest.approx(3.0, abs=1e-3)
+
+
+def test_oracle_anchor_uses_the_posture_and_tracks_a_rotation(run_takes):
+    """The oracle anchor tracker integrates the take's posture (not the
+    truth): on the ideal take its error is the clip's own contact slip
+    (small but not zero), and a shared heading bias ψ rotates its track by
+    ψ about the start."""
+    ideal, full = run_takes
+    tp = ideal.truth.pelvis_pos
+    p0 = B.oracle_track(ideal)
+    dist = float(np.sum(np.linalg.norm(np.diff(tp[:, :2], axis=0), axis=1)))
+    e0 = np.linalg.norm(p0[-1, :2] - tp[-1, :2]) / dist
+    assert 1e-4 < e0 < 0.1
+    psi = math.radians(4.0)
+    qz = Q.from_axis_angle(Z, psi)
+    rot = B.derived_take(ideal, Q.mul(qz, ideal.quat), ideal.calibration["mount"], ideal.acc, "rot")
+    s = tp[0]
+    # the whole motion rotated (the run starts in flight: the held start
+    # velocity must turn too)
+    rot.truth = replace(ideal.truth, pelvis_pos=s + Q.rotate(qz, tp - s),
+                        pelvis_vel=Q.rotate(qz, ideal.truth.pelvis_vel),
+                        seg_quat=Q.mul(qz, ideal.truth.seg_quat))
+    p1 = B.oracle_track(rot)
+    expect = s + Q.rotate(qz, p0 - s)
+    assert np.abs(p1[:, :2] - expect[:, :2]).max() < 1e-9
+    # and the consumer take's posture moves it (it is not reading the truth)
+    assert np.abs(B.oracle_track(full) - p0).max() > 1e-3
