@@ -27,8 +27,17 @@ heading only        each device's error ``q_err = q_est ⊗ conj(q_true)``
                     heading, swing about a horizontal axis = tilt); truth
                     ⊗ only the twist, ideal accelerometer, true mounting
 tilt only           the same with only the swing
+shared heading      tilt errors as they are, but every device's heading error
+                    replaced by the mean over the 15 devices (per frame): a
+                    heading reference common to all segments (posture
+                    undistorted, the whole body turned by the mean)
 no <term>           re-simulated with that term of the preset zeroed
 =================== ===========================================================
+
+Trackers: ``contact`` (default), ``ctkf``, ``lp`` through
+``core.trackers.track_take``, and ``oracle`` (:func:`oracle_track`: the
+truth picks the anchor, the take's posture moves the pelvis — what the
+posture alone allows, whatever the tracker).
 
 Reported per variant: the device orientation error (RMS heading and tilt over
 all devices and frames, and the signed mean heading error of the leg devices
@@ -167,9 +176,13 @@ def variant_takes(full: Take, ideal: Take):
     same clip (see the module docstring): name → Take."""
     mount_true = ideal.calibration["mount"]
     q_true = ideal.quat
-    e, tw, sw, _, _ = orientation_error(full.quat, q_true)
+    e, tw, sw, head, _ = orientation_error(full.quat, q_true)
     q_head = Q.mul(tw, q_true)
     q_tilt = Q.mul(sw, q_true)
+    # one heading error shared by all devices (their mean, per frame): what a
+    # heading reference common to the segments would leave
+    t_mean = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.mean(head, axis=1))[:, None, :]
+    q_shared = Q.mul(t_mean, Q.mul(sw, q_true))
     a_true = ideal.pelvis_acc_world()
     return {
         "acc only": derived_take(full, q_true, mount_true, full.acc, "acc only"),
@@ -178,6 +191,7 @@ def variant_takes(full: Take, ideal: Take):
                                         world_to_sensor_acc(full.quat[:, PELVIS], a_true), "exact world acc"),
         "heading only": derived_take(full, q_head, mount_true, ideal.acc, "heading only"),
         "tilt only": derived_take(full, q_tilt, mount_true, ideal.acc, "tilt only"),
+        "shared heading": derived_take(full, q_shared, mount_true, ideal.acc, "shared heading"),
     }
 
 
@@ -258,7 +272,8 @@ def add_vs_ideal(row, ideal_row, trackers=TRACKERS):
         row[t]["add_cross"] = 100 * float(d @ v) / row[t]["chord"]
 
 
-ORDER = ("ideal", "full", "acc only", "orientation only", "exact world acc", "heading only", "tilt only")
+ORDER = ("ideal", "full", "acc only", "orientation only", "exact world acc", "heading only", "tilt only",
+         "shared heading")
 
 
 def run(presets, clips, seeds, trackers=TRACKERS, log=print):

@@ -157,3 +157,13 @@ def test_oracle_anchor_uses_the_posture_and_tracks_a_rotation(run_takes):
     assert np.abs(p1[:, :2] - expect[:, :2]).max() < 1e-9
     # and the consumer take's posture moves it (it is not reading the truth)
     assert np.abs(B.oracle_track(full) - p0).max() > 1e-3
+
+
+def test_shared_heading_variant_has_one_heading_per_frame(run_takes):
+    ideal, full = run_takes
+    v = B.variant_takes(full, ideal)["shared heading"]
+    _, _, _, h, tilt = B.orientation_error(v.quat, ideal.quat)
+    _, _, _, h_full, tilt_full = B.orientation_error(full.quat, ideal.quat)
+    assert np.allclose(h, h.mean(axis=1, keepdims=True), atol=1e-9)
+    assert np.allclose(h[:, 0], h_full.mean(axis=1), atol=1e-9)
+    assert np.allclose(tilt, tilt_full, atol=1e-6)
