@@ -894,10 +894,16 @@ def test_deepmimic_duration_between_frames_is_covered(tmp_path, character):
     take = simulate(clip, "ideal", duration=d)
     assert take.n_frames == int(np.floor(d * 64)) + 1
     assert np.allclose(take.truth.pelvis_pos[:, 0], 1.5 * take.times, atol=1e-6)
-    # a one-shot clip asked for its full length ends on its last keyframe
-    one = _synthetic_dm(tmp_path, character, loop="none")
-    c1 = load_mocap(one, character=character, duration=1.0)
-    assert c1.times[-1] == pytest.approx(1.0) and np.all(np.diff(c1.times) > 0)
+    # a one-shot clip asked for its full length, which is not on the 120 Hz
+    # grid (30 keyframe steps of 1/29 s): uniform frames, the last one less
+    # than a frame beyond the last keyframe, on the same straight path
+    one = _synthetic_dm(tmp_path, character, dt=1 / 29, loop="none")
+    c1 = load_mocap(one, character=character, duration=30 / 29)
+    assert np.allclose(np.diff(c1.times), 1 / 120) and c1.duration >= 30 / 29
+    assert 0 < c1.meta["extrapolated_s"] < 1 / 120
+    assert np.allclose(c1.pelvis_pos[:, 0], 1.5 * c1.times, atol=1e-9)
+    take = simulate(c1, "ideal", duration=30 / 29)
+    assert take.times[-1] <= 30 / 29 and take.n_frames == int(np.floor(30 / 29 * 64)) + 1
 
 
 _ASF_ONE_BONE = """:version 1.10

@@ -268,8 +268,10 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
     character: path of ``character_humanoid3d.txt`` (required).
     duration: seconds; a looped clip is tiled to cover it, any clip is cut to
         it (a one-shot clip shorter than ``duration`` is an error).  The
-        clip then ends on the first output frame at or after ``duration``
-        (or on the last keyframe), so a simulation of ``duration`` s fits.
+        clip then ends on the first output frame at or after ``duration``,
+        so a simulation of ``duration`` s fits (when that frame lies beyond
+        the last keyframe, by less than one frame, it continues the spline:
+        ``meta["extrapolated_s"]``).
     rate: dense output rate in Hz (C² spline interpolation); ``None`` keeps
         the keyframes as they are.
     cycle_yaw: heading change per tiled cycle, degrees (default 0: the
@@ -351,7 +353,13 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
             new_t = np.arange(int(np.floor(end * rate + 1e-9)) + 1) / rate
         else:  # cover the requested duration (the last frame at or after it)
             new_t = np.arange(int(np.ceil(end * rate - 1e-9)) + 1) / rate
-            new_t[-1] = min(new_t[-1], times[-1])  # never beyond the keyframes
+            if new_t[-1] > times[-1] + 1e-9:
+                # the duration reaches the last keyframe between two output
+                # frames: that one frame (< 1/rate later) continues the last
+                # spline piece, keeping the frames uniform (a shorter last
+                # step would stop the simulator's low-pass, which needs a
+                # uniform rate)
+                meta["extrapolated_s"] = float(new_t[-1] - times[-1])
         root_pos, q_local = resample(times, root_pos, q_local, new_t)
         times = new_t
         meta["rate"] = rate
