@@ -241,8 +241,12 @@ def test_raw_mode_device_fused_on_the_host():
     a = FrameAssembler(raw_filter=lambda dev: of.OrientationFilter(64.0))
     pk, _ = decode_bytes(data)
     b = FrameBlock.concat([a.feed(pk), a.flush()])
-    assert len(b) == n and b.valid[:, 4].all() and not b.valid[:, 5].any()
-    assert np.degrees(Q.angle_between(b.quat[-1, 4], q_true)) < 2.0
+    from core.net.assembler import RAW_INIT_FRAMES
+
+    k0 = RAW_INIT_FRAMES - 1  # the host filter's start-up averages the first samples; those frames are flagged
+    assert len(b) == n and b.valid[k0:, 4].all() and not b.valid[:k0, 4].any() and not b.valid[:, 5].any()
+    assert np.degrees(Q.angle_between(b.quat[k0, 4], q_true)) < 1.0
+    assert np.degrees(Q.angle_between(b.quat[-1, 4], q_true)) < 1.0
     raw = raw_samples(b.raw, 0)
     assert raw.valid[:, 4].all() and not raw.valid[:, 0].any()
     np.testing.assert_allclose(raw.acc[:, 4], np.tile(f, (n, 1)), atol=ACC_SCALE)
@@ -253,6 +257,51 @@ def test_raw_mode_device_fused_on_the_host():
     a2 = FrameAssembler()
     b2 = FrameBlock.concat([a2.feed(pk), a2.flush()])
     assert not b2.valid[:, 4].any() and len(b2.raw) == n
+
+
+class _NoLast(dict):
+    """A ``_raw_last`` that forgets: the assembler never sees a gap."""
+
+    def get(self, k, default=None):
+        return None
+
+
+def test_raw_device_lost_frames_are_bridged_by_the_gyro():
+    """A raw device turning at 1 rad/s about the vertical (after 1 s at
+    rest) loses 12 frames:
+    the host filter integrates the last gyro sample over the gap (fixed
+    dt), so after it the fused heading is still right (skipping the gap
+    would leave it 12/64 rad ≈ 11° behind, corrected only slowly by the
+    magnetometer)."""
+    from core import quat as Q
+    from core import orientation_filter as of
+    from core.net.protocol import ACC_SCALE, GYR_SCALE, MAG_SCALE
+
+    n, w = 256, 1.0
+    t = np.arange(n) / 64.0
+    turning = t >= 1.0  # still for 1 s (the filter starts at rest), then turning
+    q = Q.mul(Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), w * np.maximum(t - 1.0, 0.0)), Q.from_euler("xyz", [0.2, 0.1, 0.0])[None])
+    gyr = Q.rotate_inv(q, np.column_stack([0 * t, 0 * t, w * turning]))
+    f = Q.rotate_inv(q, np.tile([0.0, 0.0, 9.80665], (n, 1)))
+    m = Q.rotate_inv(q, np.tile([20.0, 0.0, -40.0], (n, 1)))
+    vals = np.column_stack([np.rint(gyr / GYR_SCALE), np.rint(f / ACC_SCALE), np.rint(m / MAG_SCALE)]).astype(int)
+    keep = np.ones(n, bool)
+    keep[150:162] = False
+    fi = np.flatnonzero(keep)
+    data, _ = encode_packets(np.full(len(fi), int(PacketType.RAW9)), np.full(len(fi), 4), fi, fi, 0, vals[keep])
+    a = FrameAssembler(raw_filter=lambda dev: of.OrientationFilter(64.0))
+    pk, _ = decode_bytes(data)
+    b = FrameBlock.concat([a.feed(pk), a.flush()])
+    assert not b.valid[150:162, 4].any() and b.valid[162:, 4].all()
+    before = np.degrees(Q.angle_between(b.quat[142:150, 4], q[142:150]))
+    after = np.degrees(Q.angle_between(b.quat[162:170, 4], q[162:170]))
+    assert after.max() < before.max() + 1.0, (before, after)
+    # the same stream without the bridge (the filter stepped only on arrivals) is left behind by the gap
+    a2 = FrameAssembler(raw_filter=lambda dev: of.OrientationFilter(64.0))
+    a2._raw_last = _NoLast()
+    b2 = FrameBlock.concat([a2.feed(pk), a2.flush()])
+    after2 = np.degrees(Q.angle_between(b2.quat[162:170, 4], q[162:170]))
+    assert after2.min() > before.max() + 5.0, (before, after2)
 
 
 def test_source_take_with_missing_frames_and_invalid_samples():

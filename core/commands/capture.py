@@ -25,6 +25,8 @@ def add_parser(subparsers):
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
     p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port (default 921600)")
     p.add_argument("--rate", type=int, choices=(16, 32, 64), help="TDMA frame rate to request from the base station (default: its 64 Hz)")
+    p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
+                   help="magnetic declination of the site, degrees east (for devices in raw mode, fused on the host)")
     p.add_argument("--body-from", metavar="TAKE", help="copy the body model and calibration from this take")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
@@ -39,6 +41,8 @@ def run(args) -> int:
         for dev, desc in list_ports():
             print(f"{dev}\t{desc}")
         return 0
+    if not (-180.0 <= args.declination <= 180.0):
+        raise OrientInputError("--declination", None, "a magnetic declination in degrees, -180..180", args.declination)
     if args.duration is not None and not (args.duration > 0):
         raise OrientInputError("--duration", None, "a positive number of seconds", args.duration)
     body = calibration = None
@@ -63,7 +67,7 @@ def run(args) -> int:
 
     try:
         summ = capture(args.port, args.output, duration=args.duration, body=body, calibration=calibration,
-                       stop=stop, baudrate=args.baud, on_progress=progress, rate=args.rate)
+                       stop=stop, baudrate=args.baud, on_progress=progress, rate=args.rate, declination_deg=args.declination)
     except CaptureError as exc:
         if not args.quiet:
             print(file=sys.stderr)

@@ -27,6 +27,8 @@ def add_parser(subparsers):
     p.add_argument("--tracker", default="default", help="position tracker (int, lp, ctkf, contact; 'none' = posture only)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
     p.add_argument("--rate", type=int, choices=(16, 32, 64), help="TDMA frame rate to request from the base station (default: its 64 Hz)")
+    p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
+                   help="magnetic declination of the site, degrees east (for devices in raw mode, fused on the host)")
     p.add_argument("--body-from", metavar="TAKE", help="body model and calibration from this take")
     p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port")
     p.add_argument("--interval", type=float, default=0.5, metavar="S", help="status refresh interval, seconds")
@@ -84,7 +86,10 @@ def run(args) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda s, f: stop.set())
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
-    live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud, rate=args.rate)
+    if not (-180.0 <= args.declination <= 180.0):
+        raise OrientInputError("--declination", None, "a magnetic declination in degrees, -180..180", args.declination)
+    live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud, rate=args.rate,
+                       declination_deg=args.declination)
     if live.tracker_error:
         print(f"live: {live.tracker_error}; showing posture only", file=sys.stderr)
     first = None

@@ -6,7 +6,9 @@ add-on), waits for the host's START command (or ``--autostart``) and streams
 the take through the real encoder (:mod:`core.net.basestation`) at real-time
 pace or ``--speed X``, with radio loss, bursts, duplicates, jitter and serial
 corruption injected from ``--seed``.  ``--log FILE.npz`` records exactly
-what was dropped, damaged and delivered.
+what was dropped, damaged and delivered.  ``--raw-devices LIST`` puts those
+devices in raw 9-axis mode: they send the take's raw samples (RAW9), which
+the host fuses (``orient capture`` / ``orient live``).
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ def add_parser(subparsers):
     p.add_argument("--seed", type=int, default=0, help="seed of the injected faults")
     p.add_argument("--autostart", action="store_true", help="stream without waiting for the host's START command")
     p.add_argument("--log", metavar="FILE.npz", help="write what was dropped/damaged/delivered per frame and device")
+    p.add_argument("--raw-devices", metavar="LIST", default="",
+                   help="devices in raw 9-axis mode (comma-separated segment names or ids 0-14, or 'all'): they send RAW9 "
+                        "packets from the take's raw samples (orient simulate --raw) instead of fused quaternions")
     p.add_argument("--linger", type=float, default=1.0, metavar="S", help="keep the port open S seconds after the take ends")
     p.set_defaults(func=run)
     return p
@@ -48,7 +53,7 @@ def _prob(name, v):
 
 
 def run(args) -> int:
-    from ..net.basestation import BaseStation, parse_scenario
+    from ..net.basestation import BaseStation, parse_devices, parse_scenario
     from ..takefile import read_take
 
     loss = _prob("loss", args.loss)
@@ -62,9 +67,23 @@ def run(args) -> int:
         bursts = parse_scenario(args.scenario)
     except (ValueError, KeyError) as exc:
         raise OrientInputError("--scenario", None, "one-silent, all-silent, vanish or DEV:START_S:DUR_S", f"{args.scenario} ({exc})") from None
+    raw_devices = []
+    if args.raw_devices:
+        try:
+            raw_devices = parse_devices(args.raw_devices)
+        except ValueError as exc:
+            raise OrientInputError("--raw-devices", None, "segment names or device ids 0-14, comma-separated, or 'all'", exc) from None
     take = read_take(args.take)
     if take.n_frames == 0:
         raise OrientInputError(args.take, None, "a take with at least one frame", "no frames")
+    if raw_devices:
+        if take.raw is None:
+            raise OrientInputError(args.take, "option --raw-devices", "a take with raw 9-axis samples (make one with orient simulate --raw)",
+                                   "no raw samples")
+        raw_end = float(take.raw.times[-1]) if len(take.raw.times) else -1.0
+        if raw_end < take.duration - 1.0 / take.rate:
+            raise OrientInputError(args.take, "option --raw-devices", f"raw samples covering the take's {take.duration:.3f} s",
+                                   f"raw samples up to {raw_end:.3f} s")
 
     if not hasattr(os, "openpty"):
         raise OrientInputError("orient serve", None, "a system with pseudo-terminals (Linux or macOS)", sys.platform)
@@ -75,7 +94,7 @@ def run(args) -> int:
     print(path, flush=True)
 
     bs = BaseStation(take, master, speed=args.speed, loss=loss, corrupt=corrupt, dup=dup, jitter_ms=args.jitter,
-                     bursts=bursts, seed=args.seed, loop=args.loop, autostart=args.autostart, log=args.log)
+                     bursts=bursts, seed=args.seed, loop=args.loop, autostart=args.autostart, log=args.log, raw_devices=raw_devices)
 
     def _stop(signum, frame):
         bs.stop_requested = True

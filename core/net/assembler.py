@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..body import N_SEGMENTS, SEGMENT_INDEX
+from ..orientation_filter import FLAG_UNINITIALISED
 from .codec import Packets, fixed_to_acc, fixed_to_quat
 from .protocol import ACC_SCALE, FRAME_MOD, FRAME_RATE, GYR_SCALE, MAG_SCALE, NO_VALUE, QUAT_NORM_TOL, QUAT_SCALE, SATURATED, Flag, PacketType
 
@@ -87,12 +88,15 @@ class FrameBlock:
 
     @classmethod
     def concat(cls, blocks):
+        raw = [r for b in blocks for r in b.raw]  # raw samples of frame-less blocks too
         blocks = [b for b in blocks if len(b)]
         if not blocks:
-            return cls.empty()
+            out = cls.empty()
+            out.raw = raw
+            return out
         return cls(
             *(np.concatenate([getattr(b, f) for b in blocks]) for f in ("frame_index", "quat", "valid", "acc", "acc_valid", "contact_bits", "done_time")),
-            raw=[r for b in blocks for r in b.raw],
+            raw=raw,
         )
 
 
@@ -151,6 +155,34 @@ def raw_samples(raw, first_frame, rate=FRAME_RATE, n_dev=N_SEGMENTS):
     return RawSamples(rate=float(rate), times=(frames - first_frame) / float(rate), gyr=gyr, acc=acc, mag=mag, valid=valid)
 
 
+def host_raw_filter(rate=FRAME_RATE, declination_deg=0.0, **params):
+    """Factory for :class:`FrameAssembler`'s ``raw_filter``: one streaming
+    :class:`core.orientation_filter.OrientationFilter` per raw-mode device,
+    at the TDMA rate (one raw sample per frame), with its output turned
+    from the filter's world (X = magnetic north) into the take's world
+    (X = true north) by ``heading_offset = −declination`` (the magnetic
+    declination of the site, degrees east; as :func:`core.sim.simulate`'s
+    ``Rz(−declination)``).  ``params``: other filter parameters."""
+    from ..orientation_filter import OrientationFilter
+
+    params = dict(params)
+    params.setdefault("heading_offset", -math.radians(float(declination_deg)))
+
+    def make(dev):
+        return OrientationFilter(float(rate), **params)
+
+    return make
+
+
+#: Most consecutive lost frames of a raw-mode device that the host filter
+#: bridges by holding the last gyro sample (longer gaps: the filter restarts
+#: from the next sample's accelerometer/magnetometer).
+RAW_MAX_BRIDGE = 64
+#: Samples a raw-mode device's host filter averages for its start (0.25 s
+#: at 64 Hz); those frames are flagged invalid.
+RAW_INIT_FRAMES = 16
+
+
 class _Slot:
     __slots__ = ("quat", "arrived", "valid", "acc", "acc_ok", "contact", "mask")
 
@@ -192,6 +224,8 @@ class FrameAssembler:
         self.rate = float(rate)
         self.raw_filter = raw_filter
         self._raw_filters = {}
+        self._raw_last = {}  # device -> (frame, gyr) of the last sample its filter took
+        self._raw_init = {}  # device -> samples collected for its filter's start-up
         self.pending: dict[int, _Slot] = {}
         self.next_emit: int | None = None
         self.frontier: int | None = None
@@ -413,10 +447,60 @@ class FrameAssembler:
         if self.raw_filter is None or not (aok and mok and gok):
             return False, None
         f = self._raw_filters.get(dev)
-        if f is None:
-            f = self._raw_filters[dev] = self.raw_filter(dev)
-        q = np.asarray(f.step(gyr, acc, mag), dtype=float)
+        last = self._raw_last.get(dev)
+        if f is None or dev in self._raw_init:
+            return self._raw_start(dev, fa, gyr, acc, mag)
+        if last is not None:
+            gap = fa - last[0] - 1
+            if gap < 0:
+                return False, None  # reordered behind a newer sample: the filter cannot step back
+            if gap > RAW_MAX_BRIDGE:  # too long a silence: start afresh from this sample
+                self._raw_filters.pop(dev, None)
+                return self._raw_start(dev, fa, gyr, acc, mag)
+            nan = np.full(3, np.nan)
+            for _ in range(gap):  # lost frames: integrate the last gyro sample, no corrections
+                f.step(last[1], nan, nan)
+        self._raw_last[dev] = (fa, gyr)
+        return self._raw_out(f, f.step(gyr, acc, mag))
+
+    @staticmethod
+    def _raw_out(f, q):
+        q = np.asarray(q, dtype=float)
+        flags = getattr(f, "flags", None)
+        if flags is not None and np.any(np.asarray(flags) & FLAG_UNINITIALISED):
+            return False, None
         return bool(np.isfinite(q).all() and abs(np.linalg.norm(q) - 1) < 0.02), q
+
+    def _raw_start(self, dev, fa, gyr, acc, mag):
+        """Start-up of a raw device's host filter: the first
+        :data:`RAW_INIT_FRAMES` samples are collected (their frames flagged
+        invalid), the filter is initialised from their mean specific force
+        and field (averaging the sensor noise out of the initial tilt and
+        heading: one magnetometer sample's noise is worth several degrees of
+        heading), then run through them; from then on it steps per frame."""
+        buf = self._raw_init.setdefault(dev, [])
+        buf.append((fa, gyr, acc, mag))
+        self._raw_last[dev] = (fa, gyr)
+        if len(buf) < RAW_INIT_FRAMES:
+            return False, None
+        del self._raw_init[dev]
+        f = self.raw_filter(dev)
+        a0 = np.mean([b[2] for b in buf], axis=0)
+        m0 = np.mean([b[3] for b in buf], axis=0)
+        probe = self.raw_filter(dev)  # the filter's own initialisation, on the mean sample
+        q0 = np.asarray(probe.step(np.zeros(3), a0, m0), dtype=float)
+        if hasattr(f, "reset") and np.isfinite(q0).all() and abs(np.linalg.norm(q0) - 1) < 0.02:
+            f.reset(q0)
+        q = None
+        prev = buf[0][0] - 1
+        nan = np.full(3, np.nan)
+        for fb, g, a, m in buf:
+            for _ in range(max(0, min(fb - prev - 1, RAW_MAX_BRIDGE))):
+                f.step(g, nan, nan)
+            q = f.step(g, a, m)
+            prev = fb
+        self._raw_filters[dev] = f
+        return self._raw_out(f, q)
 
     def _complete(self, f, slot):
         if slot.mask is not None:

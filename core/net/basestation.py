@@ -35,7 +35,7 @@ import numpy as np
 
 from ..body import N_SEGMENTS, SEGMENT_INDEX
 from .codec import StreamDecoder, acc_to_fixed, encode_device_list, encode_packet, encode_packets, quat_to_fixed
-from .protocol import BASE_ID, FRAME_MOD, AckResult, Capability, Flag, Mode, PacketType
+from .protocol import ACC_SCALE, BASE_ID, FRAME_MOD, GYR_SCALE, MAG_SCALE, AckResult, Capability, Flag, Mode, PacketType
 
 PELVIS = SEGMENT_INDEX["pelvis"]
 
@@ -80,6 +80,87 @@ def loss_mask(n_frames, rate, loss=0.0, bursts=(), seed=0, n_dev=N_SEGMENTS, t0=
     return m
 
 
+def parse_devices(spec: str):
+    """``--raw-devices`` value → sorted device ids: comma-separated segment
+    names or ids (0–14), or ``all``.  Raises ValueError naming a bad item."""
+    if spec.strip() == "all":
+        return list(range(N_SEGMENTS))
+    out = set()
+    for part in spec.split(","):
+        part = part.strip()
+        if part in SEGMENT_INDEX:
+            out.add(SEGMENT_INDEX[part])
+        elif part.isdigit() and int(part) < N_SEGMENTS:
+            out.add(int(part))
+        else:
+            raise ValueError(f"{part!r} is not a segment name or a device id 0..{N_SEGMENTS - 1}")
+    return sorted(out)
+
+
+def device_gyro_calibration(take) -> np.ndarray:
+    """The devices' power-up gyro offsets (15, 3) rad/s that a raw-mode device
+    subtracts before sending (``header["sim"]["gyro_still_cal_rad_s"]``,
+    recorded by :func:`core.sim.simulate`; zeros for other takes)."""
+    cal = (take.header.get("sim") or {}).get("gyro_still_cal_rad_s")
+    try:
+        c = np.asarray(cal, dtype=float).reshape(N_SEGMENTS, 3)
+    except (TypeError, ValueError):
+        return np.zeros((N_SEGMENTS, 3))
+    return np.where(np.isfinite(c), c, 0.0)
+
+
+def raw_frame_samples(take):
+    """The raw 9-axis sample each device sends at each of the take's frames:
+    the latest raw sample at or before the frame's time (``take.raw.times``
+    and ``take.times`` share the take's clock), the gyroscope minus the
+    device's power-up offset (:func:`device_gyro_calibration`).
+
+    Returns (gyr (N, 15, 3) rad/s, acc (N, 15, 3) m/s², mag (N, 15, 3) µT,
+    ok (N, 15) bool: a raw sample exists and is valid).  Vectorised."""
+    raw = take.raw
+    t = take.times
+    k = np.searchsorted(np.asarray(raw.times, dtype=float), t + 1e-9, side="right") - 1
+    ok = (k >= 0)[:, None] & np.ones((1, N_SEGMENTS), bool)
+    k = np.clip(k, 0, max(len(raw.times) - 1, 0))
+    if len(raw.times) == 0:
+        z = np.zeros((len(t), N_SEGMENTS, 3))
+        return z, z.copy(), z.copy(), np.zeros((len(t), N_SEGMENTS), bool)
+    ok &= np.asarray(raw.valid, bool)[k]
+    gyr = np.asarray(raw.gyr, float)[k] - device_gyro_calibration(take)[None]
+    return gyr, np.asarray(raw.acc, float)[k], np.asarray(raw.mag, float)[k], ok
+
+
+def _i16(x, scale):
+    """Float → int16 fixed point at ``scale`` per LSB: saturate at ±32767,
+    non-finite → −32768 (no value)."""
+    bad = ~np.isfinite(x)
+    v = np.clip(np.rint(np.where(bad, 0.0, x) / scale), -32767, 32767)
+    return np.where(bad, -32768, v).astype(np.int64)
+
+
+def decimate(take, rate):
+    """``take`` at a lower TDMA rate (``SET_RATE``): every m-th frame, m =
+    take.rate / rate (an integer ≥ 1, else ValueError), with the frame
+    counter counting frames at the new rate (``(frame_index − f0) / m``; a
+    take frame that is not on the new grid is not sent).  The raw samples
+    are kept (they are looked up by time)."""
+    m = float(take.rate) / float(rate)
+    if not (m >= 1 and abs(m - round(m)) < 1e-9):
+        raise ValueError(f"cannot send a {take.rate:g} Hz take at {rate:g} Hz (not an integer divisor)")
+    m = int(round(m))
+    if m == 1:
+        return take
+    import dataclasses
+
+    f0 = int(take.frame_index[0]) if take.n_frames else 0
+    rel = take.frame_index - f0
+    rows = np.flatnonzero(rel % m == 0)
+    cb = None if take.contact_bits is None else np.asarray(take.contact_bits)[rows]
+    return dataclasses.replace(take, rate=float(rate), frame_index=f0 + rel[rows] // m, quat=take.quat[rows],
+                               valid=take.valid[rows], acc=take.acc[rows], acc_valid=take.acc_valid[rows],
+                               contact_bits=cb, truth=None, calibration=dict(take.calibration))
+
+
 @dataclass
 class Schedule:
     """One pass's packets in wire order: ``data[offsets[i]:offsets[i+1]]`` is
@@ -95,6 +176,8 @@ class Schedule:
     damaged: np.ndarray
     delivered: np.ndarray
     n_packets: int
+    rate: float = 64.0
+    seq: np.ndarray | None = None  # (n_frames, 15) sequence number of each frame's sample
 
 
 def _seq_counters(send):
@@ -103,13 +186,17 @@ def _seq_counters(send):
     return (np.cumsum(send, axis=0) - 1) % 256
 
 
-def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, status=True, seq0=None, t0=0.0):
+def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, status=True, seq0=None, t0=0.0,
+                   raw_devices=()):
     """Encode one pass over ``take``: returns ``(Schedule, seq_next)``.
 
     start_frame: TDMA counter (unwrapped) of the pass's first frame;
     seq0 (15,): sequence numbers to continue from (the previous pass's
-    ``seq_next``); t0: the pass's start on the TDMA clock, s (bursts are
-    timed on it).
+    ``seq_next``); t0: time of the pass's first frame on the bursts' clock,
+    s (the base station passes 0: bursts repeat in every pass);
+    raw_devices: device ids that send RAW9 packets (the take's raw samples,
+    :func:`raw_frame_samples`) instead of QUAT/QUAT_ACC; the take must have
+    ``raw``.
     Devices whose sample is invalid in the take are not transmitted at all
     (the take itself recorded them as lost).  Vectorised over frames.
     """
@@ -124,6 +211,13 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     row_of = frames - start_frame
     tx = np.zeros((span, D), bool)
     tx[row_of] = take.valid
+    is_raw = np.zeros(D, bool)
+    is_raw[list(raw_devices)] = True
+    if is_raw.any():
+        if take.raw is None:
+            raise ValueError("raw-mode devices need a take with raw samples")
+        rg, ra, rm, rok = raw_frame_samples(take)
+        tx[row_of] &= rok | ~is_raw[None, :]
     dropped = loss_mask(span, rate, loss, bursts, seed=(seed, int(start_frame)), t0=t0) & tx
     recv = tx & ~dropped
     seq = _seq_counters(tx)
@@ -142,6 +236,13 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     accfix = acc_to_fixed(take.acc[srow[pel]]).astype(np.int64)
     accfix[~take.acc_valid[srow[pel]]] = -32768
     values[pel, 4:7] = accfix
+    rw = is_raw[dv]
+    if rw.any():  # RAW9: gyr, acc, mag of the frame's raw sample
+        types[rw] = int(PacketType.RAW9)
+        r_src, r_dev = srow[rw], dv[rw]
+        values[rw, 0:3] = _i16(rg[r_src, r_dev], GYR_SCALE)
+        values[rw, 3:6] = _i16(ra[r_src, r_dev], ACC_SCALE)
+        values[rw, 6:9] = _i16(rm[r_src, r_dev], MAG_SCALE)
     flags = np.zeros(len(fr), np.int64)
     if take.contact_bits is not None:
         cb = np.asarray(take.contact_bits)[srow, dv]
@@ -202,12 +303,14 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     delivered = np.zeros((span, D), bool)
     delivered[cat["row"][intact], cat["dev"][intact]] = True
     damaged = recv & ~delivered
-    return Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk), seq[-1] + 1 if span else seq0
+    return (Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk, rate, seq),
+            seq[-1] + 1 if span else seq0)
 
 
 def _truncate(s: Schedule, k: int) -> Schedule:
     """The schedule's truth for its first k frames (a stopped pass)."""
-    return Schedule(s.data, s.offsets, s.send_time, s.frame[:k], s.dropped[:k], s.damaged[:k], s.delivered[:k], s.n_packets)
+    return Schedule(s.data, s.offsets, s.send_time, s.frame[:k], s.dropped[:k], s.damaged[:k], s.delivered[:k], s.n_packets, s.rate,
+                    None if s.seq is None else s.seq[:k])
 
 
 class BaseStation:
@@ -216,16 +319,29 @@ class BaseStation:
 
     speed: multiple of real time (0 or inf: as fast as the line takes it);
     autostart: stream without waiting for START; loop: repeat the take with
-    the TDMA counter running on; log: optional path of an ``.npz`` drop log
-    (frame, dropped, damaged, delivered; written after every pass).
+    the TDMA counter running on (bursts repeat in every pass, timed from
+    the pass's start; random faults are drawn afresh); log: optional path
+    of an ``.npz`` drop log (frame, dropped, damaged, delivered; written
+    after every pass); raw_devices: ids of the devices in raw 9-axis mode
+    (RAW9 packets from ``take.raw``).
+
+    SET_RATE r (16, 32 or 64 Hz, at most the take's rate and dividing it)
+    decimates the take: every (take.rate / r)-th frame is sent and the TDMA
+    counter counts frames at r.  It takes effect at once: before START the
+    first frame is sent at r; while streaming, the pass is cut after the
+    last fully sent frame and continues from the same take time at r, on
+    the next counter value.
     """
 
     def __init__(self, take, fd, speed=1.0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, loop=False,
-                 autostart=False, log=None, out=sys.stderr, write_timeout=2.0):
+                 autostart=False, log=None, out=sys.stderr, write_timeout=2.0, raw_devices=()):
         self.take = take
         self.fd = fd
         self.speed = float(speed) if speed and np.isfinite(speed) else 0.0
-        self.opts = dict(loss=loss, corrupt=corrupt, dup=dup, jitter_ms=jitter_ms, bursts=bursts, seed=seed)
+        self.raw_devices = sorted(int(d) for d in raw_devices)
+        if self.raw_devices and take.raw is None:
+            raise ValueError("raw-mode devices need a take with raw samples")
+        self.opts = dict(loss=loss, corrupt=corrupt, dup=dup, jitter_ms=jitter_ms, bursts=bursts, seed=seed, raw_devices=self.raw_devices)
         self.loop = loop
         self.streaming = autostart
         self.log = log
@@ -272,13 +388,15 @@ class BaseStation:
                 self.streaming = False
             elif t == PacketType.SET_RATE:
                 r = int(pk.values[i, 0])
-                if r not in (16, 32, 64):
-                    res = AckResult.BAD_ARGUMENT
+                m = float(self.take.rate) / r if r else 0.0
+                if r not in (16, 32, 64) or not (m >= 1 and abs(m - round(m)) < 1e-9):
+                    res = AckResult.BAD_ARGUMENT  # not a network rate, or not a decimation of the take
                 else:
-                    self.rate = float(r)  # pacing only: the take's samples are sent as they are
+                    self.rate = float(r)  # run() decimates the take to it
             elif t == PacketType.LIST:
                 caps = 0
-                entries = [(d, Mode.QUAT_ACC if d == PELVIS else Mode.QUAT, caps | (Capability.HAS_CONTACT if self._has_contact(d) else 0)) for d in self.present]
+                entries = [(d, Mode.RAW9 if d in self.raw_devices else Mode.QUAT_ACC if d == PELVIS else Mode.QUAT,
+                            caps | (Capability.HAS_CONTACT if self._has_contact(d) else 0)) for d in self.present]
                 self._reply(encode_device_list(entries, seq=self._ack_seq))
                 self._ack_seq += 1
                 continue
@@ -314,23 +432,51 @@ class BaseStation:
                 return False
         return True
 
+    def _at_rate(self, rate, t_from):
+        """The take decimated to ``rate``, from take time ``t_from`` s on."""
+        tk = decimate(self.take, rate)
+        if t_from > 0:
+            import dataclasses
+
+            rows = np.flatnonzero(tk.times >= t_from - 1e-9)
+            cb = None if tk.contact_bits is None else np.asarray(tk.contact_bits)[rows]
+            t_first = float(tk.times[rows[0]]) if len(rows) else 0.0
+            raw = tk.raw
+            if raw is not None:  # raw sample times stay on the new sub-take's clock
+                raw = dataclasses.replace(raw, times=np.asarray(raw.times, float) - t_first)
+            tk = dataclasses.replace(tk, frame_index=tk.frame_index[rows], quat=tk.quat[rows], valid=tk.valid[rows], acc=tk.acc[rows],
+                                     acc_valid=tk.acc_valid[rows], contact_bits=cb, raw=raw, truth=None, calibration=dict(tk.calibration))
+        return tk
+
     def run(self):
         """Stream until the take ends (unless looping) or :attr:`stop_requested`."""
-        frame0 = int(self.take.frame_index[0]) if self.take.n_frames else 0
-        start_frame = frame0
+        start_frame = int(self.take.frame_index[0]) if self.take.n_frames else 0
+        t_from = 0.0  # take time the current pass starts at (> 0 after a rate change mid-pass)
         while not self.stop_requested:
-            sched, self._seq = build_schedule(self.take, start_frame=start_frame, seq0=self._seq, t0=(start_frame - frame0) / self.take.rate, **self.opts)
+            rate = self.rate
+            tk = self._at_rate(rate, t_from)
+            if tk.n_frames == 0:
+                break
+            sched, seq_next = build_schedule(tk, start_frame=start_frame, seq0=self._seq, t0=t_from, **self.opts)
             sent = self._play(sched)
-            if self.stop_requested:
-                # log the frames whose packets were all sent before the stop
-                k = int(np.searchsorted(sched.frame, sched.frame[0] + int(sched.send_time[sent - 1] * self.take.rate) if sent else sched.frame[0]))
+            if self.stop_requested or self.rate != rate:
+                # the frames whose packets were all sent before the stop / rate change
+                k = int(np.searchsorted(sched.frame, sched.frame[0] + int(sched.send_time[sent - 1] * sched.rate) if sent else sched.frame[0]))
                 self._logs.append(_truncate(sched, k))
                 self._write_log()
-                break
+                if self.stop_requested:
+                    break
+                if sent:  # continue from frame k's take time, at the new rate, on the next counter value
+                    self._seq = sched.seq[min(k, len(sched.seq) - 1)]
+                    start_frame = int(sched.frame[min(k, len(sched.frame) - 1)]) + 1
+                    t_from += k / sched.rate
+                continue
+            self._seq = seq_next
             self._logs.append(sched)
             self._write_log()
             self.passes += 1
             start_frame = int(sched.frame[-1]) + 1
+            t_from = 0.0
             if not self.loop:
                 break
 
@@ -340,7 +486,8 @@ class BaseStation:
         off = sched.offsets
         t_pass = None
         paused_at = None
-        while i < n and not self.stop_requested:
+        rate = self.rate
+        while i < n and not self.stop_requested and self.rate == rate:
             if not self.streaming:
                 if t_pass is not None and paused_at is None:
                     paused_at = time.perf_counter()
@@ -349,17 +496,17 @@ class BaseStation:
             now = time.perf_counter()
             if t_pass is None:
                 t_pass = now
-                if self.passes == 0:
+                if self.t_started is None:
                     self.t_started = time.monotonic()
                     print(f"serve: streaming started at monotonic {self.t_started:.6f}", file=self.out, flush=True)
             if paused_at is not None:
                 t_pass += now - paused_at
                 paused_at = None
             if self.speed > 0:
-                tt = (now - t_pass) * self.speed * (self.take.rate / self.rate)
+                tt = (now - t_pass) * self.speed  # the schedule's times are TDMA seconds at its own rate
                 j = int(np.searchsorted(sched.send_time, tt, side="right"))
                 if j <= i:
-                    wait = (sched.send_time[i] - tt) / (self.speed * self.take.rate / self.rate)
+                    wait = (sched.send_time[i] - tt) / self.speed
                     self.poll_commands(max(0.0, min(wait, 0.05)))
                     continue
             else:

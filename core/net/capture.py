@@ -61,14 +61,22 @@ class CaptureSummary:
 
 
 def capture(port, path, duration=None, body=None, calibration=None, header=None, stop: threading.Event | None = None,
-            baudrate=921600, flush_s=0.5, poll_s=0.05, on_progress=None, reader=None, rate=None) -> CaptureSummary:
+            baudrate=921600, flush_s=0.5, poll_s=0.05, on_progress=None, reader=None, rate=None, declination_deg=0.0,
+            fuse_raw=True) -> CaptureSummary:
     """Record from ``port`` into the take file ``path`` until stopped.
 
     duration: seconds of take time (frames / rate, from the TDMA counter);
     body / calibration: stored in the take (default: the built-in body,
     identity mounts); header: extra provenance; stop: an Event that ends the
     capture cleanly; on_progress: ``f(summary)`` called about every second;
-    rate: TDMA frame rate to request (Hz; default the network's 64 Hz).
+    rate: TDMA frame rate to request (Hz; default the network's 64 Hz);
+    fuse_raw: fuse raw 9-axis devices on the host
+    (:func:`core.net.assembler.host_raw_filter`, one streaming
+    :class:`core.orientation_filter.OrientationFilter` per device), so the
+    take has quaternions for every device; their raw samples are stored as
+    well (``take.raw``, one sample per frame at the frame rate);
+    declination_deg: the site's magnetic declination, degrees east, which
+    turns the filter's magnetic-north world into the take's true-north one.
     Raises :class:`CaptureError` (with the summary) when the port vanishes
     or the disk fails — after closing the take.
     """
@@ -76,9 +84,17 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
 
     body = body or BodyModel.builtin()
     stop = stop or threading.Event()
-    rd = reader or SerialReader(port, baudrate=baudrate, rate=rate)
+    if reader is None:
+        from .assembler import host_raw_filter
+
+        raw_filter = host_raw_filter(rate or 64.0, declination_deg) if fuse_raw else None
+        reader = SerialReader(port, baudrate=baudrate, rate=rate, raw_filter=raw_filter)
+    rd = reader
     rate = rd.assembler.rate
     hdr = {"source": str(port), "captured_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "capture": "orient capture"}
+    if rd.assembler.raw_filter is not None:
+        hdr["raw_fusion"] = {"filter": "core.orientation_filter.OrientationFilter (streaming, on the host, one sample per frame)",
+                             "rate_hz": rate, "declination_deg": float(declination_deg)}
     hdr.update(header or {})
     summ = CaptureSummary(path=str(path), rate=rate)
     max_frames = None if duration is None else max(1, int(round(duration * rate)))
@@ -94,6 +110,7 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
     except BaseException:
         rd.close()
         raise
+    pending_raw = []
     try:
         last_flush = last_prog = time.monotonic()
         while True:
@@ -112,9 +129,13 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
                 summ.last_frame = int(block.frame_index[-1])
                 summ.frames += len(block)
                 valid_count += block.valid.sum(axis=0)
-                if block.raw:  # raw 9-axis devices: their samples go in RAWS chunks as they come
+            pending_raw.extend(block.raw)  # raw 9-axis samples (they may come before their frame is emitted)
+            if pending_raw and summ.last_frame is not None:
+                out = [r for r in pending_raw if r[0] <= summ.last_frame]
+                if out:  # the samples of the frames written so far go in a RAWS chunk
+                    pending_raw = [r for r in pending_raw if r[0] > summ.last_frame]
                     try:
-                        writer.write_raw(raw_samples(block.raw, summ.first_frame, rate))
+                        writer.write_raw(raw_samples(out, summ.first_frame, rate))
                     except OSError as exc:
                         fault = _disk_fault(exc, path)
                         break
@@ -146,6 +167,9 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
                     summ.first_frame = summ.first_frame if summ.first_frame is not None else int(rest.frame_index[0])
                     summ.last_frame = int(rest.frame_index[-1])
                     valid_count += rest.valid.sum(axis=0)
+                out = [r for r in pending_raw + rest.raw if summ.last_frame is not None and r[0] <= summ.last_frame]
+                if out:
+                    writer.write_raw(raw_samples(out, summ.first_frame, rate))
                 fault = rd.error
                 break
             rd.wait(poll_s)
@@ -196,7 +220,9 @@ def _head(block, k):
     from .assembler import FrameBlock
 
     k = max(0, int(k))
-    return FrameBlock(block.frame_index[:k], block.quat[:k], block.valid[:k], block.acc[:k], block.acc_valid[:k], block.contact_bits[:k], block.done_time[:k], block.raw)
+    last = int(block.frame_index[k - 1]) if k else None
+    raw = [r for r in block.raw if last is not None and r[0] <= last]
+    return FrameBlock(block.frame_index[:k], block.quat[:k], block.valid[:k], block.acc[:k], block.acc_valid[:k], block.contact_bits[:k], block.done_time[:k], raw)
 
 
 def _disk_fault(exc, path):

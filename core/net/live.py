@@ -76,9 +76,14 @@ class LiveTracker:
         ``queue_frames`` — ``None`` keeps every assembled FrameBlock in
         ``self.reader`` as well, so that :func:`core.net.capture.capture`
         can record the same stream with ``reader=self.reader``).
+    fuse_raw, declination_deg: devices in raw 9-axis mode are fused on the
+        host (:func:`core.net.assembler.host_raw_filter`), their output
+        turned into the true-north world by the site's magnetic
+        declination (degrees east).
     """
 
-    def __init__(self, port, tracker="default", body=None, calibration=None, start_pos=(0.0, 0.0, 0.0), keep=4096, tracker_params=None, **reader_kw):
+    def __init__(self, port, tracker="default", body=None, calibration=None, start_pos=(0.0, 0.0, 0.0), keep=4096, tracker_params=None,
+                 declination_deg=0.0, fuse_raw=True, **reader_kw):
         self.body = body or BodyModel.builtin()
         mount = (calibration or {}).get("mount", np.tile(Q.IDENTITY, (15, 1)))
         self._mount_conj = Q.conj(np.asarray(mount, dtype=float).reshape(15, 4))
@@ -104,6 +109,10 @@ class LiveTracker:
         self._last_seg = None
         self._last_pos = np.full(3, np.nan)
         self.step_times = collections.deque(maxlen=4096)  # seconds of tracking work per frame
+        if fuse_raw and "assembler" not in reader_kw:  # raw 9-axis devices: fused on the host (core.orientation_filter)
+            from .assembler import host_raw_filter
+
+            reader_kw.setdefault("raw_filter", host_raw_filter(self.rate, declination_deg))
         reader_kw.setdefault("queue_frames", keep)  # queue_frames=None: keep every FrameBlock too (capture + live)
         self.reader = SerialReader(port, on_block=self._on_block, **reader_kw)
         self.rate = self.reader.assembler.rate

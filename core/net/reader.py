@@ -113,13 +113,17 @@ class SerialReader:
         ``None`` = unbounded (capture).
     rate: TDMA frame rate, Hz: sent to the base station (SET_RATE) and used
         for the frame clock; ``None`` = the base station's default, 64 Hz.
+    raw_filter: for the default assembler, the factory that fuses raw-mode
+        devices on the host (:func:`core.net.assembler.host_raw_filter`);
+        ``None``: raw samples are passed on, their quaternions invalid.
     """
 
-    def __init__(self, port, baudrate=921600, start=True, on_block=None, idle_flush=0.25, assembler=None, queue_frames=None, rate=None):
+    def __init__(self, port, baudrate=921600, start=True, on_block=None, idle_flush=0.25, assembler=None, queue_frames=None, rate=None,
+                 raw_filter=None):
         self.port_name = port if isinstance(port, str) else getattr(port, "port", "<port>")
         self.ser = open_port(port, baudrate) if isinstance(port, (str, os.PathLike)) else port
         self.decoder = StreamDecoder()
-        self.assembler = assembler or FrameAssembler(rate=rate or 64.0)
+        self.assembler = assembler or FrameAssembler(rate=rate or 64.0, raw_filter=raw_filter)
         self.on_block = on_block
         self.idle_flush = idle_flush
         self.queue_frames = queue_frames
@@ -220,9 +224,9 @@ class SerialReader:
 
     # ---------------------------------------------------------- thread
     def _push(self, block: FrameBlock):
-        if not len(block):
+        if not len(block) and not block.raw:
             return
-        if self.on_block is not None:
+        if self.on_block is not None and len(block):
             self.on_block(block)
         with self._lock:
             self._q.append(block)
