@@ -14,6 +14,10 @@ serial line's faults injected deterministically from a seed:
   delimiter included, XOR-ed with a random non-zero value; hitting the
   delimiter also damages the following packet).
 
+Devices named in ``raw_devices`` send RAW9 packets: the take's raw sample
+at each frame (:func:`raw_frame_samples`), gyroscope minus the device's
+power-up offset.  :func:`decimate` gives the take at a lower SET_RATE.
+
 Each schedule records the truth of what it did: ``dropped`` (radio),
 ``damaged`` (no intact copy reached the host) and ``delivered`` (at least
 one intact copy of the device's sample was sent to the host), each

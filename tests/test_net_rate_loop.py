@@ -1,0 +1,118 @@
+"""The simulated base station's SET_RATE (the take decimated, the TDMA
+counter counting frames at the new rate) and ``--loop`` (burst scenarios
+repeat in every pass), through a real pty and pyserial."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import tty
+
+import numpy as np
+import pytest
+
+from _net_util import make_take, orient, served
+from core.net.basestation import BaseStation, decimate
+from core.net.protocol import PacketType
+from core.net.reader import SerialReader
+from core.takefile import read_take, take_quat_int16, write_take
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    p = tmp_path_factory.mktemp("rate") / "src.otake"
+    write_take(p, make_take(64 * 4, seed=4))
+    return p, read_take(p)
+
+
+def test_capture_at_32_hz_gets_every_other_frame(source, tmp_path):
+    path, src = source
+    out = tmp_path / "r32.otake"
+    with served(path, "--speed", 8) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--rate", 32, "--duration", 3.0, "--quiet")
+    assert r.returncode == 0, r.stderr
+    got = read_take(out)
+    assert got.rate == 32.0 and got.n_frames == 96
+    np.testing.assert_array_equal(np.diff(got.frame_index), 1)  # the counter counts 32 Hz frames
+    np.testing.assert_array_equal(take_quat_int16(got), take_quat_int16(src)[0:192:2])  # frames 0, 2, 4, ... of the 64 Hz take
+    np.testing.assert_allclose(got.times, src.times[0:192:2])
+    assert got.valid.all()
+
+
+def test_decimate_refuses_rates_that_do_not_divide():
+    tk = make_take(64)
+    with pytest.raises(ValueError):
+        decimate(tk, 48)
+    with pytest.raises(ValueError):
+        decimate(decimate(tk, 16), 32)  # no upsampling
+    d = decimate(tk, 16)
+    np.testing.assert_array_equal(d.frame_index, np.arange(16))
+    np.testing.assert_array_equal(d.quat, tk.quat[::4])
+
+
+def test_set_rate_while_streaming_continues_at_the_new_rate():
+    """SET_RATE 16 mid-stream: the pass is cut after the last fully sent
+    frame and continues from the same take time at 16 Hz, on the next
+    counter values; the host sees one clock without going back."""
+    tk = make_take(64 * 4, seed=2)
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    import io
+
+    bs = BaseStation(tk, master, speed=4.0, out=io.StringIO())
+    th = threading.Thread(target=bs.run, daemon=True)
+    th.start()
+    rd = SerialReader(os.ttyname(slave), rate=None)
+    try:
+        blocks = []
+        t_end = time.monotonic() + 10
+        switched = False
+        while time.monotonic() < t_end and th.is_alive():
+            b = rd.get()
+            if len(b):
+                blocks.append(b)
+            n = sum(len(x) for x in blocks)
+            if not switched and n >= 64:  # ~1 s of take at 64 Hz, then ask for 16 Hz
+                rd.send(PacketType.SET_RATE, values=[16])
+                switched = True
+            time.sleep(0.02)
+        th.join(5)
+        time.sleep(0.4)
+        blocks.append(rd.get())
+    finally:
+        bs.stop_requested = True
+        rd.close()
+        os.close(master)
+        os.close(slave)
+    fi = np.concatenate([b.frame_index for b in blocks])
+    q = np.concatenate([b.quat for b in blocks])
+    valid = np.concatenate([b.valid for b in blocks])
+    assert np.all(np.diff(fi) == 1)
+    # each received frame is a take frame: at 64 Hz first, then every 4th of the take
+    from core.takefile import quantise_quat
+
+    qi = quantise_quat(q)
+    src = quantise_quat(tk.quat)
+    rows = [int(np.flatnonzero((src[:, 1] == qi[i, 1]).all(axis=1))[0]) for i in range(len(fi)) if valid[i, 1]]
+    d = np.diff(rows)
+    assert set(d[: 40].tolist()) == {1}  # 64 Hz at first
+    assert set(d[-8:].tolist()) == {4}  # 16 Hz at the end
+    assert rows[-1] == 252  # to the take's last 16 Hz frame
+    assert set(d.tolist()) <= {1, 2, 3, 4}  # no take time skipped or repeated across the switch
+
+
+def test_loop_repeats_bursts_in_every_pass(source, tmp_path):
+    path, src = source
+    out, log = tmp_path / "loop.otake", tmp_path / "loop.npz"
+    with served(path, "--speed", 8, "--loop", "--scenario", "chest:0.5:0.5", "--log", log) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--duration", 12.0, "--quiet")
+    assert r.returncode == 0, r.stderr
+    got = read_take(out)
+    assert got.n_frames == 12 * 64
+    t_pass = (got.frame_index - got.frame_index[0]) % src.n_frames / 64.0
+    silent = (t_pass >= 0.5) & (t_pass < 1.0)
+    assert not got.valid[silent, 1].any()  # chest silent in each of the 3 passes
+    assert got.valid[~silent].all()
+    assert silent.sum() == 3 * 32
