@@ -11,7 +11,7 @@ posture + tracker step) and records when each tracked frame was queued.
 The frame's completing packet is its last device packet (all 15 arrived)
 or, when a device was lost, its FRAME_END.
 
-    .venv/bin/python bench/bench_latency.py [--seconds 20] [--tracker contact] [--loss 0.0]
+    .venv/bin/python bench/bench_latency.py [--seconds 20] [--tracker contact] [--loss 0.0] [--raw N]
 """
 
 from __future__ import annotations
@@ -58,17 +58,28 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--tracker", default="contact", help="tracker name, or 'none'")
     ap.add_argument("--loss", type=float, default=0.0)
+    ap.add_argument("--raw", type=int, default=0, metavar="N",
+                    help="the last N devices stream raw 9-axis (RAW9) and are fused on the host")
     a = ap.parse_args(argv)
     from core.net.live import LiveTracker
 
     n = int(a.seconds * 64)
     tk = synthetic_take(n, seed=2)
     tk.acc[:] = [0.0, 0.0, 9.80665]
-    sched, _ = build_schedule(tk, loss=a.loss, seed=3)
+    raw_devices = list(range(15 - a.raw, 15)) if a.raw > 0 else []
+    if raw_devices:  # raw samples consistent with the devices' orientations (at rest, turning)
+        from core import quat as Q
+        from core.take import RawSamples
+
+        up = np.broadcast_to([0.0, 0.0, 9.80665], tk.quat.shape[:2] + (3,))
+        b = np.broadcast_to([20.0, 0.0, -40.0], tk.quat.shape[:2] + (3,))
+        tk.raw = RawSamples(rate=64.0, times=tk.times.copy(), gyr=np.full(tk.quat.shape[:2] + (3,), 0.01),
+                            acc=Q.rotate_inv(tk.quat, up), mag=Q.rotate_inv(tk.quat, b), valid=np.ones(tk.quat.shape[:2], bool))
+    sched, _ = build_schedule(tk, loss=a.loss, seed=3, raw_devices=raw_devices)
     pk, _ = decode_bytes(sched.data)
     assert len(pk) == sched.n_packets
     # completion time per frame: last device packet if all 15 arrived, else its FRAME_END
-    is_dev = np.isin(pk.type, [int(PacketType.QUAT), int(PacketType.QUAT_ACC)])
+    is_dev = np.isin(pk.type, [int(PacketType.QUAT), int(PacketType.QUAT_ACC), int(PacketType.RAW9)])
     is_end = pk.type == int(PacketType.FRAME_END)
     full = sched.delivered.all(axis=1)
 
@@ -109,7 +120,8 @@ def main(argv=None):
     read_lat = (done_time[sel] - t_complete[fi[sel]]) * 1e3
     lat = lat[np.isfinite(lat)]
     warm = lat[64:]  # skip the first second (imports, first allocations)
-    print(f"{len(fi)} frames of {n} tracked; 15 devices @ 64 Hz, loss {a.loss:g}, tracker {a.tracker}, real pty, server in its own process")
+    print(f"{len(fi)} frames of {n} tracked; 15 devices @ 64 Hz ({len(raw_devices)} raw, fused on the host), loss {a.loss:g}, "
+          f"tracker {a.tracker}, real pty, server in its own process")
     rl = read_lat[np.isfinite(read_lat)][64:]
     proc_ms = ((ready[sel] - done_time[sel]) * 1e3)[64:]
     print(f"machine load average (1 min): {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
@@ -122,7 +134,9 @@ def main(argv=None):
     from core.net.assembler import FrameAssembler
     from core.net.codec import StreamDecoder
 
-    dec, asm = StreamDecoder(), FrameAssembler()
+    from core.net.assembler import host_raw_filter
+
+    dec, asm = StreamDecoder(), FrameAssembler(raw_filter=host_raw_filter(64.0))
     off = sched.offsets
     cpu_last, cpu_track = [], []
     offline = LiveTracker("loop://", tracker=None if a.tracker == "none" else a.tracker, start=False)

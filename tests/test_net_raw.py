@@ -23,7 +23,7 @@ must equal the source's to the wire's rounding (half an LSB)."""
 from __future__ import annotations
 
 import dataclasses
-import math
+import time
 
 import numpy as np
 import pytest
@@ -91,7 +91,34 @@ def test_serve_raw_devices_capture_fuses_them_on_the_host(raw_source, tmp_path):
         assert np.abs(raw.gyr[:, d] - (src.raw.gyr[k, d] - cal[d])).max() <= GYR_SCALE / 2 + 1e-9
         assert np.abs(raw.acc[:, d] - src.raw.acc[k, d]).max() <= ACC_SCALE / 2 + 1e-9
         assert np.abs(raw.mag[:, d] - src.raw.mag[k, d]).max() <= MAG_SCALE / 2 + 1e-9
-    assert got.header["link_stats"]["crc_errors"] == 0
+    ls = got.header["link_stats"]
+    assert ls["crc_errors"] == 0 and ls["bad_values"] == 0  # the filter's start-up frames are not bad values
+    assert [ls["devices"][d]["packets"] for d in raw_ids] == [src.n_frames] * 3
+
+
+def test_live_fuses_raw_devices(raw_source):
+    """LiveTracker (orient live, the add-on) fuses raw devices too: their
+    segment orientations are live after the filter's start-up."""
+    from core.net.live import LiveTracker
+
+    path, src, declination = raw_source
+    with served(path, "--speed", 4, "--raw-devices", "forearm_l") as (proc, pty):
+        live = LiveTracker(pty, tracker=None, declination_deg=declination)
+        try:
+            blocks, t_end = [], time.monotonic() + 10
+            while sum(len(b) for b in blocks) < 128 and time.monotonic() < t_end:
+                time.sleep(0.05)
+                blocks += live.get()
+        finally:
+            live.close()
+    fi = np.concatenate([b.frame_index for b in blocks])
+    valid = np.concatenate([b.valid for b in blocks])
+    seg = np.concatenate([b.seg_quat for b in blocks])
+    k0 = RAW_INIT_FRAMES - 1
+    assert len(fi) >= 128 and not valid[:k0, 4].any() and valid[k0:, 4].all()
+    want = src.segment_quat()[fi - src.frame_index[0]]
+    e = _angle_deg(seg[k0:, 4], want[k0:, 4])
+    assert np.median(e) < 5.0 and e.max() < 8.0, (np.median(e), e.max())
 
 
 def test_raw_devices_without_fusion_are_flagged_not_invented(raw_source, tmp_path):

@@ -362,6 +362,8 @@ class FrameAssembler:
                     slot.quat[dev] = quat
                     slot.valid[dev] = True
                     st.packets += 1
+                elif good is None:  # a raw sample not fused (no host filter, its start-up, reordered)
+                    st.packets += 1
                 else:
                     st.bad_values += 1
                 if t == _T_QACC and dev == PELVIS:
@@ -444,8 +446,10 @@ class FrameAssembler:
         mag, mok = fixed_to_acc(v[6:9], MAG_SCALE)
         gok = not (np.abs(v[0:3]) >= 32767).any()
         self._out_raw.append((fa, dev, gyr, acc, mag))
-        if self.raw_filter is None or not (aok and mok and gok):
-            return False, None
+        if not (aok and mok and gok):
+            return False, None  # a bad value
+        if self.raw_filter is None:
+            return None, None  # not fused here: no quaternion, not a bad value
         f = self._raw_filters.get(dev)
         last = self._raw_last.get(dev)
         if f is None or dev in self._raw_init:
@@ -453,7 +457,7 @@ class FrameAssembler:
         if last is not None:
             gap = fa - last[0] - 1
             if gap < 0:
-                return False, None  # reordered behind a newer sample: the filter cannot step back
+                return None, None  # reordered behind a newer sample: the filter cannot step back
             if gap > RAW_MAX_BRIDGE:  # too long a silence: start afresh from this sample
                 self._raw_filters.pop(dev, None)
                 return self._raw_start(dev, fa, gyr, acc, mag)
@@ -482,7 +486,7 @@ class FrameAssembler:
         buf.append((fa, gyr, acc, mag))
         self._raw_last[dev] = (fa, gyr)
         if len(buf) < RAW_INIT_FRAMES:
-            return False, None
+            return None, None  # start-up: no quaternion yet (not a bad value)
         del self._raw_init[dev]
         f = self.raw_filter(dev)
         a0 = np.mean([b[2] for b in buf], axis=0)
