@@ -145,3 +145,38 @@ def test_serve_raw_devices_needs_raw_samples(tmp_path):
     assert r.returncode != 0 and "orient simulate --raw" in r.stderr and "Traceback" not in r.stderr
     r = orient("serve", p, "--raw-devices", "nose")
     assert r.returncode != 0 and "--raw-devices" in r.stderr and "nose" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_lossy_raw_devices_flags_match_and_fusion_survives(raw_source, tmp_path):
+    """10 % radio loss on the raw devices, and a 0.5 s burst on forearm_l:
+    their frames are flagged exactly where the server dropped them (plus the
+    filter's start-up).  The host filter bridges short gaps with the gyro
+    interpolated across them, so under random loss it stays close to the
+    on-board result (measured, seeds 7-9: median <= 5.2 deg, max <= 8.7 deg).
+    A 0.5 s silence while the arm swings cannot be bridged: the device
+    comes back about 20-25 deg off and converges with the filter's
+    correction time constants (tilt 3 s, heading 15 s) — the robustness
+    that fusing on board buys (docs/protocol.md)."""
+    path, src, declination = raw_source
+    out, log = tmp_path / "raw_lossy.otake", tmp_path / "raw_drops.npz"
+    with served(path, "--speed", 8, "--raw-devices", ",".join(RAW), "--loss", 0.1, "--scenario", "forearm_l:2.0:0.5",
+                "--seed", 7, "--log", log) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet", "--declination", declination)
+        proc.wait(10)
+    assert r.returncode == 0, r.stderr
+    got = read_take(out)
+    delivered = np.load(log)["delivered"]
+    assert delivered.shape == got.valid.shape and (~delivered[:, 4]).sum() >= 32
+    for name, d in RAW.items():
+        started = np.cumsum(delivered[:, d]) >= RAW_INIT_FRAMES
+        np.testing.assert_array_equal(got.valid[:, d], delivered[:, d] & started, err_msg=name)
+        np.testing.assert_array_equal(got.raw.valid[:, d], delivered[:, d], err_msg=name)
+        v = got.valid[:, d]
+        e = _angle_deg(got.quat[v, d], src.quat[v, d])
+        if name == "forearm_l":  # the burst: bounded, not bridged
+            before = v & (got.times < 2.0)
+            eb = _angle_deg(got.quat[before, d], src.quat[before, d])
+            assert np.median(eb) < 6.0 and eb.max() < 10.0, (np.median(eb), eb.max())
+            assert e.max() < 30.0, e.max()
+        else:
+            assert np.median(e) < 5.0 and e.max() < 10.0, (name, np.median(e), e.max())

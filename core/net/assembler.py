@@ -174,10 +174,15 @@ def host_raw_filter(rate=FRAME_RATE, declination_deg=0.0, **params):
     return make
 
 
-#: Most consecutive lost frames of a raw-mode device that the host filter
-#: bridges by holding the last gyro sample (longer gaps: the filter restarts
-#: from the next sample's accelerometer/magnetometer).
-RAW_MAX_BRIDGE = 64
+#: Most consecutive lost frames (0.25 s) of a raw-mode device that the host
+#: filter bridges by integrating the gyro interpolated linearly between the
+#: samples before and after the gap; after a longer gap it goes on from the
+#: orientation before the gap (a guessed rotation over a long gap is no
+#: better than none).
+RAW_MAX_BRIDGE = 16
+#: A gap (frames) after which the host filter restarts (start-up averaging):
+#: 10 s at 64 Hz, e.g. a device switched off and on again.
+RAW_RESTART_GAP = 640
 #: Samples a raw-mode device's host filter averages for its start (0.25 s
 #: at 64 Hz); those frames are flagged invalid.
 RAW_INIT_FRAMES = 16
@@ -458,12 +463,14 @@ class FrameAssembler:
             gap = fa - last[0] - 1
             if gap < 0:
                 return None, None  # reordered behind a newer sample: the filter cannot step back
-            if gap > RAW_MAX_BRIDGE:  # too long a silence: start afresh from this sample
+            if gap > RAW_RESTART_GAP:  # a very long silence: start afresh from this sample
                 self._raw_filters.pop(dev, None)
                 return self._raw_start(dev, fa, gyr, acc, mag)
-            nan = np.full(3, np.nan)
-            for _ in range(gap):  # lost frames: integrate the last gyro sample, no corrections
-                f.step(last[1], nan, nan)
+            if gap <= RAW_MAX_BRIDGE:
+                nan = np.full(3, np.nan)
+                for j in range(1, gap + 1):  # a few lost frames: the gyro interpolated across the gap, no corrections
+                    f.step(last[1] + (gyr - last[1]) * (j / (gap + 1)), nan, nan)
+            # a longer gap: continue from the orientation before it (the corrections pull it in)
         self._raw_last[dev] = (fa, gyr)
         return self._raw_out(f, f.step(gyr, acc, mag))
 
