@@ -61,6 +61,23 @@ PARENTS = (-1, 0, 1, 1, 3, 4, 1, 6, 7, 0, 9, 10, 0, 12, 13)
 #: toe tips.
 LEAVES = ("head", "hand_l", "hand_r", "foot_l", "foot_r")
 
+def _levels():
+    depth = [0] * N_SEGMENTS
+    for s in range(1, N_SEGMENTS):
+        depth[s] = depth[PARENTS[s]] + 1
+    out = []
+    for d in range(1, max(depth) + 1):
+        kids = np.array([s for s in range(N_SEGMENTS) if depth[s] == d])
+        out.append((kids, np.array([PARENTS[s] for s in kids])))
+    return tuple(out)
+
+
+#: Segments grouped by depth in the tree, with their parents: FK walks these.
+_LEVELS = _levels()
+#: Up to this many frames, FK gathers every point's rotation at once (the
+#: live path: one frame at a time); above it, points are grouped by segment.
+_GATHER_MAX_FRAMES = 256
+
 #: Minimum distance (m) from the pelvis origin for a point to be a candidate.
 PELVIS_COINCIDENT_M = 0.02
 
@@ -142,10 +159,10 @@ class BodyModel:
         return pos[0] if single else pos
 
     def _joints_from_matrices(self, R):
+        # one vectorised step per tree level (4 levels), not per segment
         pos = np.zeros(R.shape[:2] + (3,))
-        for s in range(1, N_SEGMENTS):  # parents precede children
-            p = PARENTS[s]
-            pos[:, s] = pos[:, p] + R[:, p] @ self.offsets[s]
+        for kids, parents in _LEVELS:
+            pos[:, kids] = pos[:, parents] + np.einsum("nkij,kj->nki", R[:, parents], self.offsets[kids])
         return pos
 
     def fk(self, seg_quat):
@@ -160,7 +177,12 @@ class BodyModel:
             q = q[None]
         R = Q.to_matrix(q)  # (N, 15, 3, 3)
         j = self._joints_from_matrices(R)
-        # group points by segment: one (N, 3, 3) @ (3, k) product per segment
+        if q.shape[0] <= _GATHER_MAX_FRAMES:  # live path: one product for all points
+            seg = self.point_segment
+            pts = j[:, seg] + np.einsum("npij,pj->npi", R[:, seg], self.point_local)
+            return pts[0] if single else pts
+        # batch: group points by segment, one (N, 3, 3) @ (3, k) product per
+        # segment (avoids an N × P × 3 × 3 gather)
         pts = np.empty((q.shape[0], self.n_points, 3))
         for s in np.unique(self.point_segment):
             idx = np.flatnonzero(self.point_segment == s)
