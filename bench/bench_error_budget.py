@@ -166,6 +166,7 @@ def presets_variants(preset):
         "no mag scale+cross": replace(preset, mag=replace(m, scale=0.0, cross_axis=0.0)),
         "no gyro bias+noise": replace(preset, gyr=replace(g, bias=0.0, bias_rw=0.0, noise_density=0.0),
                                       g_sensitivity=0.0),
+        "no gyro saturation": replace(preset, gyr=replace(g, range=math.inf)),
         "no mounting error": replace(preset, mount_error_deg=0.0),
         "no clock error": replace(preset, clock_ppm=0.0),
     }
@@ -248,7 +249,8 @@ def measure(take: Take, q_true, trackers=TRACKERS):
             m = E.track_metrics(res, take.truth, posture)
             pos = np.asarray(res.pos)
         al, cr, L, rot = chord_split(pos, tp)
-        row[name] = {"pct": m["pct"], "v": m["final_v"], "along": 100 * al / L, "cross": 100 * cr / L,
+        row[name] = {"pct": m["pct"], "v": m["final_v"], "along": 100 * al / m["dist"],
+                     "cross": 100 * cr / m["dist"],
                      "rot": math.degrees(rot), "dist": m["dist"], "chord": L,
                      "err": pos[-1, :2] - tp[-1, :2],
                      "u": (tp[-1, :2] - tp[0, :2]) / max(L, 1e-9)}
@@ -259,7 +261,8 @@ def add_vs_ideal(row, ideal_row, trackers=TRACKERS):
     """The error a variant adds to the ideal take's (same clip, tracker):
     ``Δe = e_variant − e_ideal`` (final horizontal error vectors), as % of
     the path length (``add``) and its components along / across the true
-    chord as % of the chord (``add_along``, ``add_cross``, signed).  To
+    chord, also as % of the path length (``add_along``, ``add_cross``,
+    signed); ``add_rot`` the change of the chord rotation, degrees.  To
     first order the tracker is linear in small input errors, so Δe is the
     part of the final error caused by the error source, separated from the
     tracker's (and the clip's) own floor."""
@@ -268,8 +271,9 @@ def add_vs_ideal(row, ideal_row, trackers=TRACKERS):
         u = row[t]["u"]
         v = np.array([-u[1], u[0]])
         row[t]["add"] = 100 * float(np.linalg.norm(d)) / row[t]["dist"]
-        row[t]["add_along"] = 100 * float(d @ u) / row[t]["chord"]
-        row[t]["add_cross"] = 100 * float(d @ v) / row[t]["chord"]
+        row[t]["add_along"] = 100 * float(d @ u) / row[t]["dist"]
+        row[t]["add_cross"] = 100 * float(d @ v) / row[t]["dist"]
+        row[t]["add_rot"] = row[t]["rot"] - ideal_row[t]["rot"]
 
 
 ORDER = ("ideal", "full", "acc only", "orientation only", "exact world acc", "heading only", "tilt only",
@@ -362,31 +366,41 @@ def tables(summary, clips, trackers=TRACKERS):
 
 
 def correlation(rows, tracker="contact", variants=("heading only", "orientation only", "full")):
-    """Per take: the leg devices' signed mean heading error (deg) and the
-    error the variant adds across / along the chord (% of chord, signed),
-    as ``(preset, clip, seed, variant, leg_hd, add_cross, add_along, pct)``.
-    A common heading bias ψ predicts ``add_cross ≈ 100·ψ`` (ψ in rad;
-    1° → 1.75 %)."""
+    """Per take: the leg devices' signed mean heading error (deg), the
+    rotation the posture alone gives the track (the oracle anchor
+    tracker's chord rotation minus the ideal take's, deg), the chord over
+    path length, and the error the variant adds across / along the chord
+    (% of path length, signed) for ``tracker``."""
     out = []
     for r in rows:
         if r["variant"] in variants:
             t = r[tracker]
-            out.append((r["preset"], r["clip"], r["seed"], r["variant"], r["leg_hd"], t["add_cross"],
-                        t["add_along"], t["pct"]))
+            out.append(dict(preset=r["preset"], clip=r["clip"], seed=r["seed"], variant=r["variant"],
+                            leg_hd=r["leg_hd"], post_rot=r["oracle"]["add_rot"], k=t["chord"] / t["dist"],
+                            cross=t["add_cross"], along=t["add_along"], pct=t["pct"]))
     return out
 
 
 def corr_table(corr):
-    lines = ["| preset | clip | seed | variant | leg heading bias ° | predicted Δcross % (1.75·bias) | "
-             "Δ cross % | Δ along % | contact % |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
-    for p, c, s, v, lh, cr, al, pct in corr:
-        lines.append(f"| {p} | {c} | {s} | {v} | {lh:+.2f} | {100 * math.radians(lh):+.2f} | {cr:+.2f} | "
-                     f"{al:+.2f} | {pct:.2f} |")
-    if corr:
-        x = np.array([100 * math.radians(k[4]) for k in corr])
-        y = np.array([k[5] for k in corr])
-        rr = float(np.corrcoef(x, y)[0, 1]) if len(x) > 2 and x.std() > 0 and y.std() > 0 else math.nan
-        lines += ["", f"Correlation of predicted and measured Δcross over these {len(x)} takes: r = {_c(rr)}."]
+    """A heading bias ψ turns the track about its start: the added error is
+    ≈ ψ·chord across it, i.e. ``100·ψ·chord/path`` % of the path length."""
+    lines = ["| preset | clip | seed | variant | leg heading bias ° | posture rotation ° | chord/path | "
+             "predicted Δcross % (posture rot.) | Δ cross % | Δ along % | contact % |",
+             "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in corr:
+        pred = 100 * math.radians(c["post_rot"]) * c["k"]
+        lines.append(f"| {c['preset']} | {c['clip']} | {c['seed']} | {c['variant']} | {c['leg_hd']:+.2f} | "
+                     f"{c['post_rot']:+.2f} | {c['k']:.2f} | {pred:+.2f} | {c['cross']:+.2f} | "
+                     f"{c['along']:+.2f} | {c['pct']:.2f} |")
+    if len(corr) > 2:
+        y = np.array([c["cross"] for c in corr])
+        for lab, x in (("the leg heading bias", [100 * math.radians(c["leg_hd"]) * c["k"] for c in corr]),
+                       ("the posture rotation", [100 * math.radians(c["post_rot"]) * c["k"] for c in corr])):
+            x = np.asarray(x)
+            rr = float(np.corrcoef(x, y)[0, 1]) if x.std() > 0 and y.std() > 0 else math.nan
+            slope = float(x @ y / (x @ x)) if x @ x > 0 else math.nan
+            lines.append(f"\nΔcross predicted from {lab} (100·ψ·chord/path) vs measured over {len(x)} takes: "
+                         f"r = {_c(rr)}, least-squares slope {_c(slope)}.")
     return "\n".join(lines)
 
 
@@ -422,7 +436,8 @@ def main(argv=None):
             f"(and clips where it says mean); |·| = mean of absolute values over takes.")
     text = (head + "\n\nCells: final horizontal error, % of the path length (in brackets: the error added to "
             "the ideal take's, |e − e_ideal| % of path length). Δ cross / Δ along: that added error's components "
-            "across / along the true start→end chord, % of the chord.\n\n" + tables(summ, clips)
+            "across / along the true start→end chord, % of the path length (a loop's chord is short: a heading "
+            "bias costs it little).\n\n" + tables(summ, clips)
             + "\n#### Per take: leg heading bias vs the added cross-track error (contact tracker)\n\n"
             + corr_table(correlation(rows)) + "\n")
     print(text)

@@ -121,13 +121,15 @@ def test_common_heading_rotation_rotates_the_track(run_takes):
     assert rot1 - rot0 == pytest.approx(psi, abs=1e-3)
     dist = float(np.sum(np.linalg.norm(np.diff(tp[:, :2], axis=0), axis=1)))
     u = (tp[-1, :2] - s[:2]) / L
-    rows = [{"contact": {"err": p[-1, :2] - tp[-1, :2], "u": u, "dist": dist, "chord": L}} for p in (p0, p1)]
+    rows = [{"contact": {"err": p[-1, :2] - tp[-1, :2], "u": u, "dist": dist, "chord": L, "rot": math.degrees(r)}}
+            for p, r in ((p0, rot0), (p1, rot1))]
     B.add_vs_ideal(rows[1], rows[0], ("contact",))
+    assert rows[1]["contact"]["add_rot"] == pytest.approx(3.0, abs=0.06)
     w = p0[-1, :2] - s[:2]
     # |(R(ψ) − I) w| = 2 sin(ψ/2) |w|; its cross-chord part ≈ sin ψ (w·u)
     assert rows[1]["contact"]["add"] == pytest.approx(100 * 2 * math.sin(psi / 2) * np.linalg.norm(w) / dist,
                                                       rel=1e-3)
-    assert rows[1]["contact"]["add_cross"] == pytest.approx(100 * math.sin(psi) * float(w @ u) / L, rel=0.05)
+    assert rows[1]["contact"]["add_cross"] == pytest.approx(100 * math.sin(psi) * float(w @ u) / dist, rel=0.05)
     rot.truth = ideal.truth
     assert B.measure(rot, ideal.quat, ("contact",))["leg_hd"] == pytest.approx(3.0, abs=1e-3)
 
