@@ -404,6 +404,41 @@ def corr_table(corr):
     return "\n".join(lines)
 
 
+PER_CLIP = ("ideal", "full", "acc only", "orientation only", "heading only", "tilt only", "shared heading",
+            "no acc offset+cross", "no gyro saturation")
+
+
+def per_clip_table(rows, variants=PER_CLIP):
+    """Per preset and clip (mean over seeds): the contact tracker's final
+    error % of path length for the main variants, the oracle anchor
+    tracker's for ideal and full, and the clip's chord / path length."""
+    lines = []
+    for p in dict.fromkeys(r["preset"] for r in rows):
+        vs = [v for v in variants if any(r["variant"] == v and r["preset"] == p for r in rows)]
+        lines += [f"**{p}** — contact tracker, % of path length (oracle anchor tracker in the last columns)", "",
+                  "| clip | path m | chord/path | " + " | ".join(vs) + " | oracle ideal | oracle full |",
+                  "|---|" + "---:|" * (len(vs) + 4)]
+        for c in dict.fromkeys(r["clip"] for r in rows):
+            def mean(v, t="contact", k="pct"):
+                x = [r[t][k] for r in rows if r["preset"] == p and r["clip"] == c and r["variant"] == v]
+                return float(np.mean(x)) if x else math.nan
+            lines.append(f"| {c} | {mean('ideal', k='dist'):.1f} | {mean('ideal', k='chord') / mean('ideal', k='dist'):.2f} | "
+                         + " | ".join(_c(mean(v)) for v in vs)
+                         + f" | {_c(mean('ideal', 'oracle'))} | {_c(mean('full', 'oracle'))} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _jsonable(rows):
+    def conv(x):
+        if isinstance(x, dict):
+            return {k: conv(v) for k, v in x.items()}
+        if isinstance(x, np.ndarray):
+            return x.tolist()
+        return x
+    return [conv(r) for r in rows]
+
+
 def _git(*args):
     try:
         return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
@@ -422,6 +457,7 @@ def main(argv=None):
     ap.add_argument("--clips", nargs="+", default=None, choices=[c.name for c in E.CLIPS])
     ap.add_argument("--seeds", nargs="+", type=int, default=None)
     ap.add_argument("--write", action="store_true", help="rewrite the generated part of docs/error-budget.md")
+    ap.add_argument("--json", default=None, help="also write every row (per take and variant) to this file")
     a = ap.parse_args(argv)
     clips = a.clips or DEFAULT_CLIPS
     seeds = a.seeds if a.seeds is not None else ([0, 1, 2] if a.full else [0])
@@ -437,10 +473,14 @@ def main(argv=None):
     text = (head + "\n\nCells: final horizontal error, % of the path length (in brackets: the error added to "
             "the ideal take's, |e − e_ideal| % of path length). Δ cross / Δ along: that added error's components "
             "across / along the true start→end chord, % of the path length (a loop's chord is short: a heading "
-            "bias costs it little).\n\n" + tables(summ, clips)
+            "bias costs it little).\n\n" + tables(summ, clips) + "\n#### Per clip\n\n" + per_clip_table(rows)
             + "\n#### Per take: leg heading bias vs the added cross-track error (contact tracker)\n\n"
             + corr_table(correlation(rows)) + "\n")
     print(text)
+    if a.json:
+        import json
+
+        Path(a.json).write_text(json.dumps(_jsonable(rows), indent=1))
     if a.write:
         doc = ROOT / "docs" / "error-budget.md"
         old = doc.read_text() if doc.exists() else f"# Error budget\n\n{BEGIN}\n{END}\n"
