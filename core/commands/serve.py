@@ -80,6 +80,16 @@ def run(args) -> int:
         if take.raw is None:
             raise OrientInputError(args.take, "option --raw-devices", "a take with raw 9-axis samples (make one with orient simulate --raw)",
                                    "no raw samples")
+        from ..net.protocol import PacketType, air_packet_size, frame_air_time, slot_time
+
+        present = set(int(d) for d in take.valid.any(axis=0).nonzero()[0])
+        n_raw = len(present & set(raw_devices))
+        air = frame_air_time(len(present) - n_raw, pelvis_acc=0 in present and 0 not in raw_devices) \
+            + n_raw * slot_time(air_packet_size(PacketType.RAW9))
+        if air > 1.0 / take.rate:
+            print(f"serve: warning: {n_raw} raw devices of {len(present)} need {air * 1e3:.1f} ms of air time per frame, more than the "
+                  f"{1e3 / take.rate:.1f} ms a {take.rate:g} Hz frame has: a real radio could not carry this (docs/protocol.md §6)",
+                  file=sys.stderr, flush=True)
         raw_end = float(take.raw.times[-1]) if len(take.raw.times) else -1.0
         if raw_end < take.duration - 1.0 / take.rate:
             raise OrientInputError(args.take, "option --raw-devices", f"raw samples covering the take's {take.duration:.3f} s",

@@ -7,7 +7,11 @@ killed with SIGKILL keeps every frame received up to at most ~1 s before the
 kill (the take format's reader recovers the complete chunks).  It stops
 cleanly when ``stop`` is set (SIGINT/SIGTERM in the command), after
 ``duration`` seconds of take time (TDMA clock), or when the port goes away
-— in every case the take so far is flushed and closed.
+— in every case the take so far is flushed and closed.  A clean close
+stores the link's counters (:func:`link_stats`) in the take's ``STAT``
+chunk (``take.header["link_stats"]``).  Devices in raw 9-axis mode are
+fused on the host (:func:`core.net.assembler.host_raw_filter`) and their
+raw samples stored in ``take.raw``.
 """
 
 from __future__ import annotations
