@@ -163,7 +163,11 @@ class NetSource:
         reader_mod = core_module("net.reader")
         self.port = port
         self.rate = float(rate)
-        self.reader = reader_mod.SerialReader(port, baudrate=baudrate, queue_frames=None)
+        # raw 9-axis devices (no on-board fusion) are fused on the host, one
+        # streaming orientation filter each (docs/protocol.md, "RAW9");
+        # declination 0: the take's world is magnetic-north referenced
+        raw_filter = core_module("net.assembler").host_raw_filter(self.rate)
+        self.reader = reader_mod.SerialReader(port, baudrate=baudrate, queue_frames=None, raw_filter=raw_filter)
         self._keep = keep  # objects to close with the source (simulated base station)
 
     def read(self, timeout=0.05):
@@ -439,10 +443,19 @@ class LiveSession:
             w, self.writer = self.writer, None
             if w is not None:
                 try:
-                    w.close()
+                    w.close(stats=self._link_stats())
                 except (OSError, ValueError) as exc:
                     self._recording_failed(exc, None)
         return self.record_path
+
+    def _link_stats(self):
+        """The link's counters for the take's STAT chunk (CRC errors,
+        duplicates, late packets, per-device loss), or None without a
+        network source (takes previewed from a file)."""
+        rd = getattr(self.source, "reader", None)
+        if rd is None:
+            return None
+        return core_module("net.capture").link_stats(rd)
 
     def _recording_failed(self, exc, w):
         """Record ``exc`` as the recording's error, abort-close ``w`` (held

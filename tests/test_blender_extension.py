@@ -419,6 +419,10 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
         OUT["error"] = repr(sess.error) if sess.error else None
         back = C("takefile").read_take(rec)
         OUT["recorded"] = int(back.n_frames)
+        ls = back.header.get("link_stats") or {}
+        OUT["link_stats_devices"] = len(ls.get("devices", []))
+        OUT["link_stats_frames"] = int(ls.get("frames", -1))
+        OUT["link_stats_keys"] = sorted(ls)
         OUT["served"] = int(served.n_frames)
         OUT["calib"] = repr(sess.calib_result) if isinstance(sess.calib_result, Exception) else "ok"
         OUT["mount_err_deg"] = float(np.degrees(C("quat").angle_between(back.calibration["mount"], served.calibration["mount"])).max())
@@ -485,6 +489,8 @@ def test_live_preview_through_simulated_network(ext_zip, tmp_path):
     assert res["mount_err_deg"] < 0.5, res["mount_err_deg"]
     assert res["thigh_moved_deg"] > 20  # the checked segment really moves
     assert res["recorded"] >= 0.4 * res["served"] and res["rec_match"]
+    # the link's counters travel with the take (STAT chunk): all 15 devices
+    assert res["link_stats_devices"] == 15 and res["link_stats_frames"] > 0, res["link_stats_keys"]
     assert res["disabled_stopped"]
     dt = res["disabled_take"]
     assert dt["complete"] and dt["frames"] >= 30 and dt["frames"] <= dt["seen"], dt
