@@ -1,6 +1,6 @@
 """A small synthetic performer: authored key poses → physically consistent clips.
 
-``perform(name, seed=0) -> Clip`` for ``"walk"``, ``"run"``, ``"roll"`` and
+``perform(name) -> Clip`` for ``"walk"``, ``"run"``, ``"roll"`` and
 ``"handstand"`` on :meth:`core.body.BodyModel.builtin` (1.75 m).  These are
 the project's own sample motions (``sample_data/``), free of any licence.
 
@@ -46,6 +46,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import RotationSpline
 
 from . import quat as Q
+from .errors import OrientInputError
 from .body import N_SEGMENTS, PARENTS, SEGMENT_INDEX, BodyModel
 from .clip import Clip
 
@@ -660,13 +661,13 @@ def _gait(body, table, period, n_cycles, stance_frac, strike_deg, flat_frac, hee
     return motion, stances, anchors, stances[-1].pivots[1][0]
 
 
-def _walk(body, seed):
+def _walk(body):
     T = 1.08
     return _gait(body, WALK, T, 6, stance_frac=0.60, strike_deg=12.0, flat_frac=0.12, heel_off_frac=0.68,
                  toe_off_deg=30.0)
 
 
-def _run(body, seed):
+def _run(body):
     T = 0.72
     return _gait(body, RUN, T, 6, stance_frac=0.36, strike_deg=6.0, flat_frac=0.15, heel_off_frac=0.45,
                  toe_off_deg=32.0, flight=True, blend=0.10, push=True)
@@ -697,7 +698,7 @@ def _hand(side):
     return hand_flat(side, fingers=(1.0, 0.0, 0.0) if side == "l" else (-1.0, 0.0, 0.0))
 
 
-def _handstand(body, seed):
+def _handstand(body):
     """Stand, fold forward and plant the hands (bent knees), lift the legs
     into a handstand, hold it, then four hand steps (right, left, right,
     left: lean over the supporting hand, lift, replace)."""
@@ -805,7 +806,7 @@ def _fit_back_sphere(body, pose, first, last, radius):
     return centre, float(radius)
 
 
-def _roll(body, seed):
+def _roll(body):
     """Forward roll: squat, hands down, tuck the head, roll over the rounded
     back (rolling without slipping on a sphere fitted to the back points),
     land on the feet in a squat and stand up."""
@@ -866,16 +867,16 @@ def _roll(body, seed):
 BUILDERS = {"walk": _walk, "run": _run, "roll": _roll, "handstand": _handstand}
 
 
-def perform(name, seed=0, body=None) -> Clip:
+def perform(name, body=None) -> Clip:
     """The synthetic performer's clip ``name`` (one of :data:`MOTIONS`).
 
-    Deterministic: the same name and seed always give the same clip.
-    ``seed`` is accepted for API symmetry (the sample motions use 0).
+    Deterministic: the same name always gives the same clip (the motions
+    are authored; sensor noise is seeded later, in :func:`core.sim.simulate`).
     """
     if name not in BUILDERS:
-        raise KeyError(f"unknown motion {name!r}; expected one of {', '.join(MOTIONS)}")
+        raise OrientInputError("performer", "motion", "one of " + ", ".join(MOTIONS), name)
     body = body or BodyModel.builtin()
-    motion, stances, anchors, t_end = BUILDERS[name](body, seed)
+    motion, stances, anchors, t_end = BUILDERS[name](body)
     t0 = anchors[0].t
     solver = _RootSolver(body, motion, stances, anchors).solve()
     for st in solver.stances:  # planted limbs that never anchor the pelvis
@@ -900,7 +901,7 @@ def perform(name, seed=0, body=None) -> Clip:
     ]
     flights = [[a.t - t0, nxt.t - t0] for a, nxt in zip(solver.anchors, solver.anchors[1:]) if a.kind == "flight"]
     return Clip(times=t - t0, pelvis_pos=pelvis, seg_quat=q, body=body, name=name,
-                source=f"orient performer: {name} (seed {seed})", loop=False,
-                meta={"performer": name, "seed": seed, "rate": RATE, "gravity": G,
+                source=f"orient performer: {name}", loop=False,
+                meta={"performer": name, "rate": RATE, "gravity": G,
                       "ik_reach_shortfall_m": worst, "touchdown_shift_s": solver.touchdown_shift,
                       "touchdown_height_m": solver.touchdown_miss, "stances": stances, "flights": flights})

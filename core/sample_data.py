@@ -36,7 +36,7 @@ def make_take(name):
     clip = perform(motion)
     # authored motion is exact: no low-pass of "noisy" samples (cutoff=None)
     take = simulate(clip, noise=noise, seed=seed, rate=RATE, loss=0.0, cutoff=None)
-    take.header["sample"] = {"motion": motion, "generator": "python -m core.sample_data", "performer_seed": 0}
+    take.header["sample"] = {"motion": motion, "generator": "python -m core.sample_data"}
     return take
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from core import performer as PF
 from core import quat as Q
-from core.errors import OrientInputError  # noqa: F401  (documented error type of readers)
+from core.errors import OrientInputError
 
 ROOT = Path(__file__).resolve().parents[1]
 MOTIONS = [m for m in PF.MOTIONS if m in PF.BUILDERS]
@@ -143,9 +144,27 @@ def test_sample_data_regenerates_bit_for_bit(tmp_path):
     name = "walk" if "walk" in names else names[0]
     got = write_samples(tmp_path, [name])
     (path, digest), = got.items()
-    assert digest == hashlib.sha256((committed / f"{name}.otake").read_bytes()).hexdigest(), (
-        f"sample_data/{name}.otake is not what the code makes now (the performer, the simulation or the "
-        "device filter changed): run `make sample-data` and commit sample_data/")
+    hint = (f"sample_data/{name}.otake is not what the code makes now (the performer, the simulation or the "
+            "device filter changed): run `make sample-data` and commit sample_data/")
+    if _reference_platform():
+        assert digest == hashlib.sha256((committed / f"{name}.otake").read_bytes()).hexdigest(), hint
+    else:  # other CPUs/BLAS round differently: same take within float noise
+        from core.takefile import read_take
+
+        a, b = read_take(path), read_take(committed / f"{name}.otake")
+        assert a.n_frames == b.n_frames, hint
+        np.testing.assert_allclose(a.quat, b.quat, atol=2 / 32767, err_msg=hint)
+        np.testing.assert_allclose(a.truth.pelvis_pos, b.truth.pelvis_pos, atol=1e-6, err_msg=hint)
+
+
+def _reference_platform() -> bool:
+    """Bit-for-bit regeneration is promised where sample_data/ is made:
+    Linux x86-64 with the pinned numpy (constraints.txt)."""
+    import platform
+
+    pinned = [ln.split("==")[1].strip() for ln in (ROOT / "constraints.txt").read_text().splitlines()
+              if ln.startswith("numpy==")]
+    return sys.platform == "linux" and platform.machine() == "x86_64" and pinned == [np.__version__]
 
 
 def test_sample_data_is_small_and_readable():
@@ -160,7 +179,7 @@ def test_sample_data_is_small_and_readable():
 
 
 def test_unknown_motion():
-    with pytest.raises(KeyError):
+    with pytest.raises(OrientInputError, match="moonwalk"):
         PF.perform("moonwalk")
 
 
