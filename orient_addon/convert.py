@@ -683,8 +683,15 @@ def build_parser(prog="orient convert"):
 
 
 def main(argv=None, prog="orient convert") -> int:
-    """Parse ``argv`` and run; user errors print one line and return 2."""
+    """Parse ``argv`` and run; user errors print one line and return 2, as
+    does a missing ``bpy`` module."""
     args = build_parser(prog).parse_args(argv)
+    try:
+        import bpy  # noqa: F401  (Blender, or Blender as a Python module)
+    except ImportError as exc:
+        print(f"{prog}: error: needs Blender's Python module 'bpy' (pip install bpy, Python 3.11), or run "
+              f"`blender -b -c orient convert ...` with the Orient extension installed ({exc})", file=sys.stderr)
+        return 2
     try:
         return main_args(args)
     except OrientInputError as exc:
@@ -693,4 +700,11 @@ def main(argv=None, prog="orient convert") -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m orient_addon.convert ...``: the entry ``orient convert``
+    # hands over to (core never imports bpy or the add-on)
+    try:
+        _code = main(sys.argv[1:])
+    except SystemExit as _exc:                 # argparse --help / usage errors
+        _code = _exc.code if isinstance(_exc.code, int) else (0 if _exc.code is None else 2)
+    exit_now_if_bpy_would_crash(_code)
+    sys.exit(_code)

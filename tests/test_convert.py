@@ -222,6 +222,54 @@ def test_without_bpy_one_clear_line(tmp_path):
     assert p.stdout.strip() == "False"
 
 
+def test_without_bpy_installed_no_handover(monkeypatch, capsys, tmp_path):
+    """bpy not installed at all (find_spec finds nothing): one line, exit 2,
+    no interpreter started."""
+    import importlib.util
+
+    from core.commands import convert as cmd
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
+    monkeypatch.setattr(cmd.subprocess, "Popen", lambda *a, **k: pytest.fail("started a process"))
+    from core.cli import main
+
+    assert main(["convert", str(tmp_path / "x.otake"), "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bpy" in err
+
+
+def test_core_hands_over_without_importing_bpy_or_the_addon(tmp_path):
+    """core.cli's convert runs the add-on in a fresh interpreter: after a
+    real conversion through core.cli.main, neither bpy nor orient_addon was
+    imported into the calling process, and the exit status is passed
+    through (0 converted; 1 for a failed file)."""
+    good = _make_take(tmp_path / "h.otake", 7, n=40)
+    code = ("import sys, core.cli; c = core.cli.main(sys.argv[1:]); "
+            "assert 'bpy' not in sys.modules and 'orient_addon' not in sys.modules, sorted(sys.modules); "
+            "sys.exit(c)")
+    args = ["convert", str(good), "-o", str(tmp_path / "o"), "--format", "bvh"]
+    p = _run([sys.executable, "-c", code] + args)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert (tmp_path / "o" / "h.bvh").stat().st_size > 1000
+    assert "1 of 1 converted" in p.stdout
+    (tmp_path / "bad.otake").write_bytes(b"\x89OTAKE\r\n\x07\x00")
+    p = _run([sys.executable, "-c", code, "convert", str(tmp_path / "bad.otake"), "-o", str(tmp_path / "o")])
+    assert p.returncode == 1, p.stderr[-2000:]
+    assert [ln for ln in p.stderr.splitlines() if "error" in ln][0].startswith("orient convert: error: ")
+    assert "Traceback" not in p.stderr
+
+
+def test_convert_help_without_bpy():
+    p = _run([sys.executable, "-c", "import sys, core.cli; sys.argv[0] = 'orient'; "
+              "import builtins; real = builtins.__import__; "
+              "builtins.__import__ = lambda n, *a, **k: (_ for _ in ()).throw(ImportError(n)) "
+              "if n.split('.')[0] in ('bpy', 'orient_addon') else real(n, *a, **k); "
+              "core.cli.main(['convert', '--help'])"])
+    assert p.returncode == 0, p.stderr
+    assert "--outdir" in p.stdout and "--debug" in p.stdout
+
+
 def test_workers_in_the_extension_layout(tmp_path):
     """Inside the installed extension the package is ``<repo>.orient_mocap``
     with ``core`` as a sibling sub-package; --jobs workers must import it

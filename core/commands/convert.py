@@ -3,15 +3,23 @@
 The work is done by :mod:`orient_addon.convert` with the ``bpy`` module (the
 same code path as ``blender -b -c orient convert`` and
 ``blender -b -P scripts/orient_convert.py --``).  ``core`` never imports
-``bpy``: the Blender layer is imported lazily inside :func:`run`, and a
-missing ``bpy`` is one clear line, not a traceback.  The options are
-defined here (plain argparse) and shared by every entry point.
+``bpy`` nor the add-on: this module defines and parses the options (plain
+argparse, shared by every entry point, so ``orient convert --help`` works
+without ``bpy``), checks that ``bpy`` and ``orient_addon`` are *installed*
+(:func:`importlib.util.find_spec`, no import), and hands the command line
+over to ``python -m orient_addon.convert`` in a fresh interpreter, passing
+its output and exit status through (0 all converted, 1 any file failed,
+2 bad options / no ``bpy``).
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import os
+import subprocess
 import sys
+import threading
 
 #: Shown when the Blender layer cannot be imported.
 NO_BPY = ("orient convert needs Blender's Python module 'bpy' (pip install bpy, Python 3.11), "
@@ -40,6 +48,8 @@ def add_arguments(p):
     p.add_argument("--noise", default="orient3", help="noise preset when simulating mocap inputs (default orient3)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed for mocap inputs (default 0)")
     p.add_argument("--character", default=None, help="DeepMimic character file, for DeepMimic mocap inputs")
+    p.add_argument("--debug", action="store_true",
+                   help="print the full traceback of an internal error (otherwise one line per failed file)")
     return p
 
 
@@ -53,15 +63,53 @@ def add_parser(subparsers):
     return p
 
 
+def to_argv(args) -> list:
+    """The command line of the parsed options ``args`` (the inverse of
+    :func:`add_arguments`' parser), for the add-on's own entry."""
+    argv = [os.fspath(x) for x in args.inputs] + ["-o", os.fspath(args.outdir)]
+    for opt, dest in (("--format", "format"), ("--tracker", "tracker"), ("--rig", "rig"),
+                      ("--bone-map", "bone_map"), ("--fps", "fps"), ("--preset", "preset"),
+                      ("--jobs", "jobs"), ("--noise", "noise"), ("--seed", "seed"),
+                      ("--character", "character")):
+        v = getattr(args, dest, None)
+        if v is not None:
+            argv += [opt, str(v)]
+    for item in getattr(args, "tracker_param", None) or []:
+        argv += ["--tracker-param", item]
+    if getattr(args, "debug", False):
+        argv.append("--debug")
+    return argv
+
+
+def _relay(src, dst):
+    for line in iter(src.readline, ""):
+        dst.write(line)
+        dst.flush()
+    src.close()
+
+
 def run(args) -> int:
-    try:
-        import bpy  # noqa: F401  (Blender as a Python module)
-    except ImportError:
+    """Hand over to ``python -m orient_addon.convert`` (same interpreter,
+    fresh process); returns its exit status.  Its stdout/stderr are relayed
+    line by line through this process's ``sys.stdout`` / ``sys.stderr``."""
+    if importlib.util.find_spec("bpy") is None:
         print(f"orient: error: {NO_BPY}", file=sys.stderr)
         return 2
-    try:
-        conv = importlib.import_module("orient_addon.convert")
-    except ImportError as exc:
-        print(f"orient: error: the Blender layer (orient_addon) is not importable: {exc}", file=sys.stderr)
+    if importlib.util.find_spec("orient_addon") is None:
+        print("orient: error: the Blender layer (orient_addon) is not installed next to the core "
+              "(run from the repository or install the project)", file=sys.stderr)
         return 2
-    return conv.main_args(args)
+    cmd = [sys.executable, "-m", "orient_addon.convert", *to_argv(args)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    err = threading.Thread(target=_relay, args=(proc.stderr, sys.stderr), daemon=True)
+    err.start()
+    try:
+        _relay(proc.stdout, sys.stdout)
+        code = proc.wait()
+    except KeyboardInterrupt:
+        proc.terminate()
+        proc.wait()
+        raise
+    err.join()
+    return 128 - code if code < 0 else code          # killed by a signal: the shell's 128 + N
