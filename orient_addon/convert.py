@@ -61,7 +61,8 @@ class ConvertOptions:
     bone_map: a bone-map preset name for a studio rig (None = auto-detect);
     fps: "take" or a number (the scene rate the take is resampled to);
     preset: FBX preset; noise / seed: simulation of mocap inputs;
-    character: DeepMimic character file for .txt/.json mocap inputs.
+    character: DeepMimic character file for .txt/.json mocap inputs;
+    debug: print the full traceback of an internal error on stderr.
     """
 
     outdir: str
@@ -75,6 +76,7 @@ class ConvertOptions:
     noise: str = "orient3"
     seed: int = 0
     character: str | None = None
+    debug: bool = False
 
     def __post_init__(self):
         fmts = self.formats.split(",") if isinstance(self.formats, str) else list(self.formats)
@@ -133,6 +135,21 @@ def expand_inputs(patterns) -> list:
             if h not in out:
                 out.append(h)
     return out
+
+
+def check_unique_stems(files) -> None:
+    """Outputs are ``OUTDIR/<stem>.<format>``: two inputs with the same stem
+    (``a/walk.otake`` and ``b/walk.otake``, or ``walk.bvh`` and
+    ``walk.otake``) would overwrite each other — and race with ``--jobs`` —
+    so they are refused before anything is converted.  Compared without
+    case, as on case-insensitive file systems."""
+    seen = {}
+    for f in files:
+        key = Path(f).stem.casefold()
+        if key in seen:
+            raise OrientInputError(f, None, f"a file name unique in the batch (outputs are OUTDIR/<name>.<format>, "
+                                            f"and {seen[key]} has the same name: rename one)", Path(f).stem)
+        seen[key] = f
 
 
 def _is_take(path) -> bool:
@@ -373,7 +390,10 @@ def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None, notes=
 
 def convert_file(path, opts: ConvertOptions) -> FileResult:
     """Convert one input in this process (fresh empty scene).  User errors
-    become ``FileResult.error`` (one line); other exceptions propagate."""
+    become ``FileResult.error`` (one line); any other exception (a bug, or
+    a file type that trips one) fails only this file, as ``"<path>:
+    internal error: <type>: <message>"`` — its traceback goes to stderr
+    with ``opts.debug`` only."""
     t0 = time.perf_counter()
     r = FileResult(file=os.fspath(path))
     try:
@@ -388,8 +408,22 @@ def convert_file(path, opts: ConvertOptions) -> FileResult:
         r.error = str(exc)
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         r.error = f"{getattr(exc, 'filename', None) or path}: {exc.strerror or exc}"
+    except Exception as exc:  # noqa: BLE001  (a bug: this file fails, the batch goes on)
+        r.error = internal_error(path, exc, opts.debug)
     r.seconds = time.perf_counter() - t0
     return r
+
+
+def internal_error(path, exc, debug=False) -> str:
+    """The one-line report of an unexpected exception while converting
+    ``path``; the traceback is printed on stderr when ``debug``."""
+    if debug:
+        import traceback
+
+        traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
+    hint = "" if debug else " (run with --debug for the traceback)"
+    msg = str(exc).strip().splitlines()
+    return f"{os.fspath(path)}: internal error: {type(exc).__name__}: {msg[0] if msg else ''}{hint}"
 
 
 # ------------------------------------------------------------ process exit
@@ -468,11 +502,8 @@ def worker_loop(opts_json: str):
         path = json.loads(line)["path"]
         try:
             r = convert_file(path, opts)
-        except Exception as exc:  # a bug: report it on the line, keep the traceback on stderr
-            import traceback
-
-            traceback.print_exc()
-            r = FileResult(file=path, error=f"internal error: {type(exc).__name__}: {exc}")
+        except Exception as exc:  # noqa: BLE001  (convert_file reports its own; this is e.g. a failed result)
+            r = FileResult(file=path, error=internal_error(path, exc, opts.debug))
         sys.stdout.write(RESULT_TAG + json.dumps(asdict(r)) + "\n")
         sys.stdout.flush()
 
@@ -530,6 +561,7 @@ def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
 
     log = log or (lambda s: print(s, flush=True))
     files = expand_inputs(inputs)
+    check_unique_stems(files)
     total = len(files)
     results = [None] * total
     done = 0
@@ -653,7 +685,8 @@ def options_from_args(args) -> ConvertOptions:
         raise OrientInputError("--jobs", None, "a positive number of processes", args.jobs)
     return ConvertOptions(outdir=args.outdir, formats=args.format, tracker=args.tracker, tracker_params=params,
                           rig=args.rig, bone_map=args.bone_map, fps=args.fps, preset=args.preset,
-                          noise=args.noise, seed=args.seed, character=args.character)
+                          noise=args.noise, seed=args.seed, character=args.character,
+                          debug=bool(getattr(args, "debug", False)))
 
 
 def main_args(args, log=None) -> int:

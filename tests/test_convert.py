@@ -315,3 +315,56 @@ def test_crashing_workers_fail_their_file_and_never_hang(tmp_path, monkeypatch):
     assert [r.file for r in res] == files
     assert all(not r.ok and "status 3" in r.error and "boom" in r.error for r in res)
     assert len(lines) == 3
+
+
+@pytest.mark.parametrize("names", [("a/walk.otake", "b/walk.otake"), ("walk.bvh", "walk.otake")])
+def test_duplicate_stems_are_refused_up_front(tmp_path, names, monkeypatch):
+    """Outputs are OUTDIR/<stem>.<fmt>: two inputs with the same stem would
+    overwrite each other, so the batch is refused before converting any
+    file, in one line naming both inputs."""
+    from orient_addon import convert
+
+    files = []
+    for n in names:
+        f = tmp_path / n
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_bytes(b"x")
+        files.append(str(f))
+    monkeypatch.setattr(convert, "convert_file", lambda *a: pytest.fail("converted before checking the names"))
+    with pytest.raises(convert.OrientInputError) as ei:
+        convert.run_batch(files, convert.ConvertOptions(outdir=str(tmp_path / "o")), jobs=2, log=lambda s: None)
+    msg = str(ei.value)
+    assert "\n" not in msg and files[0] in msg and files[1] in msg
+    assert not (tmp_path / "o").exists()
+
+
+def test_internal_error_fails_only_its_file_in_process(tmp_path, monkeypatch, capsys):
+    """jobs 1 (in-process loop): a bug while converting one file (here the
+    tracker raises) is one 'internal error' line for that file; the other
+    files are still converted; the traceback only with --debug."""
+    from core import trackers
+
+    from orient_addon import convert
+
+    good = _make_take(tmp_path / "good.otake", 8, n=40)
+    bad = _make_take(tmp_path / "bad.otake", 9, n=40)
+    real = trackers.track_take
+
+    def flaky(take, *a, **k):
+        if "bad" in str(take.header.get("path", "")):
+            raise ZeroDivisionError("deliberate")
+        return real(take, *a, **k)
+
+    monkeypatch.setattr(trackers, "track_take", flaky)
+    monkeypatch.setattr(convert, "bpy_exit_crashes", lambda: False)        # keep the loop in this process
+    for debug in (False, True):
+        out = tmp_path / f"o{debug}"
+        lines = []
+        opts = convert.ConvertOptions(outdir=str(out), formats="bvh", debug=debug)
+        res = convert.run_batch([str(bad), str(good)], opts, jobs=1, log=lines.append)
+        assert [r.ok for r in res] == [False, True]
+        assert res[0].error.startswith(f"{bad}: internal error: ZeroDivisionError: deliberate")
+        assert "\n" not in res[0].error
+        assert (out / "good.bvh").is_file() and not (out / "bad.bvh").exists()
+        err = capsys.readouterr().err
+        assert ("Traceback" in err) == debug
