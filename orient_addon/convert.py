@@ -361,9 +361,11 @@ def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None, tim
 
 
 def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None, notes=None) -> list:
-    """Write the requested formats into ``opts.outdir``; returns the paths.
-    The .blend is written first (the exports restore any temporary change
-    they make, but the saved file must not depend on that)."""
+    """Write the requested formats into ``opts.outdir``; returns the paths
+    (the .blend first, then the others in ``--format`` order).  The .blend
+    is always saved before any export, whatever the ``--format`` order:
+    the exports restore any temporary change they make, but the saved file
+    must not depend on that."""
     import bpy
     from . import export
 
@@ -371,7 +373,7 @@ def write_outputs(context, obj, stem, opts: ConvertOptions, timings=None, notes=
     outs = []
     scene = context.scene
     context.view_layer.objects.active = obj
-    for fmt in opts.formats:
+    for fmt in sorted(opts.formats, key=lambda f: f != "blend"):     # stable: blend, then as given
         t0 = time.perf_counter()
         p = os.path.join(opts.outdir, f"{stem}.{fmt}")
         if fmt == "blend":

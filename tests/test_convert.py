@@ -368,3 +368,29 @@ def test_internal_error_fails_only_its_file_in_process(tmp_path, monkeypatch, ca
         assert (out / "good.bvh").is_file() and not (out / "bad.bvh").exists()
         err = capsys.readouterr().err
         assert ("Traceback" in err) == debug
+
+
+def test_blend_is_saved_before_any_export(tmp_path, monkeypatch):
+    """--format bvh,fbx,blend: the .blend is still written first (docs/
+    export-presets.md), so it cannot depend on an export's temporary
+    changes; the other formats follow in the order given."""
+    from orient_addon import convert, export
+
+    take_path = _make_take(tmp_path / "order.otake", 10, n=30)
+    out = tmp_path / "o"
+    seen = []
+    real_fbx, real_bvh = export.export_fbx, export.export_bvh
+
+    def spy(fmt, real):
+        def f(context, obj, path, *a, **k):
+            seen.append((fmt, (out / "order.blend").is_file()))
+            return real(context, obj, path, *a, **k)
+        return f
+
+    monkeypatch.setattr(export, "export_fbx", spy("fbx", real_fbx))
+    monkeypatch.setattr(export, "export_bvh", spy("bvh", real_bvh))
+    opts = convert.ConvertOptions(outdir=str(out), formats="bvh,fbx,blend")
+    r = convert.convert_file(str(take_path), opts)
+    assert r.ok, r.error
+    assert seen == [("bvh", True), ("fbx", True)]
+    assert [Path(p).suffix for p in r.outputs] == [".blend", ".bvh", ".fbx"]
