@@ -34,6 +34,10 @@ transfers *world-space* segment rotations through the two rest poses:
    so the keyed ``rotation_quaternion`` is
    ``basis_b = r_b* ⊗ r_p ⊗ q_p(n)* ⊗ q_b(n)`` and the root bone's
    ``location`` is ``R_b⁻¹ (head_arm(n) − rest_head_arm)`` in armature units.
+   These keys are made in one place, :func:`orient_addon.keying.key_motion`
+   (the importer's solver), fed the segment rests
+   :func:`effective_seg_rest` that reproduce step 2 and the root path
+   ``p_t`` of step 4.
 
 The maths is numpy only (:func:`retarget_arrays` on a :class:`RigRest`), so
 it is testable without Blender; :func:`rig_rest_from_object` reads a rest
@@ -122,19 +126,17 @@ class RigRest:
 
 @dataclass
 class RetargetResult:
-    """Pose-basis keys for the target rig.
+    """The retarget's world-space targets (the keys themselves are made by
+    :func:`orient_addon.keying.key_motion` from :func:`effective_seg_rest`
+    and ``root_world``, see :func:`apply_retarget`).
 
-    bone_quat: {bone name: (N, 4)} ``rotation_quaternion`` per frame (every
-    bone whose basis is not the identity on all frames, i.e. mapped bones);
-    root_bone: the bone that carries root motion; root_loc: (N, 3) its
-    ``location`` keys (bone-local armature units); world_quat (N, B, 4) and
-    root_world (N, 3) the world-space targets (for checks); scale: the
-    leg-length ratio ``k``; mapping: {segment: bone}.
+    root_bone: the bone that carries root motion; world_quat (N, B, 4) every
+    rig bone's world rotation per frame; root_world (N, 3) the root bone's
+    world head, metres; scale: the leg-length ratio ``k``; mapping:
+    {segment: bone}; info: the yaw and the aligned rest rotations.
     """
 
-    bone_quat: dict
     root_bone: str
-    root_loc: np.ndarray
     world_quat: np.ndarray
     root_world: np.ndarray
     scale: float
@@ -280,16 +282,6 @@ def retarget_arrays(body, seg_quat, pelvis_pos, rig: RigRest, mapping: dict, sca
     # (the facing correction lives in ``aligned`` only: the rig follows the
     # source's world heading and path, whichever way it was built facing)
 
-    # 5. pose basis ------------------------------------------------------
-    bone_quat = {}
-    for b in bone_seg:
-        p = rig.parents[b]
-        if p >= 0:
-            q = Q.mul(Q.mul(Q.conj(rig.rest_rot[b]), rig.rest_rot[p])[None], Q.mul(Q.conj(world[:, p]), world[:, b]))
-        else:
-            q = Q.mul(Q.conj(rig.rest_rot[b])[None], world[:, b])
-        bone_quat[rig.names[b]] = Q.make_continuous(Q.positive_w(Q.normalize(q)), axis=0)
-
     # 4. root motion ---------------------------------------------------------
     L_src = body.leg_length()
     k = float(scale) if scale is not None else rig_leg_length(rig, mapping) / L_src
@@ -302,14 +294,9 @@ def retarget_arrays(body, seg_quat, pelvis_pos, rig: RigRest, mapping: dict, sca
     e = head0 - k * p_src0
     d_root = delta[:, SEGMENT_INDEX[root_segment]]
     root_world = origin + k * pelvis_pos + Q.rotate(d_root, e)
-    # armature-space head → bone-local location (ancestors stay at rest)
-    Oinv = np.linalg.inv(rig.obj_matrix)
-    head_arm = (Oinv[:3, :3] @ root_world.T).T + Oinv[:3, 3]
-    M = rig.rest_arm[root_b]
-    root_loc = (M[:3, :3].T @ (head_arm - M[:3, 3]).T).T
-    if rig.connected[root_b]:
-        root_loc[:] = 0.0
-    return RetargetResult(bone_quat, rig.names[root_b], root_loc, world, root_world, k, dict(mapping),
+    # (pose-basis quaternions and the root bone's location keys are made in
+    # one place, keying.key_motion, from effective_seg_rest and root_world)
+    return RetargetResult(rig.names[root_b], world, root_world, k, dict(mapping),
                           {"leg_length_source": L_src, "yaw": yaw, "aligned": aligned})
 
 
@@ -488,7 +475,7 @@ def build_rig_template(context, preset: str, body, name=None):
     if preset == "rigify":
         import addon_utils
 
-        addon_utils.enable("rigify", default_set=True)
+        addon_utils.enable("rigify", default_set=False)
         with context.temp_override():
             bpy.ops.object.armature_human_metarig_add()
         obj = context.view_layer.objects.active

@@ -322,3 +322,14 @@ def test_rig_templates(template):
             d_s = _unit(jw[f, SEGMENT_INDEX[child]] - jw[f, SEGMENT_INDEX[segname]])
             worst = max(worst, np.degrees(np.arccos(np.clip(d_t @ d_s, -1, 1))))
     assert worst < 2.0, worst
+
+
+def test_rigify_template_leaves_the_preferences_alone():
+    """``--rig rigify`` enables Blender's Rigify add-on for this session only
+    (``default_set=False``): it must not be added to the user's preferences
+    (which a later preferences save would make permanent)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    prefs = bpy.context.preferences
+    was = "rigify" in prefs.addons
+    R.build_rig_template(bpy.context, "rigify", BodyModel.builtin(1.75))
+    assert ("rigify" in prefs.addons) == was
