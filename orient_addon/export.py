@@ -338,6 +338,43 @@ class _NotFast(Exception):
     """The fast path does not apply (constraints, drivers, sparse keys...)."""
 
 
+def _animated(idblock) -> bool:
+    """``idblock`` (object, mesh, shape keys...) has animation data of its
+    own: an Action, drivers or NLA tracks."""
+    ad = getattr(idblock, "animation_data", None) if idblock is not None else None
+    return ad is not None and (ad.action is not None or len(ad.drivers) > 0 or len(ad.nla_tracks) > 0)
+
+
+def _other_animation(obj):
+    """Why a node of the exported file may move other than through the
+    armature Action's pose-bone keys — or "" if nothing does.  The fast
+    path only checks such nodes on its two exported frames, so any of
+    these sends the export to the normal bake: object-level F-curves in the
+    Action (other than custom properties ``["..."]``, which are not
+    exported), constraints on the object, animation on the armature data,
+    on an ancestor, or on an exported child mesh (object, mesh data, shape
+    keys) or constraints on it."""
+    for fc in _action_fcurves(obj):
+        if not fc.data_path.startswith(('pose.bones["', '["')):
+            return f"object-level keys on {obj.name}: {fc.data_path}"
+    if len(obj.constraints):
+        return f"constraints on {obj.name}"
+    if _animated(obj.data):
+        return f"animation on the armature data {obj.data.name}"
+    p = obj.parent
+    while p is not None:
+        if _animated(p) or len(p.constraints):
+            return f"animated parent {p.name}"
+        p = p.parent
+    for c in obj.children:
+        if c.type != "MESH":           # only meshes are exported (COMMON object_types)
+            continue
+        if _animated(c) or len(c.constraints) or _animated(c.data) or \
+                _animated(getattr(c.data, "shape_keys", None)):
+            return f"{c.name} has its own animation"
+    return ""
+
+
 def _pose_basis_arrays(obj, fs, fe):
     """Pose-bone basis matrices (N, B, 4, 4) on frames fs..fe from the
     active Action's keys, which must sit on every frame (the keying writes
@@ -351,6 +388,9 @@ def _pose_basis_arrays(obj, fs, fe):
     if ad is None or ad.action is None or len(getattr(ad, "drivers", ())) or any(
             len(pb.constraints) for pb in obj.pose.bones):
         raise _NotFast("constraints or drivers")
+    other = _other_animation(obj)
+    if other:
+        raise _NotFast(other)
     if ad.nla_tracks and any(not t.mute for t in ad.nla_tracks):
         raise _NotFast("unmuted NLA tracks")
     frames = np.arange(fs, fe + 1, dtype=np.float64)

@@ -261,3 +261,82 @@ def test_fast_and_baked_fbx_agree_and_constraints_fall_back(source, tmp_path):
     sc.frame_start, sc.frame_end = 1, N
     export.export_fbx(bpy.context, obj, str(tmp_path / "c.fbx"), "unity")
     assert export.LAST_FBX_ANIMATION.startswith("baked")
+
+
+def _curves(path, model, prop=b"Lcl Translation"):
+    """The (N, 3) key values of ``model``'s ``prop`` curves in an FBX file
+    (Blender's parser), channels X, Y, Z."""
+    from io_scene_fbx import parse_fbx
+
+    root, _ = parse_fbx.parse(path)
+
+    def find(e, k):
+        return [c for c in e.elems if c.id == k]
+
+    by = {e.props[0]: e for e in find(root, b"Objects")[0].elems if e.props}
+    conns = [c.props for c in find(find(root, b"Connections")[0], b"C") if c.props[0] == b"OP"]
+    node = [c[1] for c in conns if c[1] in by and c[2] in by and by[c[1]].id == b"AnimationCurveNode"
+            and by[c[2]].props[1].split(b"\x00")[0].decode() == model and c[3] == prop]
+    assert len(node) == 1, f"no {prop} curve node on {model}"
+    ch = {c[3]: by[c[1]] for c in conns if c[2] == node[0]}
+    return np.stack([np.asarray({e.id: e for e in ch[k].elems}[b"KeyValueFloat"].props[0], dtype=float)
+                     for k in (b"d|X", b"d|Y", b"d|Z")], axis=1)
+
+
+@pytest.mark.parametrize("what", ["child_mesh", "object_keys"])
+def test_own_animation_outside_the_pose_falls_back_to_the_bake(tmp_path, what):
+    """A node that moves on its own (a child mesh with its own Action, or
+    object-level keys on the armature in the same Action), still on the
+    first two frames and moving later, cannot come from the pose arrays:
+    the export is Blender's bake, and the file follows the motion (the
+    armature: through Blender's FBX importer; the child mesh: its curves
+    parsed from the file — Blender's importer does not bring back the
+    animation of a mesh parented to an armature)."""
+    _ensure_fbx_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ctx = bpy.context
+    body = BodyModel.builtin(1.8)
+    seg, pel = _motion(body)
+    obj = armature.create_body_armature(ctx, body)
+    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "own")
+    sc = ctx.scene
+    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+    if what == "child_mesh":
+        me = bpy.data.meshes.new("prop")
+        me.from_pydata([(0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.1, 0.0)], [], [(0, 1, 2)])
+        moving = bpy.data.objects.new("prop", me)
+        sc.collection.objects.link(moving)
+        moving.parent = obj
+    else:
+        moving = obj
+    for f, x in ((1, 0.0), (2, 0.0), (30, 0.7), (N, 0.2)):
+        moving.location = (x, 0.5 * x, 0.0)
+        moving.keyframe_insert("location", frame=f)
+    ctx.view_layer.update()
+    track = []
+    for f in SAMPLE:
+        sc.frame_set(f)
+        track.append(np.array(moving.matrix_world.translation))
+    track = np.array(track)
+    assert np.ptp(track[:, 0]) > 0.5                      # it does move after frame 2
+    path = str(tmp_path / f"{what}.fbx")
+    export.export_fbx(ctx, obj, path, "unity")
+    assert export.LAST_FBX_ANIMATION.startswith("baked"), export.LAST_FBX_ANIMATION
+    if what == "child_mesh":
+        # parent-relative metres (the mesh's parent, the armature, is at the origin unrotated)
+        got = _curves(path, "prop")[np.array(SAMPLE) - 1]
+    else:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.import_scene.fbx(filepath=path, anim_offset=0.0)
+        back = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+        got = []
+        for f in SAMPLE:
+            bpy.context.scene.frame_set(f)
+            got.append(np.array(back.matrix_world.translation))
+    assert np.abs(np.array(got) - track).max() < 1e-3, (got, track)
+
+
+def _ensure_fbx_addon():
+    import addon_utils
+
+    addon_utils.enable("io_scene_fbx", default_set=False)
