@@ -234,6 +234,9 @@ def measure(take: Take, q_true, trackers=TRACKERS):
         "tilt_rms": math.degrees(float(np.sqrt(np.mean(tilt ** 2)))),
         "leg_hd": math.degrees(float(np.mean(head[:, LEGS]))),
         "pel_tilt": math.degrees(float(np.sqrt(np.mean(tilt[:, PELVIS] ** 2)))),
+        "dev_hd_mean": np.degrees(np.mean(head, axis=0)),
+        "dev_hd_std": np.degrees(np.std(head, axis=0)),
+        "dev_tilt_rms": np.degrees(np.sqrt(np.mean(tilt ** 2, axis=0))),
     }
     posture = take.posture()
     tp = take.truth.pelvis_pos
@@ -242,14 +245,15 @@ def measure(take: Take, q_true, trackers=TRACKERS):
             pos = oracle_track(take)
             eh = np.linalg.norm(pos[:, :2] - tp[:, :2], axis=1)
             dist = float(np.sum(np.linalg.norm(np.diff(tp[:, :2], axis=0), axis=1)))
-            m = {"pct": 100 * float(eh[-1]) / dist, "final_v": math.nan, "dist": dist}
+            m = {"pct": 100 * float(eh[-1]) / dist, "final_v": math.nan, "dist": dist,
+                 "rms_h": float(np.sqrt(np.mean(eh ** 2)))}
             res = None
         else:
             res = track_take(take, name)
             m = E.track_metrics(res, take.truth, posture)
             pos = np.asarray(res.pos)
         al, cr, L, rot = chord_split(pos, tp)
-        row[name] = {"pct": m["pct"], "v": m["final_v"], "along": 100 * al / m["dist"],
+        row[name] = {"pct": m["pct"], "v": m["final_v"], "rms_h": m["rms_h"], "along": 100 * al / m["dist"],
                      "cross": 100 * cr / m["dist"],
                      "rot": math.degrees(rot), "dist": m["dist"], "chord": L,
                      "err": pos[-1, :2] - tp[-1, :2],
@@ -416,15 +420,43 @@ def per_clip_table(rows, variants=PER_CLIP):
     for p in dict.fromkeys(r["preset"] for r in rows):
         vs = [v for v in variants if any(r["variant"] == v and r["preset"] == p for r in rows)]
         lines += [f"**{p}** — contact tracker, % of path length (oracle anchor tracker in the last columns)", "",
-                  "| clip | path m | chord/path | " + " | ".join(vs) + " | oracle ideal | oracle full |",
-                  "|---|" + "---:|" * (len(vs) + 4)]
+                  "| clip | path m | chord/path | " + " | ".join(vs) + " | oracle ideal | oracle full | "
+                  "RMS h cm ideal / full / heading only |",
+                  "|---|" + "---:|" * (len(vs) + 5)]
         for c in dict.fromkeys(r["clip"] for r in rows):
             def mean(v, t="contact", k="pct"):
                 x = [r[t][k] for r in rows if r["preset"] == p and r["clip"] == c and r["variant"] == v]
                 return float(np.mean(x)) if x else math.nan
             lines.append(f"| {c} | {mean('ideal', k='dist'):.1f} | {mean('ideal', k='chord') / mean('ideal', k='dist'):.2f} | "
                          + " | ".join(_c(mean(v)) for v in vs)
-                         + f" | {_c(mean('ideal', 'oracle'))} | {_c(mean('full', 'oracle'))} |")
+                         + f" | {_c(mean('ideal', 'oracle'))} | {_c(mean('full', 'oracle'))} | "
+                         + " / ".join(_c(100 * mean(v, k="rms_h"), ".0f") for v in ("ideal", "full", "heading only"))
+                         + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def device_table(rows, variant="full"):
+    """Per preset and device (variant ``full``, over clips and seeds): the
+    mean |constant heading bias| (the take's mean heading error), the mean
+    within-take standard deviation of the heading error, and the tilt RMS,
+    degrees."""
+    from core.body import SEGMENTS
+
+    lines = []
+    for p in dict.fromkeys(r["preset"] for r in rows):
+        sel = [r for r in rows if r["preset"] == p and r["variant"] == variant]
+        if not sel:
+            continue
+        b = np.mean([np.abs(r["dev_hd_mean"]) for r in sel], axis=0)
+        bmax = np.max([np.abs(r["dev_hd_mean"]) for r in sel], axis=0)
+        sd = np.mean([r["dev_hd_std"] for r in sel], axis=0)
+        tl = np.sqrt(np.mean([np.asarray(r["dev_tilt_rms"]) ** 2 for r in sel], axis=0))
+        lines += [f"**{p}**, variant {variant}, {len(sel)} takes", "",
+                  "| device | mean \\|heading bias\\| ° | max \\|heading bias\\| ° | heading std within take ° | "
+                  "tilt RMS ° |", "|---|---:|---:|---:|---:|"]
+        for d, name in enumerate(SEGMENTS):
+            lines.append(f"| {name} | {b[d]:.1f} | {bmax[d]:.1f} | {sd[d]:.1f} | {tl[d]:.1f} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -474,6 +506,7 @@ def main(argv=None):
             "the ideal take's, |e − e_ideal| % of path length). Δ cross / Δ along: that added error's components "
             "across / along the true start→end chord, % of the path length (a loop's chord is short: a heading "
             "bias costs it little).\n\n" + tables(summ, clips) + "\n#### Per clip\n\n" + per_clip_table(rows)
+            + "\n#### Per device: constant heading bias vs its variation (full preset)\n\n" + device_table(rows)
             + "\n#### Per take: leg heading bias vs the added cross-track error (contact tracker)\n\n"
             + corr_table(correlation(rows)) + "\n")
     print(text)
