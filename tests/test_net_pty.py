@@ -17,6 +17,7 @@ import pytest
 
 from _net_util import ORIENT, ROOT, make_take, orient, served
 from core.net.basestation import build_schedule
+from core.net.codec import StreamDecoder, encode_packet
 from core.net.protocol import AckResult, PacketType
 from core.net.reader import SerialReader
 from core.takefile import read_take, take_quat_int16, write_take
@@ -236,7 +237,13 @@ def test_pyserial_urls_loop_and_socket():
 
     def serve_once():
         c, _ = srv.accept()
-        c.recv(64)  # START
+        dec = StreamDecoder()
+        got = []
+        while int(PacketType.START) not in got:  # answer SET_RATE (the host waits for it), then START
+            pk = dec.feed(c.recv(64))
+            for i in range(len(pk)):
+                got.append(int(pk.type[i]))
+                c.sendall(encode_packet(PacketType.ACK, 0xFF, 0, i, 0, [int(pk.type[i]), 0]))
         for i in range(0, len(sched.data), 997):
             c.sendall(sched.data[i:i + 997])
         time.sleep(0.5)
@@ -305,3 +312,15 @@ def test_serve_rejects_bad_options(source, capsys):
     assert "--scenario" in capsys.readouterr().err
     assert main(["live", "/dev/ttyNoSuch", "--tracker", "nonesuch"]) == 2
     assert "--tracker" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cmd, opt, value", [("live", "--interval", "0"), ("live", "--interval", "-1"), ("live", "--duration", "0"),
+                                              ("capture", "--duration", "-2")])
+def test_live_and_capture_reject_non_positive_times(cmd, opt, value, capsys, tmp_path):
+    """Checked before the port is opened: the error names the option, not the (missing) port."""
+    from core.cli import main
+
+    extra = ["-o", str(tmp_path / "x.otake")] if cmd == "capture" else []
+    assert main([cmd, "/dev/ttyNoSuch", *extra, opt, value]) == 2
+    err = capsys.readouterr().err
+    assert opt in err and "positive" in err and "ttyNoSuch" not in err, err

@@ -116,3 +116,62 @@ def test_loop_repeats_bursts_in_every_pass(source, tmp_path):
     assert not got.valid[silent, 1].any()  # chest silent in each of the 3 passes
     assert got.valid[~silent].all()
     assert silent.sum() == 3 * 32
+
+
+@pytest.fixture(scope="module")
+def source32(tmp_path_factory):
+    """A 32 Hz take (frames at 1/32 s): the base station serves it at 32 Hz."""
+    import dataclasses
+
+    p = tmp_path_factory.mktemp("rate32") / "src32.otake"
+    write_take(p, dataclasses.replace(make_take(32 * 3, seed=5), rate=32.0))
+    return p, read_take(p)
+
+
+def test_capture_learns_the_rate_of_a_32_hz_take(source32, tmp_path):
+    """No --rate: the host asks for 64 Hz, the base station refuses (it
+    cannot serve a 32 Hz take faster), the host settles on the 32 Hz it
+    confirms — the take's time axis is the served take's, not 64 Hz's."""
+    path, src = source32
+    out = tmp_path / "c32.otake"
+    with served(path, "--speed", 4) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--duration", 2.0, "--quiet")
+    assert r.returncode == 0, r.stderr
+    got = read_take(out)
+    assert got.rate == 32.0
+    assert got.n_frames == 64
+    np.testing.assert_allclose(got.times, src.times[:64])  # 1/32 s apart
+    np.testing.assert_array_equal(take_quat_int16(got), take_quat_int16(src)[:64])
+
+
+def test_refused_rate_is_one_clear_error(source32, tmp_path):
+    """--rate 64 on a 32 Hz take: refused by the base station → one line
+    naming --rate and the rates it accepts, exit status 2, no take."""
+    path, src = source32
+    out = tmp_path / "refused.otake"
+    with served(path, "--speed", 4) as (proc, pty):
+        r = orient("capture", pty, "-o", out, "--rate", 64, "--duration", 1.0, "--quiet")
+        rl = orient("live", pty, "--rate", 64, "--duration", 1.0, "--tracker", "none")
+    for res in (r, rl):
+        assert res.returncode == 2, (res.returncode, res.stderr)
+        err = res.stderr.strip().splitlines()
+        assert len(err) == 1 and "Traceback" not in res.stderr, res.stderr
+        assert "--rate" in err[0] and "64 Hz refused" in err[0] and "32" in err[0], err[0]
+    assert not out.exists()
+
+
+def test_reader_raises_on_refused_or_unanswered_set_rate(source32):
+    from core.errors import OrientInputError
+
+    path, src = source32
+    with served(path, "--speed", 4) as (proc, pty):
+        with pytest.raises(OrientInputError, match="16 Hz|32 Hz"):
+            SerialReader(pty, rate=64)
+        rd = SerialReader(pty, rate=16)  # a divisor of 32: accepted
+        try:
+            assert rd.rate == 16.0 and rd.assembler.rate == 16.0
+        finally:
+            rd.close()
+    # a line that never answers (loop:// echoes our own commands back): no ACK → error, not a guessed rate
+    with pytest.raises(OrientInputError, match="no reply"):
+        SerialReader("loop://", reply_timeout=0.3)

@@ -23,14 +23,37 @@ def add_parser(subparsers):
     p.add_argument("port", metavar="PORT", help="serial port or pyserial URL ('list' prints the ports found)")
     p.add_argument("-o", "--output", required=True, metavar="TAKE", help="take file to write (.otake)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
-    p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port (default 921600)")
-    p.add_argument("--rate", type=int, choices=(16, 32, 64), help="TDMA frame rate to request from the base station (default: its 64 Hz)")
-    p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
-                   help="magnetic declination of the site, degrees east (for devices in raw mode, fused on the host)")
-    p.add_argument("--body-from", metavar="TAKE", help="copy the body model and calibration from this take")
+    add_link_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
     return p
+
+
+def add_link_options(p):
+    """The options ``orient capture`` and ``orient live`` share: --rate,
+    --baud, --declination, --body-from."""
+    p.add_argument("--rate", type=int, choices=(16, 32, 64),
+                   help="TDMA frame rate to request from the base station; refused = error (default: the highest of "
+                        "64, 32, 16 Hz it accepts). The rate it confirms is the take's frame rate")
+    p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port (default 921600)")
+    p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
+                   help="magnetic declination of the site, degrees east (for devices in raw mode, fused on the host)")
+    p.add_argument("--body-from", metavar="TAKE", help="copy the body model and calibration from this take")
+
+
+def link_options(args):
+    """Check the shared options; returns (body, calibration) from --body-from
+    (``(None, None)`` without it).  Raises OrientInputError naming the option."""
+    if not (-180.0 <= args.declination <= 180.0):
+        raise OrientInputError("--declination", None, "a magnetic declination in degrees, -180..180", args.declination)
+    if args.duration is not None and not (args.duration > 0):
+        raise OrientInputError("--duration", None, "a positive number of seconds", args.duration)
+    if not args.body_from:
+        return None, None
+    from ..takefile import read_take
+
+    ref = read_take(args.body_from)
+    return ref.body, ref.calibration
 
 
 def run(args) -> int:
@@ -41,16 +64,7 @@ def run(args) -> int:
         for dev, desc in list_ports():
             print(f"{dev}\t{desc}")
         return 0
-    if not (-180.0 <= args.declination <= 180.0):
-        raise OrientInputError("--declination", None, "a magnetic declination in degrees, -180..180", args.declination)
-    if args.duration is not None and not (args.duration > 0):
-        raise OrientInputError("--duration", None, "a positive number of seconds", args.duration)
-    body = calibration = None
-    if args.body_from:
-        from ..takefile import read_take
-
-        ref = read_take(args.body_from)
-        body, calibration = ref.body, ref.calibration
+    body, calibration = link_options(args)
     stop = threading.Event()
 
     def _stop(signum, frame):

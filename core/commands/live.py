@@ -17,6 +17,7 @@ import numpy as np
 
 from ..body import SEGMENTS
 from ..errors import OrientInputError
+from .capture import add_link_options, link_options
 
 
 def add_parser(subparsers):
@@ -26,11 +27,7 @@ def add_parser(subparsers):
     p.add_argument("port", metavar="PORT", help="serial port, pty from 'orient serve', or pyserial URL")
     p.add_argument("--tracker", default="default", help="position tracker (int, lp, ctkf, contact; 'none' = posture only)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of take time")
-    p.add_argument("--rate", type=int, choices=(16, 32, 64), help="TDMA frame rate to request from the base station (default: its 64 Hz)")
-    p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
-                   help="magnetic declination of the site, degrees east (for devices in raw mode, fused on the host)")
-    p.add_argument("--body-from", metavar="TAKE", help="body model and calibration from this take")
-    p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port")
+    add_link_options(p)
     p.add_argument("--interval", type=float, default=0.5, metavar="S", help="status refresh interval, seconds")
     p.add_argument("--verbose", action="store_true", help="per-device table every 5 s")
     p.set_defaults(func=run)
@@ -77,17 +74,12 @@ def run(args) -> int:
     tracker = None if args.tracker == "none" else args.tracker
     if tracker not in (None, "default") and tracker not in available_trackers():
         raise OrientInputError("--tracker", None, "one of " + ", ".join(available_trackers() + ["none"]), args.tracker)
-    body = calibration = None
-    if args.body_from:
-        from ..takefile import read_take
-
-        ref = read_take(args.body_from)
-        body, calibration = ref.body, ref.calibration
+    if not (args.interval > 0):
+        raise OrientInputError("--interval", None, "a positive number of seconds", args.interval)
+    body, calibration = link_options(args)  # also --duration > 0
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda s, f: stop.set())
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
-    if not (-180.0 <= args.declination <= 180.0):
-        raise OrientInputError("--declination", None, "a magnetic declination in degrees, -180..180", args.declination)
     live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud, rate=args.rate,
                        declination_deg=args.declination)
     if live.tracker_error:

@@ -39,12 +39,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..body import N_SEGMENTS, SEGMENT_INDEX
+from ..body import N_SEGMENTS
+from ..take import PELVIS
 from ..orientation_filter import FLAG_UNINITIALISED
 from .codec import Packets, fixed_to_acc, fixed_to_quat
 from .protocol import ACC_SCALE, FRAME_MOD, FRAME_RATE, GYR_SCALE, MAG_SCALE, NO_VALUE, QUAT_NORM_TOL, QUAT_SCALE, SATURATED, Flag, PacketType
 
-PELVIS = SEGMENT_INDEX["pelvis"]
 _T_QUAT = int(PacketType.QUAT)
 _T_QACC = int(PacketType.QUAT_ACC)
 _T_RAW = int(PacketType.RAW9)
@@ -171,6 +171,8 @@ def host_raw_filter(rate=FRAME_RATE, declination_deg=0.0, **params):
     def make(dev):
         return OrientationFilter(float(rate), **params)
 
+    make.rate = float(rate)
+    make.at_rate = lambda r: host_raw_filter(r, declination_deg, **params)  # the same filters at another rate
     return make
 
 
@@ -287,6 +289,20 @@ class FrameAssembler:
             st.frames_total = int(self._ftotal[d])
             st.frames_valid = int(self._fvalid[d])
         return self._dev
+
+    def set_rate(self, rate):
+        """The TDMA rate (Hz) the base station confirmed: the frame clock of
+        the rate statistics and of the host raw filters (a ``raw_filter``
+        with ``at_rate``, as :func:`host_raw_filter`'s, is rebuilt at it)."""
+        rate = float(rate)
+        if rate == self.rate:
+            return
+        self.rate = rate
+        if self.raw_filter is not None and hasattr(self.raw_filter, "at_rate"):
+            self.raw_filter = self.raw_filter.at_rate(rate)
+            self._raw_filters.clear()
+            self._raw_last.clear()
+            self._raw_init.clear()
 
     def recent(self):
         """Per-device (rate Hz (n,), loss fraction (n,), seen (n,) bool) over

@@ -38,10 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..body import N_SEGMENTS, SEGMENT_INDEX
+from ..take import PELVIS
 from .codec import StreamDecoder, acc_to_fixed, encode_device_list, encode_packet, encode_packets, quat_to_fixed
 from .protocol import ACC_SCALE, BASE_ID, FRAME_MOD, GYR_SCALE, MAG_SCALE, AckResult, Capability, Flag, Mode, PacketType
 
-PELVIS = SEGMENT_INDEX["pelvis"]
 
 #: Named burst-loss scenarios (issue 8 §2): (device or None for all, start s, duration s).
 SCENARIOS = {

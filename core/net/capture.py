@@ -73,7 +73,11 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
     body / calibration: stored in the take (default: the built-in body,
     identity mounts); header: extra provenance; stop: an Event that ends the
     capture cleanly; on_progress: ``f(summary)`` called about every second;
-    rate: TDMA frame rate to request (Hz; default the network's 64 Hz);
+    rate: TDMA frame rate to request (Hz): the reader sends SET_RATE and
+    waits for the ACK, a refusal raising OrientInputError; ``None`` takes
+    the highest of 64, 32, 16 Hz the base station accepts.  The take's
+    frame rate is the rate the base station confirmed
+    (``header["frame_rate"]`` says so);
     fuse_raw: fuse raw 9-axis devices on the host
     (:func:`core.net.assembler.host_raw_filter`, one streaming
     :class:`core.orientation_filter.OrientationFilter` per device), so the
@@ -95,7 +99,8 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
         reader = SerialReader(port, baudrate=baudrate, rate=rate, raw_filter=raw_filter)
     rd = reader
     rate = rd.assembler.rate
-    hdr = {"source": str(port), "captured_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "capture": "orient capture"}
+    hdr = {"source": str(port), "captured_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "capture": "orient capture",
+           "frame_rate": {"hz": rate, "from": "the base station's ACK to SET_RATE" if getattr(rd, "rate_confirmed", False) else "the reader's clock (no SET_RATE sent)"}}
     if rd.assembler.raw_filter is not None:
         hdr["raw_fusion"] = {"filter": "core.orientation_filter.OrientationFilter (streaming, on the host, one sample per frame)",
                              "rate_hz": rate, "declination_deg": float(declination_deg)}

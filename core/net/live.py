@@ -17,18 +17,16 @@ the TDMA counter (``dt = Δframe / rate``), never host time.
 from __future__ import annotations
 
 import collections
-import threading
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import quat as Q
-from ..body import BodyModel, SEGMENT_INDEX
-from ..take import GRAVITY
-from .reader import SerialReader
+from ..body import BodyModel
+from ..take import GRAVITY, PELVIS
+from .reader import DropOldestQueue, SerialReader
 
-PELVIS = SEGMENT_INDEX["pelvis"]
 
 
 @dataclass
@@ -73,9 +71,12 @@ class LiveTracker:
     start_pos: pelvis world position at the first frame, m.
     keep: most tracked frames queued for a consumer that does not drain.
     reader_kw: passed to :class:`SerialReader` (``baudrate``, ``start``,
-        ``queue_frames`` — ``None`` keeps every assembled FrameBlock in
-        ``self.reader`` as well, so that :func:`core.net.capture.capture`
-        can record the same stream with ``reader=self.reader``).
+        ``rate``, ``queue_frames`` — default 0: the reader queues nothing,
+        this tracker consumes every frame; ``None`` keeps every assembled
+        FrameBlock in ``self.reader`` as well, so that
+        :func:`core.net.capture.capture` can record the same stream with
+        ``reader=self.reader``).  The tracker is made once the base
+        station has confirmed the frame rate (:attr:`rate`).
     fuse_raw, declination_deg: devices in raw 9-axis mode are fused on the
         host (:func:`core.net.assembler.host_raw_filter`), their output
         turned into the true-north world by the site's magnetic
@@ -90,21 +91,10 @@ class LiveTracker:
         self.tracker = None
         self.tracker_name = None
         self.tracker_error = None
-        self.rate = float(reader_kw.get("rate") or 64.0)
-        if tracker is not None:
-            try:
-                from ..trackers import DEFAULT_TRACKER, make_tracker
-
-                name = DEFAULT_TRACKER if tracker == "default" else tracker
-                self.tracker = make_tracker(name, self.body, self.rate, start_pos=start_pos, **(tracker_params or {}))
-                self.tracker_name = name
-            except ImportError as exc:
-                self.tracker_error = f"trackers unavailable ({exc})"
-        self._q = collections.deque()
-        self._lock = threading.Lock()
+        self._tracker_args = (tracker, start_pos, dict(tracker_params or {}))
+        self.rate = float(reader_kw.get("rate") or 64.0)  # until the base station confirms one
+        self._q = DropOldestQueue(keep)
         self.keep = keep
-        self.dropped = 0
-        self._qn = 0
         self._last_frame = None
         self._last_seg = None
         self._last_pos = np.full(3, np.nan)
@@ -113,9 +103,31 @@ class LiveTracker:
             from .assembler import host_raw_filter
 
             reader_kw.setdefault("raw_filter", host_raw_filter(self.rate, declination_deg))
-        reader_kw.setdefault("queue_frames", keep)  # queue_frames=None: keep every FrameBlock too (capture + live)
-        self.reader = SerialReader(port, on_block=self._on_block, **reader_kw)
-        self.rate = self.reader.assembler.rate
+        # the tracker consumes every frame in on_block: by default nothing is queued in the reader
+        # (queue_frames=None keeps every FrameBlock there too, for capture(reader=self.reader))
+        reader_kw.setdefault("queue_frames", 0)
+        self.reader = SerialReader(port, on_block=self._on_block, on_rate=self._start_tracker, **reader_kw)
+        self.rate = self.reader.rate
+
+    def _start_tracker(self, rate):
+        """The tracker at the rate the base station confirmed (before START)."""
+        self.rate = float(rate)
+        tracker, start_pos, params = self._tracker_args
+        if tracker is None:
+            return
+        try:
+            from ..trackers import DEFAULT_TRACKER, make_tracker
+
+            name = DEFAULT_TRACKER if tracker == "default" else tracker
+            self.tracker = make_tracker(name, self.body, self.rate, start_pos=start_pos, **params)
+            self.tracker_name = name
+        except ImportError as exc:
+            self.tracker_error = f"trackers unavailable ({exc})"
+
+    @property
+    def dropped(self) -> int:
+        """Tracked blocks dropped because :meth:`get` was not called often enough."""
+        return self._q.dropped_blocks
 
     # ------------------------------------------------------------ thread
     def _on_block(self, block):
@@ -153,22 +165,12 @@ class LiveTracker:
             self._last_pos = pos[-1].copy()
         now = time.perf_counter()
         self.step_times.append((now - t0) / max(k, 1))
-        lb = LiveBlock(block.frame_index, seg, block.valid, pos, anchor, probs, block.done_time, np.full(k, now))
-        with self._lock:
-            self._q.append(lb)
-            self._qn += k
-            while self._qn > self.keep and len(self._q) > 1:
-                self._qn -= len(self._q.popleft())
-                self.dropped += 1
+        self._q.put(LiveBlock(block.frame_index, seg, block.valid, pos, anchor, probs, block.done_time, np.full(k, now)))
 
     # ---------------------------------------------------------- consumer
     def get(self) -> list:
         """Every tracked block queued since the last call (never blocks)."""
-        with self._lock:
-            out = list(self._q)
-            self._q.clear()
-            self._qn = 0
-        return out
+        return self._q.take_all()
 
     def latest_position(self):
         return self._last_pos.copy()

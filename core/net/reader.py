@@ -32,7 +32,10 @@ from ..body import SEGMENTS
 from ..errors import OrientInputError
 from .assembler import FrameAssembler, FrameBlock
 from .codec import StreamDecoder, encode_packet
-from .protocol import BASE_ID, PacketType
+from .protocol import BASE_ID, AckResult, PacketType
+
+#: The network's frame rates (protocol §4, SET_RATE), the host's preference first.
+NETWORK_RATES = (64, 32, 16)
 
 
 class PortVanishedError(OSError):
@@ -94,6 +97,41 @@ def open_port(port: str, baudrate: int = 921600, timeout: float = 0.05):
         raise OrientInputError(port, None, "a serial port that opens", text) from None
 
 
+class DropOldestQueue:
+    """A thread-safe FIFO of blocks (anything with ``len``) holding at most
+    ``limit`` items (frames) for a consumer that may not drain: when over,
+    the oldest whole blocks go (never the newest), counted in
+    :attr:`dropped` (items) and :attr:`dropped_blocks`.  ``limit=None``:
+    unbounded; ``limit=0``: nothing is kept (every block counts as dropped)."""
+
+    def __init__(self, limit=None):
+        self.limit = limit
+        self._q = collections.deque()
+        self._n = 0
+        self._lock = threading.Lock()
+        self.dropped = 0
+        self.dropped_blocks = 0
+
+    def put(self, block):
+        with self._lock:
+            self._q.append(block)
+            self._n += len(block)
+            if self.limit is not None:
+                while self._q and self._n > self.limit and (len(self._q) > 1 or self.limit == 0):
+                    old = self._q.popleft()
+                    self._n -= len(old)
+                    self.dropped += len(old)
+                    self.dropped_blocks += 1
+
+    def take_all(self) -> list:
+        """Every block queued so far, oldest first; the queue is emptied."""
+        with self._lock:
+            out = list(self._q)
+            self._q.clear()
+            self._n = 0
+        return out
+
+
 class SerialReader:
     """Reader thread (see the module docstring).
 
@@ -110,16 +148,25 @@ class SerialReader:
     assembler: a :class:`FrameAssembler` (default: 15 devices, 64 Hz).
     queue_frames: most frames kept queued for a consumer that does not
         drain (oldest dropped, counted in ``stats()['queue_dropped']``);
-        ``None`` = unbounded (capture).
-    rate: TDMA frame rate, Hz: sent to the base station (SET_RATE) and used
-        for the frame clock; ``None`` = the base station's default, 64 Hz.
+        ``None`` = unbounded (capture); ``0`` = nothing queued (the
+        ``on_block`` callback consumes every frame: live tracking).
+    rate: TDMA frame rate to request, Hz.  With ``start`` the reader sends
+        SET_RATE and waits for the base station's ACK before START: a
+        refusal or no reply raises :class:`OrientInputError`; ``None``
+        asks for 64, then 32, then 16 Hz and keeps the first one accepted
+        (a base station serving a 32 Hz take refuses 64).  The confirmed
+        rate is :attr:`rate` (and the assembler's frame clock).  Without
+        ``start`` nothing is sent and the rate is ``rate`` (default 64 Hz).
+    on_rate: optional ``f(rate)`` called once the rate is known, before
+        START (so that a consumer can set up per-rate state).
+    reply_timeout: seconds to wait for each ACK.
     raw_filter: for the default assembler, the factory that fuses raw-mode
         devices on the host (:func:`core.net.assembler.host_raw_filter`);
         ``None``: raw samples are passed on, their quaternions invalid.
     """
 
     def __init__(self, port, baudrate=921600, start=True, on_block=None, idle_flush=0.25, assembler=None, queue_frames=None, rate=None,
-                 raw_filter=None):
+                 raw_filter=None, on_rate=None, reply_timeout=2.0):
         self.port_name = port if isinstance(port, str) else getattr(port, "port", "<port>")
         self.ser = open_port(port, baudrate) if isinstance(port, (str, os.PathLike)) else port
         self.decoder = StreamDecoder()
@@ -127,24 +174,34 @@ class SerialReader:
         self.on_block = on_block
         self.idle_flush = idle_flush
         self.queue_frames = queue_frames
-        self._q = collections.deque()
-        self._qn = 0
-        self._lock = threading.Lock()
+        self._q = DropOldestQueue(None if queue_frames is None else int(queue_frames))
         self._wlock = threading.Lock()
         self._stop = threading.Event()
         self._new = threading.Event()
         self.error: BaseException | None = None
-        self.queue_dropped = 0
         self.replies = collections.deque(maxlen=64)  # ACK / DEVICE_LIST packets from the base
+        self._n_replies = 0  # replies seen so far (the deque forgets old ones)
+        self._reply_cv = threading.Condition()
         self.t_start = time.perf_counter()
         self.last_bytes_time = self.t_start
         self._send_start = start
         self._thread = threading.Thread(target=self._run, name=f"orient-reader {self.port_name}", daemon=True)
-        if rate is not None:
-            self.send(PacketType.SET_RATE, values=[int(rate)])
+        self._thread.start()  # running before any command: it reads the ACKs
+        if start:
+            try:
+                self.rate = self._negotiate_rate(rate, reply_timeout)
+            except BaseException:
+                self._send_start = False  # nothing started: no STOP
+                self.close()
+                raise
+        else:
+            self.rate = float(rate) if rate is not None else self.assembler.rate
+        self.rate_confirmed = bool(start)  # the base station acknowledged SET_RATE self.rate
+        self.assembler.set_rate(self.rate)
+        if on_rate is not None:
+            on_rate(self.rate)
         if start:
             self.send(PacketType.START)
-        self._thread.start()
 
     # --------------------------------------------------------- commands
     def send(self, ptype, dev=BASE_ID, values=()):
@@ -158,13 +215,54 @@ class SerialReader:
                 if self.error is None:
                     self.error = PortVanishedError(self.port_name, str(exc))
 
+    def request(self, ptype, dev=BASE_ID, values=(), timeout=2.0):
+        """Send a command and wait up to ``timeout`` s for its ACK: the
+        :class:`AckResult`, or ``None`` if none came (the reader thread
+        must be running; it files the replies)."""
+        with self._reply_cv:
+            n0 = self._n_replies
+        self.send(ptype, dev, values)
+        deadline = time.monotonic() + timeout
+        with self._reply_cv:
+            while True:
+                new = min(self._n_replies - n0, len(self.replies))
+                for typ, vals, _ in list(self.replies)[len(self.replies) - new:]:
+                    if typ == int(PacketType.ACK) and vals[0] == int(ptype):
+                        try:
+                            return AckResult(vals[1])
+                        except ValueError:
+                            return AckResult.BAD_ARGUMENT  # an unknown result code: not an acceptance
+                n0 += new
+                left = deadline - time.monotonic()
+                if left <= 0 or self.error is not None or not self._thread.is_alive():
+                    return None
+                self._reply_cv.wait(min(left, 0.05))
+
+    def _negotiate_rate(self, rate, timeout):
+        """SET_RATE and its ACK (see the class docstring) → the confirmed rate, Hz."""
+        wanted = [int(rate)] if rate is not None else list(NETWORK_RATES)
+        res = None
+        for r in wanted:
+            res = self.request(PacketType.SET_RATE, values=[r], timeout=timeout)
+            if res is None:
+                if self.error is not None:
+                    raise self.error
+                raise OrientInputError(self.port_name, "SET_RATE", f"the base station's ACK within {timeout:g} s (is this a base station, "
+                                       "powered and plugged in?)", "no reply")
+            if res == AckResult.OK:
+                return float(r)
+        why = res.name.lower().replace("_", " ")
+        if rate is None:
+            raise OrientInputError(self.port_name, "SET_RATE", "a base station that accepts 64, 32 or 16 Hz", f"all refused ({why})")
+        ok = [r for r in NETWORK_RATES if r != int(rate) and self.request(PacketType.SET_RATE, values=[r], timeout=timeout) == AckResult.OK]
+        accepts = (", ".join(f"{r} Hz" for r in ok) + ", or no --rate") if ok else "none of 64, 32, 16 Hz"
+        raise OrientInputError("--rate", None, f"a frame rate the base station at {self.port_name} accepts ({accepts})",
+                               f"{int(rate)} Hz refused ({why})")
+
     # ------------------------------------------------------- consumer
     def get(self) -> FrameBlock:
         """Every frame queued so far, at once (possibly none).  Never blocks."""
-        with self._lock:
-            blocks = list(self._q)
-            self._q.clear()
-            self._qn = 0
+        blocks = self._q.take_all()
         return FrameBlock.concat(blocks) if blocks else FrameBlock.empty()
 
     def wait(self, timeout: float) -> bool:
@@ -173,6 +271,12 @@ class SerialReader:
         ok = self._new.wait(timeout)
         self._new.clear()
         return ok
+
+    @property
+    def queue_dropped(self) -> int:
+        """Frames dropped from a bounded queue that was not drained (never
+        counts frames handed to ``on_block`` with ``queue_frames=0``)."""
+        return self._q.dropped if self.queue_frames else 0
 
     @property
     def alive(self) -> bool:
@@ -228,14 +332,8 @@ class SerialReader:
             return
         if self.on_block is not None and len(block):
             self.on_block(block)
-        with self._lock:
-            self._q.append(block)
-            self._qn += len(block)
-            if self.queue_frames is not None:
-                while self._qn > self.queue_frames and len(self._q) > 1:
-                    old = self._q.popleft()
-                    self._qn -= len(old)
-                    self.queue_dropped += len(old)
+        if self.queue_frames != 0:
+            self._q.put(block)
         self._new.set()
 
     def feed(self, data: bytes, now=None):
@@ -246,8 +344,11 @@ class SerialReader:
             rep = np.isin(pk.type, [int(PacketType.ACK), int(PacketType.DEVICE_LIST)])
             if rep.any():
                 sub = pk.select(rep)
-                for j in range(len(sub)):
-                    self.replies.append((int(sub.type[j]), sub.values[j, :2].tolist(), sub.listed.get(j)))
+                with self._reply_cv:
+                    for j in range(len(sub)):
+                        self.replies.append((int(sub.type[j]), sub.values[j, :2].tolist(), sub.listed.get(j)))
+                        self._n_replies += 1
+                    self._reply_cv.notify_all()
         block = self.assembler.feed(pk, now)
         self._push(block)
 
