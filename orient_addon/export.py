@@ -459,20 +459,61 @@ def _local_arrays(obj, names, basis):
 
 def _euler_xyz_deg(Rm):
     """Blender 'XYZ' Euler angles (degrees) of rotation matrices (N, ..., 3, 3)
-    (``R = Rz(z) Ry(y) Rx(x)``), unwrapped along N so that consecutive keys
-    interpolate the short way.  Closed form, vectorised; at gimbal lock
-    (|cos y| < 1e-6) z is set to 0 and x absorbs the rotation."""
+    (``R = Rz(z) Ry(y) Rx(x)``), continuous along N so that consecutive keys
+    interpolate the short way — what Blender's own bake writes
+    (``Matrix.to_euler('XYZ', previous)``, i.e. ``mat3_normalized_to_compatible_eul``).
+
+    Every matrix has two Euler solutions, ``(x, y, z)`` with |y| ≤ 90° and
+    ``(x + 180°, 180° − y, z + 180°)``; a motion through ±90° pitch goes
+    continuously from one to the other, so per-component unwrapping of the
+    first alone would flip 180° on two axes there.  Frame 0 takes the
+    solution with the smaller angles (as Blender does without a previous
+    Euler), and each later frame the solution nearest (sum of wrapped
+    component differences) the one chosen on the previous frame: a two-state
+    scan, a Python loop over frames on precomputed (frames, matrices)
+    boolean arrays; the angles themselves are closed form and vectorised.
+    Then each component is unwrapped by whole turns.  At gimbal lock
+    (|cos y| < 1e-6, only x ∓ z is defined) z keeps the previous frame's
+    value (0 on frame 0) and x carries the rest."""
     import numpy as np
 
-    r00, r10, r20 = Rm[..., 0, 0], Rm[..., 1, 0], Rm[..., 2, 0]
-    r21, r22 = Rm[..., 2, 1], Rm[..., 2, 2]
+    Rm = np.asarray(Rm, dtype=np.float64)
+    shape = Rm.shape[:-2]
+    R = Rm.reshape((shape[0], -1, 3, 3))
+    r00, r10, r20 = R[..., 0, 0], R[..., 1, 0], R[..., 2, 0]
+    r21, r22 = R[..., 2, 1], R[..., 2, 2]
     cy = np.hypot(r00, r10)
-    y = np.arctan2(-r20, cy)
     lock = cy < 1e-6
-    x = np.where(lock, np.arctan2(-Rm[..., 1, 2], Rm[..., 1, 1]), np.arctan2(r21, r22))
-    z = np.where(lock, 0.0, np.arctan2(r10, r00))
-    e = np.stack([x, y, z], axis=-1)
-    return np.degrees(np.unwrap(e, axis=0))
+    x_lock = np.arctan2(-R[..., 1, 2], R[..., 1, 1])
+    e1 = np.stack([np.where(lock, x_lock, np.arctan2(r21, r22)), np.arctan2(-r20, cy),
+                   np.where(lock, 0.0, np.arctan2(r10, r00))], axis=-1)
+    e2 = np.stack([np.where(lock, x_lock, np.arctan2(-r21, -r22)), np.where(lock, e1[..., 1], np.arctan2(-r20, -cy)),
+                   np.where(lock, 0.0, np.arctan2(-r10, -r00))], axis=-1)
+
+    def dist(a, b):                      # sum over components of |a − b| modulo whole turns
+        d = np.mod(a - b + np.pi, 2.0 * np.pi) - np.pi
+        return np.abs(d).sum(axis=-1)
+
+    to_b_from_a = dist(e2[1:], e1[:-1]) < dist(e1[1:], e1[:-1])       # (N-1, M)
+    to_b_from_b = dist(e2[1:], e2[:-1]) < dist(e1[1:], e2[:-1])
+    use_b = np.empty(R.shape[:2], dtype=bool)
+    use_b[0] = np.abs(e2[0]).sum(axis=-1) < np.abs(e1[0]).sum(axis=-1)
+    lock_row = lock.any(axis=1).tolist()
+    up = -r20 > 0                        # lock at y = +90° (x − z fixed) or −90° (x + z fixed)
+    for n in range(1, len(use_b)):       # the recursive choice, on precomputed arrays
+        use_b[n] = np.where(use_b[n - 1], to_b_from_b[n - 1], to_b_from_a[n - 1])
+        if lock_row[n - 1]:              # the previous frame's (locked) angles were re-chosen below
+            m = lock[n - 1]
+            prev = e1[n - 1, m]
+            use_b[n, m] = dist(e2[n, m], prev) < dist(e1[n, m], prev)
+        if lock_row[n]:                  # locked: keep the previous z, x carries the rest
+            m = lock[n]
+            prev = np.where(use_b[n - 1, m, None], e2[n - 1, m], e1[n - 1, m])
+            z = prev[:, 2]
+            x = x_lock[n, m] + np.where(up[n, m], z, -z)
+            e1[n, m] = e2[n, m] = np.stack([x, e1[n, m, 1], z], axis=-1)
+    e = np.where(use_b[..., None], e2, e1)
+    return np.degrees(np.unwrap(e, axis=0)).reshape(shape + (3,))
 
 
 def _fast_animation(context, obj, path, opts, fs, fe):

@@ -340,3 +340,74 @@ def _ensure_fbx_addon():
     import addon_utils
 
     addon_utils.enable("io_scene_fbx", default_set=False)
+
+
+def _euler_matrices(e_deg):
+    """R = Rz(z) Ry(y) Rx(x) of (N, 3) angles in degrees (independent of
+    export: scipy's extrinsic 'xyz')."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("xyz", np.asarray(e_deg), degrees=True).as_matrix()
+
+
+def test_euler_keys_stay_continuous_through_90_degree_pitch():
+    """A motion whose pitch (Y) goes 40° → 140° → −130° while roll and yaw
+    turn: the XYZ Euler keys must follow one continuous branch (consecutive
+    keys a few degrees apart, as the motion is) and still give the same
+    rotations; the closed form alone flips x and z by 180° at ±90° pitch."""
+    t = np.linspace(0.0, 1.0, 241)
+    truth = np.stack([30 * np.sin(2 * np.pi * t), 40 + 100 * np.sin(np.pi * t) + 10 * t,
+                      -20 + 60 * t], axis=1)
+    # pitch through +90 and −90, with samples exactly there (gimbal lock)
+    truth[:, 1] = np.concatenate([np.linspace(40, 140, 121), np.linspace(140, -100, 121)[1:]])
+    assert np.isclose(truth[:, 1], 90).any() and np.isclose(truth[:, 1], -90).any()
+    step_truth = np.abs(np.diff(truth, axis=0)).max()
+    R = _euler_matrices(truth)
+    for Rm in (R, np.stack([R, R[::-1]], axis=1)):                 # (N, 3, 3) and (N, B, 3, 3)
+        E = export._euler_xyz_deg(Rm)
+        assert E.shape == Rm.shape[:-2] + (3,)
+        back = _euler_matrices(E.reshape(-1, 3)).reshape(Rm.shape)
+        assert np.abs(back - Rm).max() < 1e-9                       # the same rotations
+        assert np.abs(np.diff(E, axis=0)).max() < 1.5 * step_truth, np.abs(np.diff(E, axis=0)).max()
+
+
+def test_fbx_bone_pitching_through_90_degrees_round_trip(tmp_path):
+    """A bone keyed through ±90° pitch, exported by the fast path: Blender's
+    importer brings back the same world rotation on every frame, and the
+    file's Euler curves are those of Blender's own frame-by-frame bake
+    (``to_euler`` with the previous frame's Euler: compatible branches) up
+    to whole turns — not a branch flipped by 180° on two axes."""
+    _ensure_fbx_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ctx = bpy.context
+    body = BodyModel.builtin(1.8)
+    seg, pel = _motion(body)
+    # the head bone points up (+Z), its local Y: FBX's Euler y is a turn
+    # about it relative to the chest; take it 40° → 140° → −100° with a nod
+    t = np.linspace(0.0, 1.0, N)
+    pitch = np.radians(np.where(t < 0.5, 40 + 200 * t, 140 - 480 * (t - 0.5)))
+    nod = np.radians(20 * np.sin(2 * np.pi * t))
+    turn = Q.mul(Q.from_axis_angle([1.0, 0.0, 0.0], nod), Q.from_axis_angle([0.0, 0.0, 1.0], pitch))
+    seg = seg.copy()
+    seg[:, SEGMENTS.index("head")] = Q.mul(turn, seg[:, SEGMENTS.index("head")])
+    obj = armature.create_body_armature(ctx, body)
+    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "pitch")
+    sc = ctx.scene
+    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+    frames = list(range(1, N + 1))
+    src, _ = _sample(obj, SEGMENTS, frames)
+    path = str(tmp_path / "pitch.fbx")
+    export.export_fbx(ctx, obj, path, "unity")
+    assert export.LAST_FBX_ANIMATION == "fast"
+    E = _curves(path, "head", b"Lcl Rotation")
+    # Blender's bake starts compatible with the current frame's Euler (the
+    # smaller solution): on frame 1 that is also the fast path's first choice
+    sc.frame_set(1)
+    baked = export.export_fbx(ctx, obj, str(tmp_path / "pitch_baked.fbx"), "unity", fast=False)
+    E_blender = _curves(baked, "head", b"Lcl Rotation")
+    d = np.mod(E - E_blender + 180.0, 360.0) - 180.0
+    assert np.abs(d).max() < 0.01, np.abs(d).max()
+    assert np.abs(np.diff(E - E_blender, axis=0)).max() < 0.01       # the same turn offset on every frame
+    back = _import_fbx(path)
+    got, _ = _sample(back, SEGMENTS, frames)
+    assert np.degrees(Q.angle_between(_rot(got), _rot(src))).max() < 0.5
