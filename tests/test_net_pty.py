@@ -272,7 +272,7 @@ def test_live_tracking_and_status_line(tmp_path):
     p = tmp_path / "still.otake"
     write_take(p, tk)
     with served(p, "--speed", 4, "--loss", 0.05) as (proc, pty):
-        live = LiveTracker(pty, tracker="int")
+        live = LiveTracker(pty, tracker="int", keep=64)  # < the 200 frames read: a reader queue nobody drains would overflow
         try:
             deadline = time.monotonic() + 10
             n = 0
@@ -287,8 +287,11 @@ def test_live_tracking_and_status_line(tmp_path):
                     blocks.append(b)
                     n += len(b)
             st = live.stats()
+            left_in_reader = len(live.reader.get())
         finally:
             live.close()
+    # the tracker consumes every frame: nothing piles up (or is dropped) in the reader's own queue
+    assert st["queue_dropped"] == 0 and left_in_reader == 0 and live.dropped == 0
     fi = np.concatenate([b.frame_index for b in blocks])
     pos = np.concatenate([b.pos for b in blocks])
     np.testing.assert_array_equal(fi, np.arange(len(fi)))
