@@ -159,6 +159,37 @@ def _parse_fbx(path):
     return gs, models
 
 
+#: What each target's importer needs the file to declare, written down here
+#: from the targets' documentation (not from orient_addon.export):
+#: unit = FBX GlobalSettings UnitScaleFactor (centimetres per file unit),
+#: up / front = (axis 0=X 1=Y 2=Z, sign) as in the FBX SDK's FbxAxisSystem,
+#: root_scale = the Lcl Scaling of the armature's root node.
+ENGINE_FILE = {
+    # Unity: 1 unit = 1 metre and a Y-up world (Unity Manual, "Importing a
+    # model" / FBX Importer Model tab: *Convert Units* applies the file's unit,
+    # so a metre file imports 1:1; *Bake Axis Conversion* for other axis
+    # systems).  Y-up is the FBX SDK's own default (FbxAxisSystem::MayaYUp:
+    # up +Y, front parity odd = +Z, right-handed), which Unity's importer
+    # converts to its left-handed Y-up without turning the up axis.  A
+    # metre file with an unscaled root: UnitScaleFactor 100, root scale 1.
+    "unity": dict(unit=100.0, up=(1, 1), front=(2, 1), root_scale=1.0),
+    # Unreal Engine: 1 unit = 1 centimetre, Z up, −Y front (UE FBX import
+    # options: *Convert Scene Unit* "to UE unit (centimeter)", *Force Front
+    # X Axis* "front axis aligned with X instead of -Y default"; the
+    # importer's target axis system is Z up, front parity odd (−Y),
+    # right-handed).  A file already in those units and axes needs no
+    # conversion, and the root bone gets no 0.01/100 scale: UnitScaleFactor
+    # 1, up +Z, front −Y, root scale 1.
+    "unreal": dict(unit=1.0, up=(2, 1), front=(1, -1), root_scale=1.0),
+    # Mixamo's own FBX downloads: Y up (MayaYUp), centimetres, root scale 1.
+    "mixamo": dict(unit=1.0, up=(1, 1), front=(2, 1), root_scale=1.0),
+    # Blender's exporter defaults (Blender manual, FBX export: Apply
+    # Scalings "All Local", forward −Z, up Y): a centimetre file whose root
+    # node carries Blender's metre→cm scale of 100.
+    "generic": dict(unit=1.0, up=(1, 1), front=(2, 1), root_scale=100.0),
+}
+
+
 @pytest.mark.parametrize("preset", list(export.PRESETS))
 def test_fbx_file_is_what_the_engine_expects(source, preset):
     """Parsed from the file: unit scale, axis system, a root node with unit
@@ -166,7 +197,7 @@ def test_fbx_file_is_what_the_engine_expects(source, preset):
     the declared unit (pelvis rest height in cm = 100 × metres for cm files),
     and no leaf bones."""
     gs, models = _parse_fbx(source["files"][preset])
-    exp = export.EXPECTED_FILE[preset]
+    exp = ENGINE_FILE[preset]
     assert gs["UnitScaleFactor"] == pytest.approx(exp["unit"], rel=1e-6)
     assert (gs["UpAxis"], gs["UpAxisSign"]) == exp["up"]
     assert (gs["FrontAxis"], gs["FrontAxisSign"]) == exp["front"]
