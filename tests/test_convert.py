@@ -6,7 +6,10 @@ worker processes, one broken input).  The written .blend files are then
 opened with bpy and checked against what the core computes on the same take
 (``core.trackers.track_take``): the pelvis head follows the tracked path,
 the Action is assigned (slot on 4.4+), the frame range and rate are set and
-the take's metadata are on the object.
+the take's metadata are on the object.  Against independent truth: the
+pelvis path of a converted CMU walk follows the simulation's true path
+within the tracker's documented accuracy, and ``--fps 30`` frames equal
+numpy/scipy interpolation of the take at their times.
 """
 
 from __future__ import annotations
@@ -96,7 +99,7 @@ def test_blend_opens_with_the_action_and_metadata(batch):
 
     path = batch["takes"] / "walk_a.otake"
     take = read_take(path)
-    truth_track = track_take(take, tracker=DEFAULT_TRACKER)
+    tracked = track_take(take, tracker=DEFAULT_TRACKER)
     bpy.ops.wm.open_mainfile(filepath=str(batch["out"] / "walk_a.blend"))
     sc = bpy.context.scene
     arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
@@ -121,7 +124,7 @@ def test_blend_opens_with_the_action_and_metadata(batch):
         sc.frame_set(f)
         pb = obj.pose.bones["pelvis"]
         head = np.array(obj.matrix_world @ pb.head)
-        assert np.linalg.norm(head - truth_track.pos[f - 1]) < 1e-3
+        assert np.linalg.norm(head - tracked.pos[f - 1]) < 1e-3
         for b in ("thigh_l", "forearm_r", "head"):
             from core.body import SEGMENT_INDEX
 
@@ -133,7 +136,14 @@ def test_blend_opens_with_the_action_and_metadata(batch):
 
 def test_resample_to_30_fps_and_in_process_entry(tmp_path):
     """--fps 30 through the in-process path (jobs 1, the same code the
-    Blender command runs): frame count and rate follow the new rate."""
+    Blender command runs): frame count and rate follow the new rate, and
+    frame f shows the take at t = (f − 1) / 30 s, between the 64 Hz samples:
+    the pelvis at the linear interpolation (numpy's interp) of the tracked
+    path, every bone at the slerp (scipy's) of its segment's orientations."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from core.body import SEGMENT_INDEX
+    from core.trackers import DEFAULT_TRACKER, track_take
     from orient_addon import cli_command
 
     take_path = _make_take(tmp_path / "t30.otake", 3, n=90)
@@ -145,6 +155,63 @@ def test_resample_to_30_fps_and_in_process_entry(tmp_path):
     sc = bpy.context.scene
     assert sc.render.fps == 30
     assert sc.frame_end == int(np.floor(take.duration * 30 + 1e-9)) + 1
+    obj = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+    pos = track_take(take, tracker=DEFAULT_TRACKER).pos
+    seg = take.segment_quat()
+    t_take = np.asarray(take.times, dtype=float)
+    for f in (2, 17, 48, sc.frame_end - 1):
+        t = (f - 1) / 30.0
+        assert not np.isclose(t_take, t).any()                  # really between two samples
+        sc.frame_set(f)
+        head = np.array(obj.matrix_world @ obj.pose.bones["pelvis"].head)
+        want = [np.interp(t, t_take, pos[:, k]) for k in range(3)]
+        assert np.linalg.norm(head - want) < 1e-3, (f, head, want)
+        for b in ("thigh_l", "forearm_r", "head"):
+            q = seg[:, SEGMENT_INDEX[b]]
+            want_q = Slerp(t_take, Rotation.from_quat(q[:, [1, 2, 3, 0]]))([t]).as_quat()[0][[3, 0, 1, 2]]
+            m = np.array(obj.matrix_world @ obj.pose.bones[b].matrix)[:3, :3]
+            rest = np.array(obj.data.bones[b].matrix_local)[:3, :3]
+            got_q = Q.from_matrix(m @ rest.T)
+            assert np.degrees(Q.angle_between(got_q, want_q)) < 0.05, (f, b)
+
+
+def test_blend_pelvis_path_follows_the_truth(tmp_path, shared):
+    """The pelvis path in the .blend against the simulation's truth (not
+    the tracker's own output): CMU 16_15 (a 4.3 m walk) simulated by
+    `orient convert` (noise orient3, seed 0) and tracked by the default
+    tracker.  docs/accuracy.md (bench/bench_accuracy.py) gives the contact
+    tracker on this clip under orient3 4.4 % of the distance walked as the
+    mean final horizontal error, 6.5 % for the worst seed, and the project's
+    vertical target is < 5 cm: the bounds are 8 % of the distance
+    (horizontal, on every frame) and 5 cm (vertical).  A keying, unit, axis
+    or frame-offset fault of the pipeline shows up as far more (tracking the
+    same take again must also agree within 1 mm)."""
+    from core.mocap import load_mocap
+    from core.sim import simulate
+    from core.trackers import DEFAULT_TRACKER, track_take
+
+    bvh = shared("cmu", "16_15.bvh")
+    out = tmp_path / "o"
+    p = _run(ORIENT + ["convert", str(bvh), "-o", str(out), "--format", "blend"])
+    assert p.returncode == 0, p.stderr[-2000:]
+    take = simulate(load_mocap(str(bvh)), noise="orient3", seed=0)       # what convert simulated
+    truth = take.truth.pelvis_pos
+    tracked = track_take(take, tracker=DEFAULT_TRACKER).pos
+    bpy.ops.wm.open_mainfile(filepath=str(out / "16_15.blend"))
+    sc = bpy.context.scene
+    obj = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+    assert sc.frame_end == take.n_frames
+    heads = np.empty((take.n_frames, 3))
+    for f in range(1, take.n_frames + 1):
+        sc.frame_set(f)
+        heads[f - 1] = np.array(obj.matrix_world @ obj.pose.bones["pelvis"].head)
+    assert np.linalg.norm(heads - tracked, axis=1).max() < 1e-3
+    err = heads - truth
+    distance = np.linalg.norm(np.diff(truth[:, :2], axis=0), axis=1).sum()
+    assert distance > 4.0
+    horiz = np.linalg.norm(err[:, :2], axis=1)
+    assert horiz.max() < 0.08 * distance, (horiz.max(), distance)
+    assert np.abs(err[:, 2]).max() < 0.05, np.abs(err[:, 2]).max()
 
 
 def test_cli_command_registers():
