@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv demo test test-fast extension bench sample-data lock clean
+.PHONY: help venv demo test test-fast extension bench accuracy sample-data lock clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -33,8 +33,11 @@ test-fast: $(STAMP) ## the suite without the Blender tests
 extension: $(STAMP) ## build dist/orient_mocap-<version>-<platform>.zip with Blender's extension builder
 	$(PY) tools/build_extension.py
 
-bench: $(STAMP) ## run every benchmark in bench/ (prints the figures)
+bench: $(STAMP) ## run every benchmark in bench/ (prints the figures; takes a while)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+accuracy: $(STAMP) ## regenerate docs/accuracy.md and its figures (every tracker × clip × noise × seed)
+	$(PY) bench/bench_accuracy.py
 
 sample-data: $(STAMP) ## regenerate sample_data/ bit for bit from the synthetic performer
 	$(PY) -m core.sample_data sample_data
