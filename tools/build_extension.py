@@ -7,10 +7,12 @@ Steps
    --python-version 3.11 --no-deps``): pyserial (pure Python) and scipy
    (one wheel per platform).  numpy ships with Blender.  Wheels are cached
    in ``wheels/`` (git-ignored); nothing is pip-installed at run time.
-2. Write the ``wheels`` list, ``platforms`` and ``version`` (from
-   ``core.__version__``) into ``blender_manifest.toml``.
-3. Stage only what the extension needs (root ``__init__.py``, the manifest,
-   ``orient_addon/``, ``core/``, ``wheels/``) and run Blender's own
+2. Stage only what the extension needs (root ``__init__.py``, the manifest,
+   ``orient_addon/``, ``core/``, ``wheels/``) in a temporary folder and
+   write the ``wheels`` list, ``platforms`` and ``version`` (from
+   ``core.__version__``) into the *staged* ``blender_manifest.toml`` — the
+   tracked manifest is only read, so a build leaves the tree clean.
+3. Run Blender's own
    extension builder from the ``bpy`` wheel (``blender_ext.py build
    --split-platforms``, one zip per platform), then ``validate`` each zip.
 
@@ -104,16 +106,25 @@ def toml_list(items):
     return "[\n" + "".join(f'  "{x}",\n' for x in items) + "]"
 
 
-def write_manifest(wheels):
+def write_manifest(wheels, dest):
+    """Write the manifest for the build to ``dest`` (a path in the staging
+    folder): the tracked :data:`MANIFEST` with ``version``, ``platforms``
+    and ``wheels`` filled in.  The tracked file itself is never written.
+    Returns the version."""
+    if os.path.abspath(dest) == os.path.abspath(MANIFEST):
+        raise ValueError("write_manifest: the generated manifest goes into the staging folder, not the tree")
     sys.path.insert(0, ROOT)
     from core import __version__
 
     text = open(MANIFEST, encoding="utf-8").read()
     text = re.sub(r'(?m)^version = "[^"]*"', f'version = "{__version__}"', text, count=1)
-    text = re.sub(r"(?ms)^platforms = \[.*?\]", "platforms = " + toml_list(list(PLATFORMS)), text, count=1)
-    text = re.sub(r"(?ms)^wheels = \[.*?\]", "wheels = " + toml_list([f"./wheels/{w}" for w in wheels]),
-                  text, count=1)
-    with open(MANIFEST, "w", encoding="utf-8") as f:
+    for key, items in (("platforms", list(PLATFORMS)), ("wheels", [f"./wheels/{w}" for w in wheels])):
+        line = f"{key} = " + toml_list(items)
+        text, n = re.subn(rf"(?ms)^{key} = \[.*?\]", lambda m: line, text, count=1)
+        if not n:                              # not in the tracked manifest: add it before the first table
+            head, sep, tail = text.partition("\n[")
+            text = head.rstrip("\n") + "\n" + line + "\n" + (("\n[" + tail) if sep else "")
+    with open(dest, "w", encoding="utf-8") as f:
         f.write(text)
     return __version__
 
@@ -135,15 +146,15 @@ def main(argv=None):
     ap.add_argument("--output-dir", default=os.path.join(ROOT, "dist"))
     args = ap.parse_args(argv)
     wheels = download(args.offline)
-    version = write_manifest(wheels)
     tool = blender_ext()
     os.makedirs(args.output_dir, exist_ok=True)
-    for old in glob.glob(os.path.join(args.output_dir, f"orient_mocap-{version}*.zip")):
-        os.remove(old)
     with tempfile.TemporaryDirectory(prefix="orient_ext_") as tmp:
         src = os.path.join(tmp, "orient_mocap")
         os.makedirs(src)
         stage(src)
+        version = write_manifest(wheels, os.path.join(src, "blender_manifest.toml"))
+        for old in glob.glob(os.path.join(args.output_dir, f"orient_mocap-{version}*.zip")):
+            os.remove(old)
         cmd = [sys.executable, tool, "build", "--source-dir", src, "--output-dir", args.output_dir]
         if not args.no_split:
             cmd.append("--split-platforms")
