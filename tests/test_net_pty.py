@@ -19,6 +19,7 @@ from _net_util import ORIENT, ROOT, make_take, orient, served
 from core.net.basestation import build_schedule
 from core.net.codec import StreamDecoder, encode_packet
 from core.net.protocol import AckResult, PacketType
+from core.net.assembler import FrameBlock
 from core.net.reader import SerialReader
 from core.takefile import read_take, take_quat_int16, write_take
 
@@ -118,8 +119,8 @@ def test_sigkill_keeps_all_but_the_last_second(source, tmp_path):
 
 def test_sigterm_stops_cleanly_and_port_vanishing_keeps_the_take(source, tmp_path):
     path, src = source
-    out = tmp_path / "term.otake"
-    with served(path, "--speed", 4, "--loop") as (proc, pty):
+    out, log = tmp_path / "term.otake", tmp_path / "term.npz"
+    with served(path, "--speed", 4, "--loop", "--log", log) as (proc, pty):
         cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(2.0)
         cap.send_signal(signal.SIGTERM)
@@ -128,6 +129,16 @@ def test_sigterm_stops_cleanly_and_port_vanishing_keeps_the_take(source, tmp_pat
     assert "stopped" in so
     got = read_take(out)
     assert "recovered" not in got.header and got.n_frames > 64
+    # nothing the base station sent before the STOP is lost: its log (every frame it sent in full, until it was
+    # stopped itself) is the take's frames, all delivered; at most the frame it was sending when STOP came is extra (partial)
+    lg = np.load(log)
+    n = len(lg["frame"])
+    assert n > 64 and lg["delivered"].all()
+    assert got.n_frames in (n, n + 1), (got.n_frames, n)
+    np.testing.assert_array_equal(got.frame_index[:n], lg["frame"])
+    np.testing.assert_array_equal(got.valid[:n], lg["delivered"])
+    np.testing.assert_array_equal(take_quat_int16(got)[:n], take_quat_int16(src)[np.arange(n) % src.n_frames])
+    assert f"captured {got.n_frames} frames" in so
     # the server goes away mid-capture: a clear error, exit 1, the take kept and closed
     out2 = tmp_path / "vanish.otake"
     with served(path, "--speed", 4, "--loop") as (proc, pty):
@@ -327,3 +338,69 @@ def test_live_and_capture_reject_non_positive_times(cmd, opt, value, capsys, tmp
     assert main([cmd, "/dev/ttyNoSuch", *extra, opt, value]) == 2
     err = capsys.readouterr().err
     assert opt in err and "positive" in err and "ttyNoSuch" not in err, err
+
+
+def test_stop_keeps_the_frames_the_closing_reader_flushes(tmp_path):
+    """B2: frames still pending in the assembler when the capture stops are
+    flushed by the closing reader; capture() writes them (before the fix
+    the last, incomplete frame was dropped after rd.close())."""
+    from core.net.capture import capture
+
+    tk = make_take(64, seed=12)
+    sched, _ = build_schedule(tk, status=False)
+    rd = SerialReader("loop://", start=False, idle_flush=60.0)  # no idle flush: the last frame stays pending
+    rd.ser.write(sched.data[: sched.offsets[sched.n_packets - 2]])  # all but the last frame's device 14 packet and its FRAME_END
+    deadline = time.monotonic() + 5
+    while rd.stats()["frames"] < 63 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert rd.stats()["frames"] == 63 and rd.assembler.pending  # frame 63 waits for device 14
+    stop = threading.Event()
+    stop.set()  # Ctrl-C: stop at once
+    summ = capture("loop://", tmp_path / "stop.otake", stop=stop, reader=rd)
+    got = read_take(tmp_path / "stop.otake")
+    assert summ.frames == got.n_frames == 64
+    np.testing.assert_array_equal(got.frame_index, np.arange(64))
+    assert got.valid[:63].all() and got.valid[63, :14].all() and not got.valid[63, 14]
+    np.testing.assert_array_equal(take_quat_int16(got)[got.valid], take_quat_int16(tk)[got.valid])
+
+
+def test_disk_full_on_the_final_frames_is_a_capture_error(tmp_path, monkeypatch):
+    """B3: the port went away and writing the thread's last frames fails
+    (disk full): the same one-line CaptureError as in the main loop, the
+    take so far kept and closed — not a raw OSError."""
+    import errno
+
+    from core.net.capture import CaptureError, _head, capture
+    from core.net.reader import PortVanishedError
+    from core.takefile import TakeWriter
+
+    tk = make_take(64, seed=13)
+    sched, _ = build_schedule(tk, status=False)
+    rd = SerialReader("loop://", start=False)
+    rd.ser.write(sched.data)
+    deadline = time.monotonic() + 5
+    while rd.stats()["frames"] < 64 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    rd._stop.set()
+    rd._thread.join(2)
+    rd.error = PortVanishedError("loop://", "test")  # the thread ended with the port gone
+    whole = rd.get()
+    tail = FrameBlock(whole.frame_index[40:], whole.quat[40:], whole.valid[40:], whole.acc[40:], whole.acc_valid[40:],
+                      whole.contact_bits[40:], whole.done_time[40:], [])
+    blocks = [_head(whole, 40), tail]  # the loop's block, then the thread's final flush
+    rd.get = lambda: blocks.pop(0) if blocks else FrameBlock.empty()
+    real_append = TakeWriter.append
+    calls = []
+
+    def append(self, *a, **kw):
+        calls.append(1)
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_append(self, *a, **kw)
+
+    monkeypatch.setattr(TakeWriter, "append", append)
+    with pytest.raises(CaptureError, match="disk is full") as ei:
+        capture("loop://", tmp_path / "full.otake", reader=rd, poll_s=0.01)
+    assert ei.value.summary.frames == 40
+    got = read_take(tmp_path / "full.otake")
+    assert got.n_frames == 40

@@ -120,34 +120,37 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
         rd.close()
         raise
     pending_raw = []
-    try:
-        last_flush = last_prog = time.monotonic()
-        while True:
-            block = rd.get()
+
+    def append(block):
+        """Write ``block`` (cut at ``duration``) and the raw samples of the
+        frames written so far; a disk fault is returned, not raised."""
+        nonlocal pending_raw
+        if len(block) and max_frames is not None and summ.frames + len(block) > max_frames:
+            block = _head(block, max_frames - summ.frames)
+        try:
             if len(block):
-                if max_frames is not None and summ.frames + len(block) > max_frames:
-                    k = max_frames - summ.frames
-                    block = _head(block, k)
-                try:
-                    writer.append(block.frame_index, block.quat, block.valid, block.acc, block.acc_valid, block.contact_bits)
-                except OSError as exc:
-                    fault = _disk_fault(exc, path)
-                    break
+                writer.append(block.frame_index, block.quat, block.valid, block.acc, block.acc_valid, block.contact_bits)
                 if summ.first_frame is None:
                     summ.first_frame = int(block.frame_index[0])
                 summ.last_frame = int(block.frame_index[-1])
                 summ.frames += len(block)
-                valid_count += block.valid.sum(axis=0)
+                valid_count[:] += block.valid.sum(axis=0)
             pending_raw.extend(block.raw)  # raw 9-axis samples (they may come before their frame is emitted)
             if pending_raw and summ.last_frame is not None:
                 out = [r for r in pending_raw if r[0] <= summ.last_frame]
                 if out:  # the samples of the frames written so far go in a RAWS chunk
                     pending_raw = [r for r in pending_raw if r[0] > summ.last_frame]
-                    try:
-                        writer.write_raw(raw_samples(out, summ.first_frame, rate))
-                    except OSError as exc:
-                        fault = _disk_fault(exc, path)
-                        break
+                    writer.write_raw(raw_samples(out, summ.first_frame, rate))
+        except OSError as exc:
+            return _disk_fault(exc, path)
+        return None
+
+    try:
+        last_flush = last_prog = time.monotonic()
+        while True:
+            fault = append(rd.get())
+            if fault is not None:
+                break
             now = time.monotonic()
             if now - last_flush >= flush_s:
                 try:
@@ -167,24 +170,14 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
                 summ.reason = "stopped"
                 break
             if rd.error is not None and not rd.alive:
-                rest = rd.get()  # the thread's final flush
-                if len(rest):
-                    if max_frames is not None:
-                        rest = _head(rest, max_frames - summ.frames)
-                    writer.append(rest.frame_index, rest.quat, rest.valid, rest.acc, rest.acc_valid, rest.contact_bits)
-                    summ.frames += len(rest)
-                    summ.first_frame = summ.first_frame if summ.first_frame is not None else int(rest.frame_index[0])
-                    summ.last_frame = int(rest.frame_index[-1])
-                    valid_count += rest.valid.sum(axis=0)
-                out = [r for r in pending_raw + rest.raw if summ.last_frame is not None and r[0] <= summ.last_frame]
-                if out:
-                    writer.write_raw(raw_samples(out, summ.first_frame, rate))
-                fault = rd.error
+                fault = append(rd.get()) or rd.error  # the thread's final flush
                 break
             rd.wait(poll_s)
     finally:
-        summ.stats = rd.stats()
         rd.close()
+        if not isinstance(fault, CaptureError):  # the frames received before the stop (and flushed by the closing reader)
+            fault = append(rd.get()) or fault
+        summ.stats = rd.stats()
         try:
             writer.close(aborted=fault is not None, stats=link_stats(rd, summ.stats))
         except OSError as exc:

@@ -308,10 +308,13 @@ class SerialReader:
         }
 
     def close(self, timeout=2.0):
-        """Stop the thread (sending STOP first if we sent START) and close
-        the port.  Idempotent."""
-        if self._send_start and self.error is None and not self._stop.is_set():
-            self.send(PacketType.STOP)
+        """Stop the thread (sending STOP first if we sent START, and reading
+        on until its ACK — which the base station sends after everything it
+        streamed before stopping — for at most 1 s) and close the port.
+        The frames assembled so far, and those still pending, end up in the
+        queue: drain it with :meth:`get` after closing.  Idempotent."""
+        if self._send_start and self.error is None and not self._stop.is_set() and self._thread.is_alive():
+            self.request(PacketType.STOP, timeout=min(1.0, timeout))
         self._stop.set()
         self._thread.join(timeout)
         try:
