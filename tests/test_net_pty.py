@@ -404,3 +404,41 @@ def test_disk_full_on_the_final_frames_is_a_capture_error(tmp_path, monkeypatch)
     assert ei.value.summary.frames == 40
     got = read_take(tmp_path / "full.otake")
     assert got.n_frames == 40
+
+
+def test_second_signal_forces_the_stop():
+    """B13: the first Ctrl-C / SIGTERM asks for a clean stop; the second
+    raises KeyboardInterrupt (a hung close can be forced) and restores the
+    default handlers, so a third kills."""
+    from core.commands.capture import install_stop_handlers
+
+    saved = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        stop = threading.Event()
+        handler = install_stop_handlers(stop)
+        assert signal.getsignal(signal.SIGINT) is handler and signal.getsignal(signal.SIGTERM) is handler
+        handler(signal.SIGINT, None)
+        assert stop.is_set()
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGTERM, None)
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_DFL and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGINT, saved[0])
+        signal.signal(signal.SIGTERM, saved[1])
+
+
+def test_second_sigint_ends_a_capture_and_keeps_the_take(source, tmp_path):
+    path, src = source
+    out = tmp_path / "twice.otake"
+    with served(path, "--speed", 2, "--loop") as (proc, pty):
+        cap = subprocess.Popen(ORIENT + ["capture", pty, "-o", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+        time.sleep(2.0)
+        cap.send_signal(signal.SIGINT)
+        cap.send_signal(signal.SIGINT)
+        cap.communicate(timeout=10)
+    assert cap.returncode in (0, 130)  # clean if the first stop finished before the second signal, else interrupted
+    got = read_take(out)
+    assert got.n_frames > 64 and got.valid[:-1].all()  # only the frame being sent at the stop may be partial
+    ok = got.valid
+    np.testing.assert_array_equal(take_quat_int16(got)[ok], take_quat_int16(src)[np.arange(got.n_frames) % src.n_frames][ok])

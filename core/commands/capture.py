@@ -1,7 +1,8 @@
 """``orient capture PORT -o TAKE``: record the live network into a take file.
 
 Writes the take while it arrives, flushed at least every 0.5 s, so that even
-a killed capture keeps all but the last second.  Stops on Ctrl-C / SIGTERM,
+a killed capture keeps all but the last second.  Stops on Ctrl-C / SIGTERM
+(a second one forces the stop if closing hangs),
 after ``--duration`` seconds of take time, or when the port goes away (the
 take so far is kept; exit status 1).
 """
@@ -56,6 +57,26 @@ def link_options(args):
     return ref.body, ref.calibration
 
 
+def install_stop_handlers(stop: threading.Event):
+    """SIGINT / SIGTERM: the first sets ``stop`` (a clean stop: the take is
+    finished and closed); the second, if that close hangs, restores the
+    default handlers and raises KeyboardInterrupt (exit 130; a third signal
+    kills at once).  The take stays readable up to its last flush (at most
+    0.5 s old; the take format recovers complete chunks).  Returns the handler."""
+
+    def _stop(signum, frame):
+        if not stop.is_set():
+            stop.set()
+            return
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    return _stop
+
+
 def run(args) -> int:
     from ..net.capture import CaptureError, capture
     from ..net.reader import list_ports
@@ -66,12 +87,7 @@ def run(args) -> int:
         return 0
     body, calibration = link_options(args)
     stop = threading.Event()
-
-    def _stop(signum, frame):
-        stop.set()
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    install_stop_handlers(stop)
 
     def progress(s):
         if not args.quiet:
