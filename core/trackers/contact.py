@@ -186,34 +186,48 @@ class ContactTracker(Tracker):
         self._I4 = np.eye(4)
         L0 = math.exp(-0.5 * self.gate ** 2)
         self._L0 = L0
-        self._H_LOCK = np.array([self._H_POS, self._H_POS, self._H_Z])
+        self._H_LOCK = np.array([self._H_POS, self._H_POS, self._H_Z])[:, :, None]
         self._m_half_inv_fs2 = -0.5 / self.floor_sigma ** 2
         self._nsym = 0
-        self._R_LOCK = np.array([self.r_pos ** 2, self.r_pos ** 2, self.r_lowz ** 2])
+        self._R_LOCK = np.array([self.r_pos ** 2, self.r_pos ** 2, self.r_lowz ** 2]).reshape(3, 1, 1)
+        # per-frame work buffers (no allocation in the predict step)
+        self._P16 = self._P.reshape(3, 16)           # a view: P is only ever updated in place
+        self._P16_tmp = np.empty((3, 16))
+        self._s_tmp = np.empty((3, 4))
+        self._z3 = np.empty(3)
 
     # ------------------------------------------------------- primitives
     def _scalar_update(self, h, z, r2, axes=slice(None)):
         """Per-axis scalar measurement ``z_a = h · s_a + noise(r2)``."""
-        self._update_h(np.broadcast_to(h, self._s[axes].shape), z, r2, axes)
+        self._update_h(np.broadcast_to(h, self._s[axes].shape)[:, :, None], z, r2, axes)
 
     def _update3(self, H, z, r2):
         """One scalar measurement per axis, all three axes at once:
-        ``z_a = H_a · s_a + noise(r2_a)`` with H (3, 4)."""
+        ``z_a = H_a · s_a + noise(r2_a)`` with H (3, 4, 1) (column per
+        axis) and r2 (3, 1, 1)."""
         self._update_h(H, z, r2, slice(None))
 
-    def _update_h(self, H, z, r2, axes):
+    def _update_h(self, Hc, z, r2, axes):
         """Kalman update, Joseph form ``(I−KH) P (I−KH)ᵀ + K r Kᵀ`` written
         out for a scalar measurement: ``P − K Phᵀ − Ph Kᵀ + S K Kᵀ`` with
         ``Ph = P Hᵀ`` and ``S = H P Hᵀ + r`` (the same expression, valid for
-        any gain, without 4×4 products)."""
+        any gain, without 4×4 products).  Hc (n, 4, 1): H per axis as a
+        column; z (n,); r2 scalar or (n, 1, 1).  Written with batched matrix products (fewer numpy
+        calls per frame); every H used here has at most two non-zero
+        entries, ±1, so the products are exact whatever the summation order
+        and the result is the same as the element-wise sums."""
         P = self._P[axes]
         s = self._s[axes]
-        Ph = (P * H[:, None, :]).sum(axis=2)          # (n, 4) = P Hᵀ
-        S = (Ph * H).sum(axis=1) + r2                 # (n,)
-        K = Ph / S[:, None]
-        s += K * (z - (s * H).sum(axis=1))[:, None]
-        KPh = K[:, :, None] * Ph[:, None, :]
-        P += (S[:, None, None] * K[:, :, None]) * K[:, None, :] - KPh - KPh.transpose(0, 2, 1)
+        Ph = P @ Hc                                   # (n, 4, 1) = P Hᵀ
+        PhT = Ph.transpose(0, 2, 1)                   # (n, 1, 4)
+        S = (PhT @ Hc) + r2                           # (n, 1, 1)
+        K = Ph / S                                    # (n, 4, 1)
+        s += K[:, :, 0] * (z - (s[:, None, :] @ Hc)[:, 0, 0])[:, None]
+        KPh = K * PhT                                 # (n, 4, 4) K Phᵀ
+        D = (S * K) * K.transpose(0, 2, 1)
+        D -= KPh
+        D -= KPh.transpose(0, 2, 1)
+        P += D
 
     _H_POS = np.array([-1.0, 0.0, 0.0, 1.0])    # p_j = A − x
     _H_FLOOR = np.array([0.0, 0.0, 0.0, 1.0])   # A_z = floor level
@@ -229,70 +243,91 @@ class ContactTracker(Tracker):
         ilow = int(z.argmin())
         zmin = float(z[ilow])
         prior = np.exp(-(z - zmin) / self.height_scale)
-        out = self._advance(posture, acc_world, dt, valid, vj, prior, ilow, zmin)
+        probs = np.zeros(posture.shape[0])
+        anchor = self._advance(posture, acc_world, dt, valid, vj, prior, ilow, zmin, probs)
         if valid or self._prev is None:
             self._prev = posture.copy()
             self._gap = 0.0
         else:
             self._gap += dt
-        return out
+        return StepResult(self._s[:, _X].copy(), probs, anchor)
 
-    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin):
+    def _free_factor(self, a):
+        """Free-fall cue ``1/(1 + e^(−(|a − g| − f_free)/f_width))`` of one
+        frame's gravity-removed pelvis acceleration a (3,) m/s²."""
+        fx, fy, fz = float(a[0]), float(a[1]), float(a[2]) + _G
+        fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
+        return 1.0 / (1.0 + math.exp(-(fmag - self.f_free) / self.f_width))
+
+    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin, probs, u=None, ff=None):
         """One frame of the filter, from precomputed candidate velocities
         ``vj`` (P, 3) (None on the first or an invalid frame) and posture
         prior (P,), the index and height of the lowest point (ilow, zmin, m).
-        Shared by :meth:`step` and :meth:`run`."""
+        Writes the contact probabilities into ``probs`` (P,) (left as given —
+        zeros — when there are no candidates) and returns the anchor index.
+        ``u`` (3, 4): the prediction's input ``ā [dt²/2, dt, 0, 0]`` per axis
+        and ``ff``: the free-fall factor, when the caller has them
+        precomputed (batch); computed here otherwise.  Shared by
+        :meth:`step` and :meth:`run`."""
         rec = self._record
         s, P = self._s, self._P
-        npts = posture.shape[0]
         if self._a_prev is None:  # first frame: nothing to predict
             self._a_prev = a
             self._floors.append(float(self.start_pos[2] + posture[:, 2].min()))
             if rec is not None:
                 rec.append(np.eye(4), s, P)
                 rec.post(s, P, False)
-            return StepResult(s[:, _X].copy(), np.zeros(npts), -1)
+            return -1
         if self._cache_dt != dt:
             self._F, self._Q, self._Qr = self._model(dt)
             self._FT = self._F.T.copy()
             self._KFT = np.kron(self._F, self._F).T.copy()     # row-major vec(F P Fᵀ)
+            self._Q16 = self._Q.reshape(16).copy()
+            self._QQr16 = (self._Q + self._Qr).reshape(16)
             self._cu = np.array([0.5 * dt * dt, dt, 0.0, 0.0])
             self._cache_dt = dt
         F = self._F
-        abar = 0.5 * (self._a_prev + a)
+        if u is None:
+            u = (0.5 * (self._a_prev + a))[:, None] * self._cu
         self._a_prev = a
         # ---- predict: x += v dt + (ā − b) dt²/2, v += (ā − b) dt
-        s[...] = s @ self._FT + abar[:, None] * self._cu
-        Q = self._Q if self._t_free <= self.t_lockout else self._Q + self._Qr
-        P[...] = (P.reshape(3, 16) @ self._KFT).reshape(3, 4, 4) + Q
+        np.matmul(s, self._FT, out=self._s_tmp)
+        np.add(self._s_tmp, u, out=s)
+        P16 = self._P16
+        np.matmul(P16, self._KFT, out=self._P16_tmp)
+        np.add(self._P16_tmp, self._Q16 if self._t_free <= self.t_lockout else self._QQr16, out=P16)
         Ftot = F
-        probs = None
         anchor = -1
         used = False
         if vj is not None:
             # ---- hypotheses: which point is stationary? (Eq. 5 with S = P_vv + R)
             Sv = P[:, _V, _V] + self.r_vel ** 2                   # (3,)
             nu = vj - s[:, _V]                                    # (P, 3)
-            d2 = (nu * nu) @ (1.0 / Sv)                           # (P,)
-            Lv = np.exp(-0.5 * d2)
+            # exp(−d²/2), d² = Σ_a ν_a²/Sv_a (the −½ folded into the weights:
+            # a power-of-two scaling, exact)
+            Lv = np.exp((nu * nu) @ (-0.5 / Sv))
             # world-height prior: the point's predicted height above the
             # nearest learned floor level (flight: feet far above the floor)
             pz = posture[:, 2]
             fl = self._floors
+            sz = float(s[2, _X])
             if len(fl) == 1:
-                dh = pz + (s[2, _X] - fl[0])
+                dh = pz + (sz - fl[0])
             else:
-                h = s[2, _X] + pz
+                h = sz + pz
                 fa = np.asarray(fl)
                 dh = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
-            L = prior * Lv * (np.exp(self._m_half_inv_fs2 * (dh * dh)) + self.floor_eps)
+            W = dh * dh
+            W *= self._m_half_inv_fs2
+            np.exp(W, out=W)
+            W += self.floor_eps
+            L = prior * Lv
+            L *= W
             if self.f_free is not None:
                 # free fall: the pelvis's specific force |a − g| ≈ 0 means no
                 # ground reaction — nothing can be planted (run, jump flights)
-                fx, fy, fz = float(a[0]), float(a[1]), float(a[2]) + _G
-                fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
-                L *= 1.0 / (1.0 + math.exp(-(fmag - self.f_free) / self.f_width))
-            probs = L / (L + self._L0)
+                L *= self._free_factor(a) if ff is None else ff
+            np.divide(L, L + self._L0, out=probs)
             self._new_floor(ilow, zmin, Lv, dh, dt)
             # ---- lock management
             lock = self._lock
@@ -302,12 +337,14 @@ class ContactTracker(Tracker):
             if lock >= 0 and self.lp_switch is not None:
                 # Listing 1 inside the contact: a still-plausible point that
                 # is now clearly lower takes over (a rolling foot: heel → ball
-                # → toe), so the anchor is not dragged by a rising heel
-                z = posture[:, 2]
-                ok = (z < z[lock] - self.lp_switch) & (probs >= self.p_release)
-                if ok.any():
-                    i = int(np.argmin(np.where(ok, z, np.inf)))
-                    lock, new_lock = i, True
+                # → toe), so the anchor is not dragged by a rising heel.
+                # (Nothing can when even the lowest point is not lower.)
+                zlim = float(pz[lock]) - self.lp_switch
+                if zmin < zlim:
+                    ok = (pz < zlim) & (probs >= self.p_release)
+                    if ok.any():
+                        i = int(np.argmin(np.where(ok, pz, np.inf)))
+                        lock, new_lock = i, True
             if lock < 0:
                 i = int(np.argmax(L))
                 if probs[i] >= self.p_lock:
@@ -336,14 +373,17 @@ class ContactTracker(Tracker):
                     if zl is None:
                         self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
                     else:
-                        self._update3(self._H_LOCK, np.array([posture[lock, 0], posture[lock, 1], zl]),
-                                      self._R_LOCK)
+                        zv = self._z3
+                        zv[:2] = posture[lock, :2]
+                        zv[2] = zl
+                        self._update3(self._H_LOCK, zv, self._R_LOCK)
                 anchor = lock
                 used = True
             else:
                 if rec is not None:
                     rec.append(Ftot, s, P)
-                beta = L / (self._L0 + L.sum())
+                Lsum = float(L.sum())
+                beta = L / (self._L0 + Lsum)
                 b_contact = float(beta.sum())
                 if b_contact > 1e-3:
                     self._pda_update(nu, beta, b_contact, Sv)
@@ -360,12 +400,10 @@ class ContactTracker(Tracker):
         if self._nsym >= 8:   # Joseph updates keep P symmetric to rounding; re-symmetrise now and then
             P[...] = 0.5 * (P + P.transpose(0, 2, 1))
             self._nsym = 0
-        if probs is None:
-            probs = np.zeros(npts)
         self._t_free = 0.0 if used else self._t_free + dt
         if rec is not None:
             rec.post(s, P, not used)
-        return StepResult(s[:, _X].copy(), probs, anchor)
+        return anchor
 
     def _pda_update(self, nu, beta, b_contact, Sv):
         """PDA velocity update: combined innovation Σβ_j ν_j; covariance
@@ -449,23 +487,37 @@ class ContactTracker(Tracker):
         prior = np.exp(-(z - zmin[:, None]) / self.height_scale)
         ilow_l, zmin_l = ilow.tolist(), zmin.tolist()
         valid_l = valid.tolist()
+        # the prediction's input ā [dt²/2, dt, 0, 0] per axis (as _advance
+        # computes it) and the free-fall factor, for every frame
+        cu = np.array([0.5 * dt * dt, dt, 0.0, 0.0])
+        u = np.empty((n, 3, 4))
+        u[1:] = (0.5 * (acc[:-1] + acc[1:]))[:, :, None] * cu
+        if self.f_free is not None:
+            fz = acc[:, 2] + _G
+            fmag = np.sqrt(acc[:, 0] * acc[:, 0] + acc[:, 1] * acc[:, 1] + fz * fz)
+            exp = math.exp   # the same libm exp as _free_factor (bit-identical to step)
+            ff_l = [1.0 / (1.0 + exp(x)) for x in (-(fmag - self.f_free) / self.f_width).tolist()]
+        else:
+            ff_l = [None] * n
         rec = _Record(n) if smooth else None
         self._record = rec
         states = np.empty((n, 3, 4))
-        probs = np.empty((n, npts))
-        anchor = np.empty(n, np.int64)
-        locked = np.zeros(n, bool)
+        probs = np.zeros((n, npts))
+        anchor_l = [0] * n
+        locked_l = [False] * n
         try:
             st = self._s
+            adv = self._advance
             for k in range(n):
                 v_k = vj[k] if (k > 0 and valid_l[k]) else None
-                r = self._advance(p[k], acc[k], dt, valid_l[k], v_k, prior[k], ilow_l[k], zmin_l[k])
+                anchor_l[k] = adv(p[k], acc[k], dt, valid_l[k], v_k, prior[k], ilow_l[k], zmin_l[k], probs[k],
+                                  u[k], ff_l[k])
                 states[k] = st
-                probs[k] = r.contact_prob
-                anchor[k] = r.anchor
-                locked[k] = self._lock >= 0
+                locked_l[k] = self._lock >= 0
         finally:
             self._record = None
+        anchor = np.array(anchor_l, np.int64)
+        locked = np.array(locked_l, bool)
         pos = states[:, :, _X].copy()
         vel = states[:, :, _V].copy()
         bias = states[:, :, _B].copy()
