@@ -175,3 +175,65 @@ def test_reader_raises_on_refused_or_unanswered_set_rate(source32):
     # a line that never answers (loop:// echoes our own commands back): no ACK → error, not a guessed rate
     with pytest.raises(OrientInputError, match="no reply"):
         SerialReader("loop://", reply_timeout=0.3)
+
+
+def test_a_host_that_stops_reading_loses_nothing(tmp_path):
+    """B8: the base station streams into a pty nobody reads; when the line
+    stays full it pauses (write timeout) until START, and then sends the
+    bytes it could not write — nothing skipped, so the host gets every
+    frame and the log's ``delivered`` is true."""
+    import io
+
+    tk = make_take(64 * 20, seed=9)
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    out = io.StringIO()
+    bs = BaseStation(tk, master, speed=0, autostart=True, write_timeout=0.2, out=out, log=str(tmp_path / "b8.npz"))
+    th = threading.Thread(target=bs.run, daemon=True)
+    th.start()
+    deadline = time.monotonic() + 10
+    while bs.overruns == 0 and time.monotonic() < deadline:  # the line fills up: paused
+        time.sleep(0.05)
+    assert bs.overruns > 0 and not bs.streaming
+    assert "host stopped reading" in out.getvalue()
+    # the host comes back: reads the backlog (plain reads: pyserial would flush it on open), sends START, reads the rest
+    from core.net.assembler import FrameAssembler, FrameBlock
+    from core.net.codec import StreamDecoder, encode_packet
+
+    dec, asm = StreamDecoder(), FrameAssembler()
+    blocks = []
+    os.set_blocking(slave, False)
+    started = False
+    deadline = time.monotonic() + 20
+    try:
+        while th.is_alive() and time.monotonic() < deadline:
+            try:
+                data = os.read(slave, 65536)
+            except BlockingIOError:
+                data = b""
+            if data:
+                blocks.append(asm.feed(dec.feed(data), time.perf_counter()))
+            elif not started:
+                os.write(slave, encode_packet(PacketType.START, 0xFF, 0, 0, 0, []))
+                started = True
+            else:
+                time.sleep(0.01)
+        th.join(5)
+        while True:
+            try:
+                data = os.read(slave, 65536)
+            except BlockingIOError:
+                break
+            blocks.append(asm.feed(dec.feed(data), time.perf_counter()))
+    finally:
+        bs.stop_requested = True
+        os.close(master)
+        os.close(slave)
+    blocks.append(asm.flush(time.perf_counter()))
+    b = FrameBlock.concat(blocks)
+    lg = np.load(tmp_path / "b8.npz")
+    assert lg["delivered"].all() and len(lg["frame"]) == tk.n_frames
+    np.testing.assert_array_equal(b.frame_index, np.arange(tk.n_frames))
+    assert b.valid.all(), np.argwhere(~b.valid)[:10]  # every frame the log calls delivered did arrive
+    assert dec.stats.crc_errors == 0 and dec.stats.framing_errors == 0

@@ -324,7 +324,11 @@ class BaseStation:
     speed: multiple of real time (0 or inf: as fast as the line takes it);
     autostart: stream without waiting for START; loop: repeat the take with
     the TDMA counter running on (bursts repeat in every pass, timed from
-    the pass's start; random faults are drawn afresh); log: optional path
+    the pass's start; random faults are drawn afresh); write_timeout: s
+    the line may stay full (nobody reading) before the stream pauses
+    until the next START, which resumes from the first unsent byte (a
+    packet cut in the middle is completed before any reply), so the log's
+    ``delivered`` stays true; log: optional path
     of an ``.npz`` drop log (frame, dropped, damaged, delivered; written
     after every pass); raw_devices: ids of the devices in raw 9-axis mode
     (RAW9 packets from ``take.raw``).
@@ -360,11 +364,18 @@ class BaseStation:
         self._logs = []
         self._seq = None
         self._ack_seq = 0
+        self._tail = b""  # the unsent rest of a packet cut by a full line (sent before any reply)
+        self._tail_end = None  # its end offset in the current schedule's data
         self.t_started = None
         self.present = [int(d) for d in np.flatnonzero(take.valid.any(axis=0))]
 
     # ----------------------------------------------------------- commands
     def _reply(self, data):
+        # a packet cut by a full line goes out whole before the reply (its bytes and the reply's must not interleave)
+        if self._tail:
+            self._tail = self._tail[self._write(self._tail):]
+            if self._tail:
+                return  # still nobody reading: no room for the reply either
         self._write(data)
 
     def poll_commands(self, timeout=0.0):
@@ -419,22 +430,27 @@ class BaseStation:
         return cb is not None and bool((np.asarray(cb)[:, d] >= 0).any())
 
     # -------------------------------------------------------------- output
-    def _write(self, data):
+    def _write(self, data) -> int:
+        """Write ``data``; the number of bytes written: all of them, or fewer
+        when the line stayed full for ``write_timeout`` s (nobody reading;
+        counted in :attr:`overruns`) or failed."""
         view = memoryview(data)
+        done = 0
         deadline = time.monotonic() + self.write_timeout
         while view:
             try:
                 k = os.write(self.fd, view)
                 view = view[k:]
+                done += k
                 self.bytes_written += k
             except BlockingIOError:
                 if time.monotonic() > deadline:
                     self.overruns += 1
-                    return False
+                    return done
                 select.select([], [self.fd], [], 0.05)
             except OSError:
-                return False
-        return True
+                return done
+        return done
 
     def _at_rate(self, rate, t_from):
         """The take decimated to ``rate``, from take time ``t_from`` s on."""
@@ -491,6 +507,7 @@ class BaseStation:
         t_pass = None
         paused_at = None
         rate = self.rate
+        pos = 0  # bytes of sched.data written
         while i < n and not self.stop_requested and self.rate == rate:
             if not self.streaming:
                 if t_pass is not None and paused_at is None:
@@ -515,9 +532,18 @@ class BaseStation:
                     continue
             else:
                 j = min(n, i + 64)
-            if not self._write(sched.data[off[i] : off[j]]):
-                self.streaming = False  # nobody is reading: pause as if stopped
+            if self._tail_end is not None:  # skip what _reply sent of the cut packet; the rest is written here
+                pos = max(pos, self._tail_end - len(self._tail))
+                self._tail, self._tail_end = b"", None
+            start = max(pos, int(off[i]))
+            pos = start + self._write(sched.data[start : off[j]])
+            if pos < off[j]:  # nobody is reading: pause as if stopped; the unsent bytes go first on START (nothing skipped)
+                self.streaming = False
+                i = int(np.searchsorted(off, pos, side="right")) - 1  # the packet the line stopped in
+                if pos > off[i]:
+                    self._tail, self._tail_end = bytes(sched.data[pos : off[i + 1]]), int(off[i + 1])
                 print("serve: the host stopped reading; paused until START", file=self.out, flush=True)
+                continue
             i = j
             self.poll_commands(0.0)
         return i
