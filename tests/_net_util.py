@@ -53,11 +53,11 @@ def served(take_path, *args, env=None):
     finally:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        try:
+            p.communicate(timeout=5)  # reads what is left and closes both pipes
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
 
 
 def orient(*args, timeout=60, **kw):

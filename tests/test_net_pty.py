@@ -104,7 +104,7 @@ def test_sigkill_keeps_all_but_the_last_second(source, tmp_path):
         time.sleep(2.6)
         t_kill = time.monotonic()
         cap.send_signal(signal.SIGKILL)
-        cap.wait(5)
+        cap.communicate(timeout=5)  # reaps it and closes its pipes
     got = read_take(out)  # opens despite the kill
     assert got.n_frames > 0
     # every frame sent up to 1 s before the kill is in the file
@@ -159,6 +159,35 @@ def test_port_errors_are_clear(tmp_path):
     assert not (tmp_path / "x.otake").exists()
     r = orient("capture", "bogus://x", "-o", tmp_path / "x.otake")
     assert r.returncode == 2 and "pyserial URL" in r.stderr
+
+
+@pytest.mark.parametrize("exc", ["PermissionError", "SerialException"])
+def test_permission_error_names_the_dialout_group_simulated(exc, monkeypatch, capsys):
+    """EACCES from pyserial (as a non-root user without the dialout group
+    gets it), simulated: open_port and `orient capture` name the fix."""
+    import errno
+
+    import serial
+
+    from core.cli import main
+    from core.errors import OrientInputError
+    from core.net import reader
+
+    def refuse(url, **kw):
+        if exc == "PermissionError":
+            raise PermissionError(errno.EACCES, "Permission denied", url)
+        raise serial.SerialException(errno.EACCES, f"could not open port {url}: [Errno 13] Permission denied: '{url}'")
+
+    monkeypatch.setattr(serial, "serial_for_url", refuse)
+    monkeypatch.setattr(reader.sys, "platform", "linux")
+    with pytest.raises(OrientInputError) as ei:
+        reader.open_port("/dev/ttyUSB0")
+    msg = str(ei.value)
+    assert msg.startswith("/dev/ttyUSB0:") and "permission denied" in msg
+    assert "dialout" in msg and "usermod -aG dialout" in msg
+    assert main(["capture", "/dev/ttyUSB0", "-o", "/nonexistent/x.otake"]) == 2
+    err = capsys.readouterr().err
+    assert "dialout" in err and "Traceback" not in err
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop to an unprivileged user")
