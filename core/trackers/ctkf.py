@@ -45,6 +45,14 @@ Parameters (defaults tuned on the ``../shared/data`` clips only; see
 
 Covariance updates use the Joseph form, so P stays symmetric positive
 definite.
+
+Implementation note: A, Q, R, H and the initial P all act on the three world
+axes identically and independently, so P is always ``P₂ ⊗ I₃`` — one 2×2
+covariance ``[[p_vv, p_va], [p_va, p_aa]]`` shared by the axes — and Σ in
+Eq. 5 is ``(p_vv [+ r_vel²]) I``.  The filter carries that 2×2 matrix in
+plain floats (the 6×6 form is :attr:`CTKFTracker._P`); this is the same
+filter as the 6×6 equations, to rounding (≈1e-16 relative), and several times
+cheaper per frame.
 """
 
 from __future__ import annotations
@@ -52,6 +60,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.special import erfc
 
 from .base import StepResult, Tracker, TrackResult, _check_arrays
 
@@ -60,8 +69,6 @@ _SQRT1_2 = 1.0 / math.sqrt(2.0)
 
 def p_h0(d):
     """Eq. 6: ``P(H0) = 2 Φ(−|d|) = erfc(|d| / √2)`` (vectorised)."""
-    from scipy.special import erfc
-
     return erfc(np.abs(d) * _SQRT1_2)
 
 
@@ -84,92 +91,181 @@ class CTKFTracker(Tracker):
 
     # ----------------------------------------------------------- model
     def _matrices(self, dt):
+        """Per-axis model for a frame of ``dt`` s: ``c = e^(−dt/τ)``, the
+        velocity and acceleration process noises ``q_v`` (m²/s²) and
+        ``q_a`` (m²/s⁴) of Eq. 3."""
         c = math.exp(-dt / self.tau)
-        A = np.eye(6)
-        A[0:3, 3:6] = np.eye(3) * dt
-        A[3:6, 3:6] = np.eye(3) * c
-        Q = np.zeros((6, 6))
-        Q[0:3, 0:3] = np.eye(3) * (self.sigma_vel_proc ** 2 * dt)
-        Q[3:6, 3:6] = np.eye(3) * (self.sigma_acc ** 2 * (1.0 - c * c))
-        return A, Q
+        return c, self.sigma_vel_proc ** 2 * dt, self.sigma_acc ** 2 * (1.0 - c * c)
 
     def _reset(self):
-        self._v_x = np.concatenate([self.start_vel, np.zeros(3)])
-        self._P = np.diag([self.sigma_vel0 ** 2] * 3 + [self.sigma_acc ** 2] * 3)
-        self._pos = self.start_pos.copy()
+        self._v = [float(x) for x in self.start_vel]     # m/s, per axis
+        self._a = [0.0, 0.0, 0.0]                         # m/s²
+        # the shared 2×2 covariance (P = P₂ ⊗ I₃)
+        self._pvv, self._pva, self._paa = self.sigma_vel0 ** 2, 0.0, self.sigma_acc ** 2
+        self._pos = [float(x) for x in self.start_pos]
         self._prev = None
         self._gap = 0.0
         self._cache_dt = None
-        R = np.diag([self.r_vel ** 2] * 3 + [self.r_acc ** 2] * 3)
-        self._R_full = R
-        self._R_acc = R[3:, 3:].copy()
+        self._rv2, self._ra2 = self.r_vel ** 2, self.r_acc ** 2
 
-    def _update(self, z, H, R):
-        """Kalman update, Joseph form."""
-        P = self._P
-        S = H @ P @ H.T + R
-        K = np.linalg.solve(S, H @ P).T
-        self._v_x = self._v_x + K @ (z - H @ self._v_x)
-        IKH = np.eye(6) - K @ H
-        P = IKH @ P @ IKH.T + K @ R @ K.T
-        self._P = 0.5 * (P + P.T)
+    @property
+    def _P(self):
+        """The full 6×6 covariance of ``[v, a]`` (``P₂ ⊗ I₃``)."""
+        return np.kron(np.array([[self._pvv, self._pva], [self._pva, self._paa]]), np.eye(3))
 
-    _H_FULL = np.eye(6)
-    _H_ACC = np.eye(6)[3:]
+    @property
+    def _v_x(self):
+        """The state ``[v_x, v_y, v_z, a_x, a_y, a_z]`` (m/s, m/s²)."""
+        return np.array(self._v + self._a)
+
+    def _joseph(self, m00, m01, m10, m11, g00, g01, g11):
+        """``P ← M P Mᵀ + G`` for the 2×2 covariance (M = I − KH, G = K R Kᵀ),
+        symmetrised."""
+        pvv, pva, paa = self._pvv, self._pva, self._paa
+        # MP
+        a00 = m00 * pvv + m01 * pva
+        a01 = m00 * pva + m01 * paa
+        a10 = m10 * pvv + m11 * pva
+        a11 = m10 * pva + m11 * paa
+        self._pvv = a00 * m00 + a01 * m01 + g00
+        self._pva = 0.5 * ((a00 * m10 + a01 * m11) + (a10 * m00 + a11 * m01)) + g01
+        self._paa = a10 * m10 + a11 * m11 + g11
+
+    def _update_acc(self, am):
+        """Eq. 4, the accelerometer alone: ``z = a + noise(r_acc)`` per axis."""
+        S = self._paa + self._ra2
+        kv, ka = self._pva / S, self._paa / S
+        v, a = self._v, self._a
+        for i in range(3):
+            e = am[i] - a[i]
+            v[i] += kv * e
+            a[i] += ka * e
+        r = self._ra2
+        self._joseph(1.0, -kv, 0.0, 1.0 - ka, r * kv * kv, r * kv * ka, r * ka * ka)
+
+    def _update_full(self, vm, am):
+        """Eq. 4 with the anchor velocity: ``z = [v_j*, a] + noise`` per axis."""
+        pvv, pva, paa = self._pvv, self._pva, self._paa
+        rv, ra = self._rv2, self._ra2
+        s00, s01, s11 = pvv + rv, pva, paa + ra
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+        # K = P S⁻¹
+        k00 = pvv * i00 + pva * i01
+        k01 = pvv * i01 + pva * i11
+        k10 = pva * i00 + paa * i01
+        k11 = pva * i01 + paa * i11
+        v, a = self._v, self._a
+        for i in range(3):
+            ev, ea = vm[i] - v[i], am[i] - a[i]
+            v[i] += k00 * ev + k01 * ea
+            a[i] += k10 * ev + k11 * ea
+        self._joseph(1.0 - k00, -k01, -k10, 1.0 - k11,
+                     rv * k00 * k00 + ra * k01 * k01, rv * k00 * k10 + ra * k01 * k11,
+                     rv * k10 * k10 + ra * k11 * k11)
+
+    def _advance(self, vj, am, dt, valid, probs):
+        """One frame from the candidate velocities ``vj`` (P, 3) m/s (None on
+        the first frame) and the pelvis acceleration ``am`` (3 floats,
+        m/s²); writes Eq. 6's probabilities into ``probs`` (P,) and returns
+        the anchor (``-1``: none).  Shared by :meth:`step` and :meth:`run`."""
+        if vj is None:
+            # first frame: acceleration measurement only
+            self._update_acc(am)
+            return -1
+        if self._cache_dt != dt:
+            self._c, self._qv, self._qa = self._matrices(dt)
+            self._cache_dt = dt
+        c = self._c
+        v, a = self._v, self._a
+        for i in range(3):
+            v[i] += dt * a[i]
+            a[i] *= c
+        pvv, pva, paa = self._pvv, self._pva, self._paa
+        tv = pva + dt * paa
+        self._pvv = (pvv + dt * pva) + dt * tv + self._qv
+        self._pva = c * tv
+        self._paa = c * (c * paa) + self._qa
+        sig = self._pvv + (self._rv2 if self.sigma == "pvv+r" else 0.0)
+        dv = vj - v
+        d2 = np.einsum("pi,pi->p", dv, dv)                     # Eq. 5, Σ = sig I
+        d2 *= 1.0 / sig
+        np.sqrt(d2, out=d2)
+        d2 *= _SQRT1_2
+        erfc(d2, out=probs)                                    # Eq. 6 (d ≥ 0)
+        j = int(np.argmax(probs))                              # Eq. 7
+        if valid and probs[j] >= self.reject:
+            self._update_full(vj[j].tolist(), am)
+            anchor = j
+        else:
+            self._update_acc(am)
+            anchor = -1
+        pos = self._pos
+        for i in range(3):
+            pos[i] += v[i] * dt
+        return anchor
 
     def _step(self, posture, acc_world, dt, valid):
-        if self._cache_dt != dt:
-            self._A, self._Q = self._matrices(dt)
-            self._cache_dt = dt
+        am = np.asarray(acc_world, dtype=float).reshape(3).tolist()
         probs = None
-        anchor = -1
-        a = np.asarray(acc_world, dtype=float).reshape(3)
         if self._prev is None:
-            # first frame: acceleration measurement only
-            self._update(a, self._H_ACC, self._R_acc)
+            self._advance(None, am, dt, valid, None)
+            anchor = -1
         else:
-            self._v_x = self._A @ self._v_x
-            P = self._A @ self._P @ self._A.T + self._Q
-            self._P = 0.5 * (P + P.T)
             gap = self._gap + dt                                   # s since the last valid posture
             vj = -(posture - self._prev) / gap                     # (P, 3)
-            Sig = self._P[:3, :3] + (self._R_full[:3, :3] if self.sigma == "pvv+r" else 0.0)
-            dv = vj - self._v_x[:3]
-            d2 = np.einsum("pi,pi->p", dv, np.linalg.solve(Sig, dv.T).T)   # Eq. 5
-            probs = p_h0(np.sqrt(np.maximum(d2, 0.0)))                   # Eq. 6
-            j = int(np.argmax(probs))                                    # Eq. 7
-            if valid and probs[j] >= self.reject:
-                self._update(np.concatenate([vj[j], a]), self._H_FULL, self._R_full)
-                anchor = j
-            else:
-                self._update(a, self._H_ACC, self._R_acc)
-            self._pos = self._pos + self._v_x[:3] * dt
+            probs = np.empty(posture.shape[0])
+            anchor = self._advance(vj, am, dt, valid, probs)
         if valid or self._prev is None:
             self._prev = posture.copy()
             self._gap = 0.0
         else:
             self._gap += dt
-        return StepResult(self._pos.copy(), probs, anchor)
+        return StepResult(np.array(self._pos), probs, anchor)
 
     def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None) -> TrackResult:
-        """The recursion of :meth:`step` over the take (with diagnostics)."""
+        """The recursion of :meth:`step` over the take (with diagnostics),
+        candidate velocities precomputed for all frames."""
         p, acc = _check_arrays(posture, acc_world, self.n_points)
         n, npts = p.shape[:2]
-        valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+        dt = self.dt if dt is None else float(dt)
+        valid_l = (np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)).tolist()
         self.reset()
         pos = np.zeros((n, 3))
         vel = np.zeros((n, 3))
         probs = np.zeros((n, npts))
         anchor = np.full(n, -1, np.int64)
         pvv = np.zeros(n)
+        if n == 0:
+            return TrackResult(pos, probs, anchor, {"vel": vel, "rejected": np.zeros(0, bool), "P_vv": pvv})
+        # the last valid posture before each frame and the time since it
+        # (the same running sum as step's gap)
+        prev = np.zeros(n, np.int64)
+        gap = np.full(n, dt)
+        last, g = 0, 0.0
+        for k in range(1, n):
+            prev[k] = last
+            gap[k] = g + dt
+            if valid_l[k]:
+                last, g = k, 0.0
+            else:
+                g += dt
+        vj = -(p - p[prev]) / gap[:, None, None]
+        acc_l = acc.tolist()
+        pos_l, vel_l, anc_l, pvv_l = [None] * n, [None] * n, [-1] * n, [0.0] * n
+        adv = self._advance
         for k in range(n):
-            r = self.step(p[k], acc[k], dt, valid[k])
-            pos[k] = r.pos
-            vel[k] = self._v_x[:3]
-            if r.contact_prob is not None:
-                probs[k] = r.contact_prob
-            anchor[k] = r.anchor
-            pvv[k] = self._P[0, 0]
+            anc_l[k] = adv(vj[k] if k else None, acc_l[k], dt, valid_l[k], probs[k])
+            pos_l[k] = tuple(self._pos)
+            vel_l[k] = tuple(self._v)
+            pvv_l[k] = self._pvv
+        pos[:] = pos_l
+        vel[:] = vel_l
+        anchor[:] = anc_l
+        pvv[:] = pvv_l
+        self._prev = p[last].copy()
+        self._gap = g
+        self.k = n
         rejected = anchor < 0
         rejected[0] = False
         return TrackResult(pos, probs, anchor, {"vel": vel, "rejected": rejected, "P_vv": pvv})
