@@ -48,8 +48,8 @@ the chord).  ``rot`` is the signed angle (deg) from the true chord to the
 estimated one: a heading bias ψ of the legs shows up as rot ≈ ψ and a
 cross-track error ≈ ψ · chord.
 
-    .venv/bin/python bench/bench_error_budget.py            # 4 clips x seed 0, ~5 min
-    .venv/bin/python bench/bench_error_budget.py --full     # 4 clips x 3 seeds, ~15 min
+    .venv/bin/python bench/bench_error_budget.py            # 4 clips x seed 0, ~3 min
+    .venv/bin/python bench/bench_error_budget.py --full     # 4 clips x 3 seeds, ~9 min
     options: --presets consumer orient3  --seeds 0 1  --clips cmu16_15_walk ...
              --write  (rewrite the generated part of docs/error-budget.md)
 """
@@ -484,7 +484,7 @@ END = "<!-- END GENERATED -->"
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--full", action="store_true", help="3 seeds instead of 1 (~15 min)")
+    ap.add_argument("--full", action="store_true", help="3 seeds instead of 1 (~9 min)")
     ap.add_argument("--presets", nargs="+", default=["consumer", "orient3"], choices=sorted(PRESETS))
     ap.add_argument("--clips", nargs="+", default=None, choices=[c.name for c in E.CLIPS])
     ap.add_argument("--seeds", nargs="+", type=int, default=None)
