@@ -142,27 +142,40 @@ def _i16(x, scale):
     return np.where(bad, -32768, v).astype(np.int64)
 
 
+def rate_divisor(take_rate, rate):
+    """m = take_rate / rate if it is an integer ≥ 1 (the take can be sent
+    at ``rate`` by keeping every m-th frame), else ``None``."""
+    m = float(take_rate) / float(rate) if rate else 0.0
+    return int(round(m)) if m >= 1 and abs(m - round(m)) < 1e-9 else None
+
+
+def _take_rows(take, rows, **changes):
+    """``take`` reduced to the frames ``rows`` (index array), with
+    ``changes`` (e.g. a new ``frame_index``) applied; no truth."""
+    import dataclasses
+
+    cb = None if take.contact_bits is None else np.asarray(take.contact_bits)[rows]
+    fields = dict(frame_index=take.frame_index[rows], quat=take.quat[rows], valid=take.valid[rows], acc=take.acc[rows],
+                  acc_valid=take.acc_valid[rows], contact_bits=cb, truth=None, calibration=dict(take.calibration))
+    fields.update(changes)
+    return dataclasses.replace(take, **fields)
+
+
 def decimate(take, rate):
     """``take`` at a lower TDMA rate (``SET_RATE``): every m-th frame, m =
     take.rate / rate (an integer ≥ 1, else ValueError), with the frame
     counter counting frames at the new rate (``(frame_index − f0) / m``; a
     take frame that is not on the new grid is not sent).  The raw samples
     are kept (they are looked up by time)."""
-    m = float(take.rate) / float(rate)
-    if not (m >= 1 and abs(m - round(m)) < 1e-9):
+    m = rate_divisor(take.rate, rate)
+    if m is None:
         raise ValueError(f"cannot send a {take.rate:g} Hz take at {rate:g} Hz (not an integer divisor)")
-    m = int(round(m))
     if m == 1:
         return take
-    import dataclasses
-
     f0 = int(take.frame_index[0]) if take.n_frames else 0
     rel = take.frame_index - f0
     rows = np.flatnonzero(rel % m == 0)
-    cb = None if take.contact_bits is None else np.asarray(take.contact_bits)[rows]
-    return dataclasses.replace(take, rate=float(rate), frame_index=f0 + rel[rows] // m, quat=take.quat[rows],
-                               valid=take.valid[rows], acc=take.acc[rows], acc_valid=take.acc_valid[rows],
-                               contact_bits=cb, truth=None, calibration=dict(take.calibration))
+    return _take_rows(take, rows, rate=float(rate), frame_index=f0 + rel[rows] // m)
 
 
 @dataclass
@@ -403,8 +416,7 @@ class BaseStation:
                 self.streaming = False
             elif t == PacketType.SET_RATE:
                 r = int(pk.values[i, 0])
-                m = float(self.take.rate) / r if r else 0.0
-                if r not in (16, 32, 64) or not (m >= 1 and abs(m - round(m)) < 1e-9):
+                if r not in (16, 32, 64) or rate_divisor(self.take.rate, r) is None:
                     res = AckResult.BAD_ARGUMENT  # not a network rate, or not a decimation of the take
                 else:
                     self.rate = float(r)  # run() decimates the take to it
@@ -459,13 +471,11 @@ class BaseStation:
             import dataclasses
 
             rows = np.flatnonzero(tk.times >= t_from - 1e-9)
-            cb = None if tk.contact_bits is None else np.asarray(tk.contact_bits)[rows]
             t_first = float(tk.times[rows[0]]) if len(rows) else 0.0
             raw = tk.raw
             if raw is not None:  # raw sample times stay on the new sub-take's clock
                 raw = dataclasses.replace(raw, times=np.asarray(raw.times, float) - t_first)
-            tk = dataclasses.replace(tk, frame_index=tk.frame_index[rows], quat=tk.quat[rows], valid=tk.valid[rows], acc=tk.acc[rows],
-                                     acc_valid=tk.acc_valid[rows], contact_bits=cb, raw=raw, truth=None, calibration=dict(tk.calibration))
+            tk = _take_rows(tk, rows, raw=raw)
         return tk
 
     def run(self):
