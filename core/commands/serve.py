@@ -9,6 +9,11 @@ corruption injected from ``--seed``.  ``--log FILE.npz`` records exactly
 what was dropped, damaged and delivered.  ``--raw-devices LIST`` puts those
 devices in raw 9-axis mode: they send the take's raw samples (RAW9), which
 the host fuses (``orient capture`` / ``orient live``).
+
+The network runs at the take's rate until the host's SET_RATE, which the
+hosts always send (and wait for its ACK): a rate that divides the take's
+is served by decimation, any other is refused, so ``orient capture``
+without ``--rate`` records a 32 Hz take at 32 Hz (docs/protocol.md §4).
 """
 
 from __future__ import annotations

@@ -529,7 +529,7 @@ class BaseStation:
                 t_pass = now
                 if self.t_started is None:
                     self.t_started = time.monotonic()
-                    print(f"serve: streaming started at monotonic {self.t_started:.6f}", file=self.out, flush=True)
+                    print(f"serve: streaming started at monotonic {self.t_started:.6f}, {self.rate:g} Hz (take {self.take.rate:g} Hz)", file=self.out, flush=True)
             if paused_at is not None:
                 t_pass += now - paused_at
                 paused_at = None
