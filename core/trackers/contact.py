@@ -194,17 +194,17 @@ class ContactTracker(Tracker):
         self._P16 = self._P.reshape(3, 16)           # a view: P is only ever updated in place
         self._P16_tmp = np.empty((3, 16))
         self._s_tmp = np.empty((3, 4))
-        self._z3 = np.empty(3)
+        self._z3 = np.empty((3, 1, 1))
 
     # ------------------------------------------------------- primitives
     def _scalar_update(self, h, z, r2, axes=slice(None)):
         """Per-axis scalar measurement ``z_a = h · s_a + noise(r2)``."""
-        self._update_h(np.broadcast_to(h, self._s[axes].shape)[:, :, None], z, r2, axes)
+        self._update_h(np.broadcast_to(h, self._s[axes].shape)[:, :, None], np.reshape(z, (-1, 1, 1)), r2, axes)
 
     def _update3(self, H, z, r2):
         """One scalar measurement per axis, all three axes at once:
         ``z_a = H_a · s_a + noise(r2_a)`` with H (3, 4, 1) (column per
-        axis) and r2 (3, 1, 1)."""
+        axis), z and r2 (3, 1, 1)."""
         self._update_h(H, z, r2, slice(None))
 
     def _update_h(self, Hc, z, r2, axes):
@@ -212,7 +212,7 @@ class ContactTracker(Tracker):
         out for a scalar measurement: ``P − K Phᵀ − Ph Kᵀ + S K Kᵀ`` with
         ``Ph = P Hᵀ`` and ``S = H P Hᵀ + r`` (the same expression, valid for
         any gain, without 4×4 products).  Hc (n, 4, 1): H per axis as a
-        column; z (n,); r2 scalar or (n, 1, 1).  Written with batched matrix products (fewer numpy
+        column; z (n, 1, 1); r2 scalar or (n, 1, 1).  Written with batched matrix products (fewer numpy
         calls per frame); every H used here has at most two non-zero
         entries, ±1, so the products are exact whatever the summation order
         and the result is the same as the element-wise sums."""
@@ -222,7 +222,7 @@ class ContactTracker(Tracker):
         PhT = Ph.transpose(0, 2, 1)                   # (n, 1, 4)
         S = (PhT @ Hc) + r2                           # (n, 1, 1)
         K = Ph / S                                    # (n, 4, 1)
-        s += K[:, :, 0] * (z - (s[:, None, :] @ Hc)[:, 0, 0])[:, None]
+        s[:, :, None] += K * (z - s[:, None, :] @ Hc)
         KPh = K * PhT                                 # (n, 4, 4) K Phᵀ
         D = (S * K) * K.transpose(0, 2, 1)
         D -= KPh
@@ -374,8 +374,9 @@ class ContactTracker(Tracker):
                         self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
                     else:
                         zv = self._z3
-                        zv[:2] = posture[lock, :2]
-                        zv[2] = zl
+                        zv[0, 0, 0] = posture[lock, 0]
+                        zv[1, 0, 0] = posture[lock, 1]
+                        zv[2, 0, 0] = zl
                         self._update3(self._H_LOCK, zv, self._R_LOCK)
                 anchor = lock
                 used = True
@@ -433,7 +434,9 @@ class ContactTracker(Tracker):
         h = float(self._s[2, _X]) + zmin
         fl = self._floors
         L = fl[0] if len(fl) == 1 else min(fl, key=lambda f: abs(h - f))
-        gate = max(self.floor_tol, self.floor_gate * math.sqrt(self._P[2, _X, _X] + self.r_lowz ** 2))
+        gate = self.floor_gate * math.sqrt(float(self._P[2, _X, _X]) + self.r_lowz ** 2)
+        if gate < self.floor_tol:
+            gate = self.floor_tol
         return L - zmin if abs(h - L) <= gate else None
 
     def _new_floor(self, i, zmin, Lv, dh, dt):
