@@ -10,7 +10,10 @@ does not depend on the motion's content beyond contact switches, which the
 walk has plenty of).  Without ../shared/data it falls back to a synthetic
 random-walk posture of the built-in body.
 
-    .venv/bin/python bench/bench_trackers.py [--frames 38400]
+    .venv/bin/python bench/bench_trackers.py [--frames 38400] [--repeat 3]
+
+``--repeat N`` runs each batch N times and prints the fastest (the machine
+is shared: the minimum is the least disturbed run).
 """
 
 from __future__ import annotations
@@ -55,19 +58,23 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=38400)
     ap.add_argument("--steps", type=int, default=3000, help="streaming steps timed")
+    ap.add_argument("--repeat", type=int, default=1, help="batch runs per tracker; the fastest is printed")
     args = ap.parse_args(argv)
     body, post, acc, t_post, what = inputs(args.frames)
     n = len(post)
-    print(f"input: {what}, {n} frames, {post.shape[1]} points")
+    print(f"input: {what}, {n} frames, {post.shape[1]} points; batch: fastest of {max(1, args.repeat)} run(s)")
     if np.isfinite(t_post):
         print(f"posture (BodyModel.fk) batch: {t_post * n:.3f} s for {n} frames")
     dt = 1 / 64
     for name in TRACKERS:
         tr = make_tracker(name, body, 64.0)
         tv = np.zeros((n, 3)) if name == "ict" else None
-        t0, c0 = time.perf_counter(), time.process_time()
-        tr.run(post, acc, dt, truth_vel=tv)
-        t_batch, c_batch = time.perf_counter() - t0, time.process_time() - c0
+        t_batch = c_batch = np.inf
+        for _ in range(max(1, args.repeat)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            tr.run(post, acc, dt, truth_vel=tv)
+            t_batch = min(t_batch, time.perf_counter() - t0)
+            c_batch = min(c_batch, time.process_time() - c0)
         line = f"{name:8s} batch {t_batch:6.3f} s wall, {c_batch:6.3f} s CPU ({1e6 * t_batch / n:6.1f} us/frame)"
         if name == "contact":
             t0 = time.perf_counter()
