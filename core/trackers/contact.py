@@ -195,6 +195,13 @@ class ContactTracker(Tracker):
         self._P16_tmp = np.empty((3, 16))
         self._s_tmp = np.empty((3, 4))
         self._z3 = np.empty((3, 1, 1))
+        self._Pvv = self._P[:, _V, _V]                # views (s and P are updated in place)
+        self._sv = self._s[:, _V]
+        # constants as 0-d arrays (cheaper ufunc operands than Python floats)
+        self._c_rv2 = np.array(self.r_vel ** 2)
+        self._c_fs2 = np.array(self._m_half_inv_fs2)
+        self._c_feps = np.array(self.floor_eps)
+        self._c_L0 = np.array(L0)
 
     # ------------------------------------------------------- primitives
     def _scalar_update(self, h, z, r2, axes=slice(None)):
@@ -301,8 +308,8 @@ class ContactTracker(Tracker):
         used = False
         if vj is not None:
             # ---- hypotheses: which point is stationary? (Eq. 5 with S = P_vv + R)
-            Sv = P[:, _V, _V] + self.r_vel ** 2                   # (3,)
-            nu = vj - s[:, _V]                                    # (P, 3)
+            Sv = self._Pvv + self._c_rv2                          # (3,) P_vv + r_vel²
+            nu = vj - self._sv                                    # (P, 3)
             # exp(−d²/2), d² = Σ_a ν_a²/Sv_a (the −½ folded into the weights:
             # a power-of-two scaling, exact)
             Lv = np.exp((nu * nu) @ (-0.5 / Sv))
@@ -318,16 +325,16 @@ class ContactTracker(Tracker):
                 fa = np.asarray(fl)
                 dh = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
             W = dh * dh
-            W *= self._m_half_inv_fs2
+            W *= self._c_fs2
             np.exp(W, out=W)
-            W += self.floor_eps
+            W += self._c_feps
             L = prior * Lv
             L *= W
             if self.f_free is not None:
                 # free fall: the pelvis's specific force |a − g| ≈ 0 means no
                 # ground reaction — nothing can be planted (run, jump flights)
                 L *= self._free_factor(a) if ff is None else ff
-            np.divide(L, L + self._L0, out=probs)
+            np.divide(L, L + self._c_L0, out=probs)
             self._new_floor(ilow, zmin, Lv, dh, dt)
             # ---- lock management
             lock = self._lock
@@ -554,13 +561,12 @@ class _Record:
         self.k = 0
 
     def append(self, F, s, P):
-        """Transition into frame k and the a-priori state (before updates)."""
+        """Transition into frame k and the a-priori state (before updates);
+        every frame's append is followed by its :meth:`post`."""
         k = self.k
         self.F[k] = F
         self.xm[k] = s
         self.Pm[k] = P
-        self.x[k] = s   # overwritten by post() when the frame has updates
-        self.P[k] = P
 
     def post(self, s, P, _rejected):
         k = self.k
@@ -580,6 +586,11 @@ class _Record:
         G = np.swapaxes(GT, -1, -2)
         xs = np.empty_like(x)
         xs[-1] = x[-1]
+        d = np.empty((3, 4))
+        e = np.empty((3, 4))
+        einsum, subtract, add = np.einsum, np.subtract, np.add
         for k in range(n - 2, -1, -1):
-            xs[k] = x[k] + np.einsum("aij,aj->ai", G[k], xs[k + 1] - xm[k + 1])
+            subtract(xs[k + 1], xm[k + 1], out=d)
+            einsum("aij,aj->ai", G[k], d, out=e)
+            add(x[k], e, out=xs[k])
         return xs
