@@ -129,15 +129,16 @@ def test_sigterm_stops_cleanly_and_port_vanishing_keeps_the_take(source, tmp_pat
     assert "stopped" in so
     got = read_take(out)
     assert "recovered" not in got.header and got.n_frames > 64
-    # nothing the base station sent before the STOP is lost: its log (every frame it sent in full, until it was
-    # stopped itself) is the take's frames, all delivered; at most the frame it was sending when STOP came is extra (partial)
+    # nothing the base station sent before the STOP is lost: its log (every frame of which it sent something, the
+    # one it was sending when STOP came possibly partial) is exactly the take's frames and what they hold
     lg = np.load(log)
     n = len(lg["frame"])
-    assert n > 64 and lg["delivered"].all()
-    assert got.n_frames in (n, n + 1), (got.n_frames, n)
-    np.testing.assert_array_equal(got.frame_index[:n], lg["frame"])
-    np.testing.assert_array_equal(got.valid[:n], lg["delivered"])
-    np.testing.assert_array_equal(take_quat_int16(got)[:n], take_quat_int16(src)[np.arange(n) % src.n_frames])
+    assert n > 64 and lg["delivered"][:-1].all()
+    assert got.n_frames == n, (got.n_frames, n)
+    np.testing.assert_array_equal(got.frame_index, lg["frame"])
+    np.testing.assert_array_equal(got.valid, lg["delivered"])
+    ok = got.valid
+    np.testing.assert_array_equal(take_quat_int16(got)[ok], take_quat_int16(src)[np.arange(n) % src.n_frames][ok])
     assert f"captured {got.n_frames} frames" in so
     # the server goes away mid-capture: a clear error, exit 1, the take kept and closed
     out2 = tmp_path / "vanish.otake"

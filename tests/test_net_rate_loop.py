@@ -95,12 +95,16 @@ def test_set_rate_while_streaming_continues_at_the_new_rate():
 
     qi = quantise_quat(q)
     src = quantise_quat(tk.quat)
-    rows = [int(np.flatnonzero((src[:, 1] == qi[i, 1]).all(axis=1))[0]) for i in range(len(fi)) if valid[i, 1]]
+    # the take row of each frame, from any device received in it (the frame cut by the switch may lack some)
+    known = [i for i in range(len(fi)) if valid[i].any()]
+    dev_of = [int(np.flatnonzero(valid[i])[0]) for i in known]
+    rows = [int(np.flatnonzero((src[:, j] == qi[i, j]).all(axis=1))[0]) for i, j in zip(known, dev_of)]
     d = np.diff(rows)
     assert set(d[: 40].tolist()) == {1}  # 64 Hz at first
     assert set(d[-8:].tolist()) == {4}  # 16 Hz at the end
     assert rows[-1] == 252  # to the take's last 16 Hz frame
     assert set(d.tolist()) <= {1, 2, 3, 4}  # no take time skipped or repeated across the switch
+    assert (~valid.all(axis=1)).sum() <= 1 and len(known) >= len(fi) - 1  # at most the frame cut by the switch is partial
 
 
 def test_loop_repeats_bursts_in_every_pass(source, tmp_path):

@@ -195,6 +195,8 @@ class Schedule:
     n_packets: int
     rate: float = 64.0
     seq: np.ndarray | None = None  # (n_frames, 15) sequence number of each frame's sample
+    pk_row: np.ndarray | None = None  # (n_packets,) frame row of each packet (data, FRAME_END, STATUS)
+    pk_dev: np.ndarray | None = None  # (n_packets,) device of each intact data packet, −1 for the others
 
 
 def _seq_counters(send):
@@ -267,7 +269,7 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
         flags |= np.where(cb == 1, Flag.CONTACT, 0)
     slot = (dv + 1) / (D + 2)  # slot position within the frame, fraction of the period
     t_data = (fr + slot) / rate
-    pk = [dict(types=types, dev=dv, frame=all_frames[fr], seq=seq[fr, dv], flags=flags, values=values, t=t_data, row=fr)]
+    pk = [dict(types=types, dev=dv, frame=all_frames[fr], seq=seq[fr, dv], flags=flags, values=values, t=t_data, row=fr, frow=fr)]
     # ---- duplicates
     if dup > 0 and len(fr):
         d = rng.random(len(fr)) < dup
@@ -278,7 +280,8 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     ev = np.zeros((span, 9), np.int64)
     ev[:, 0] = mask
     pk.append(dict(types=np.full(span, int(PacketType.FRAME_END)), dev=np.full(span, BASE_ID), frame=all_frames, seq=np.arange(span) % 256,
-                   flags=np.zeros(span, np.int64), values=ev, t=(np.arange(span) + (D + 1) / (D + 2)) / rate, row=np.full(span, -1)))
+                   flags=np.zeros(span, np.int64), values=ev, t=(np.arange(span) + (D + 1) / (D + 2)) / rate, row=np.full(span, -1),
+                   frow=np.arange(span)))
     # ---- status: one shared slot per frame, round robin over present devices
     if status and span:
         present = np.flatnonzero(tx.any(axis=0))
@@ -292,7 +295,8 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
             sv[:, 2] = -40 - (rng.random(span) * 30).astype(np.int64)  # rssi dBm
             sel = np.flatnonzero(ok)
             pk.append(dict(types=np.full(len(sel), int(PacketType.STATUS)), dev=who[sel], frame=all_frames[sel], seq=seq[sel, who[sel]],
-                           flags=np.zeros(len(sel), np.int64), values=sv[sel], t=(sel + 0.5 / (D + 2)) / rate, row=np.full(len(sel), -1)))
+                           flags=np.zeros(len(sel), np.int64), values=sv[sel], t=(sel + 0.5 / (D + 2)) / rate, row=np.full(len(sel), -1),
+                           frow=sel))
     cat = {k: np.concatenate([p[k] for p in pk]) for k in pk[0]}
     if jitter_ms > 0:
         cat["t"] = cat["t"] + rng.random(len(cat["t"])) * jitter_ms / 1000.0
@@ -320,14 +324,25 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     delivered = np.zeros((span, D), bool)
     delivered[cat["row"][intact], cat["dev"][intact]] = True
     damaged = recv & ~delivered
-    return (Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk, rate, seq),
+    pk_dev = np.where(intact, cat["dev"], -1)
+    return (Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk, rate, seq, cat["frow"], pk_dev),
             seq[-1] + 1 if span else seq0)
 
 
-def _truncate(s: Schedule, k: int) -> Schedule:
-    """The schedule's truth for its first k frames (a stopped pass)."""
-    return Schedule(s.data, s.offsets, s.send_time, s.frame[:k], s.dropped[:k], s.damaged[:k], s.delivered[:k], s.n_packets, s.rate,
-                    None if s.seq is None else s.seq[:k])
+def _truncate(s: Schedule, sent: int):
+    """A pass cut after its first ``sent`` packets (stop, rate change):
+    ``(truth, k)`` — the truth of its first k frames, every frame of which
+    at least one packet went out (the last ones possibly partial: their
+    unsent samples are not delivered, counted damaged), and k, the frame
+    row to go on from."""
+    k = int(s.pk_row[:sent].max()) + 1 if sent else 0
+    delivered = np.zeros((k, s.delivered.shape[1]), bool)
+    rows, devs = s.pk_row[:sent], s.pk_dev[:sent]
+    ok = devs >= 0
+    delivered[rows[ok], devs[ok]] = True
+    damaged = s.damaged[:k] | (s.delivered[:k] & ~delivered)
+    return (Schedule(s.data, s.offsets, s.send_time, s.frame[:k], s.dropped[:k], damaged, delivered, s.n_packets, s.rate,
+                     None if s.seq is None else s.seq[:k]), k)
 
 
 class BaseStation:
@@ -490,15 +505,23 @@ class BaseStation:
             sched, seq_next = build_schedule(tk, start_frame=start_frame, seq0=self._seq, t0=t_from, **self.opts)
             sent = self._play(sched)
             if self.stop_requested or self.rate != rate:
-                # the frames whose packets were all sent before the stop / rate change
-                k = int(np.searchsorted(sched.frame, sched.frame[0] + int(sched.send_time[sent - 1] * sched.rate) if sent else sched.frame[0]))
-                self._logs.append(_truncate(sched, k))
+                # the frames of which something was sent before the stop / rate change (the last may be partial)
+                truth, k = _truncate(sched, sent)
+                self._logs.append(truth)
                 self._write_log()
                 if self.stop_requested:
                     break
-                if sent:  # continue from frame k's take time, at the new rate, on the next counter value
-                    self._seq = sched.seq[min(k, len(sched.seq) - 1)]
-                    start_frame = int(sched.frame[min(k, len(sched.frame) - 1)]) + 1
+                if k >= len(sched.frame):  # the whole pass went out
+                    self._seq = seq_next
+                    start_frame = int(sched.frame[-1]) + 1
+                    t_from = 0.0
+                    self.passes += 1
+                    if not self.loop:
+                        break
+                    continue
+                if k:  # continue from frame k's take time, at the new rate, on frame k's counter value
+                    self._seq = sched.seq[k]
+                    start_frame = int(sched.frame[k])
                     t_from += k / sched.rate
                 continue
             self._seq = seq_next
