@@ -365,8 +365,8 @@ class BaseStation:
     decimates the take: every (take.rate / r)-th frame is sent and the TDMA
     counter counts frames at r.  It takes effect at once: before START the
     first frame is sent at r; while streaming, the pass is cut after the
-    last fully sent frame and continues from the same take time at r, on
-    the next counter value.
+    frame being sent (logged with what of it went out) and continues at r
+    from the next frame's take time, on the next counter value.
     """
 
     def __init__(self, take, fd, speed=1.0, loss=0.0, corrupt=0.0, dup=0.0, jitter_ms=0.0, bursts=(), seed=0, loop=False,
