@@ -176,6 +176,20 @@ def test_reader_raises_on_refused_or_unanswered_set_rate(source32):
             assert rd.rate == 16.0 and rd.assembler.rate == 16.0
         finally:
             rd.close()
+        from core.net.live import LiveTracker
+
+        live = LiveTracker(pty, tracker="int")  # no rate: learns 32 Hz, and its tracker steps at it
+        try:
+            assert live.rate == 32.0 and live.reader.rate == 32.0 and live.tracker.rate == 32.0
+            deadline = time.monotonic() + 5
+            blocks = []
+            while sum(len(b) for b in blocks) < 16 and time.monotonic() < deadline:
+                blocks += live.get()
+                time.sleep(0.05)
+            fi = np.concatenate([b.frame_index for b in blocks])
+            np.testing.assert_array_equal(np.diff(fi), 1)
+        finally:
+            live.close()
     # a line that never answers (loop:// echoes our own commands back): no ACK → error, not a guessed rate
     with pytest.raises(OrientInputError, match="no reply"):
         SerialReader("loop://", reply_timeout=0.3)
