@@ -2,13 +2,16 @@
 
 :class:`SerialReader` opens a real port (``/dev/ttyUSB0``, ``COM3``; see
 :func:`list_ports`) or any pyserial URL (``loop://``, ``socket://host:port``,
-a pty path), sends START, and runs a daemon thread that reads whatever bytes
+a pty path), runs a daemon thread that reads whatever bytes
 are waiting, decodes them (:class:`core.net.codec.StreamDecoder`, vectorised)
 and assembles frames (:class:`core.net.assembler.FrameAssembler`).  Frames
 go into a queue that the consumer drains without ever blocking
 (:meth:`SerialReader.get`); an optional ``on_block`` callback runs in the
 reader thread for work that must follow every frame at once (live
 tracking).  Per-device packet rate and loss: :meth:`SerialReader.stats`.
+Before START it agrees the frame rate with the base station (SET_RATE and
+its ACK; a refusal is an :class:`OrientInputError`), and on closing it
+sends STOP and reads on until STOP's ACK, so nothing sent is left unread.
 
 Errors are reported in words a user can act on: a missing port lists the
 ports that exist, a permission error names the dialout group, a port that
