@@ -168,6 +168,9 @@ class NetSource:
         # declination 0: the take's world is magnetic-north referenced
         raw_filter = core_module("net.assembler").host_raw_filter(self.rate)
         self.reader = reader_mod.SerialReader(port, baudrate=baudrate, queue_frames=None, raw_filter=raw_filter)
+        # the frame rate the base station confirmed (SET_RATE's ACK), which
+        # the assembler and the host raw filters already run at
+        self.rate = float(self.reader.rate)
         self._keep = keep  # objects to close with the source (simulated base station)
 
     def read(self, timeout=0.05):

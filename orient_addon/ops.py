@@ -236,6 +236,7 @@ def _connect(op, context, open_source, cannot_open, connected):
     except OSError as exc:
         op.report({"ERROR"}, cannot_open(exc))
         return {"CANCELLED"}
+    rate = getattr(src, "rate", rate)  # a network source knows the rate the base station confirmed
     if _start_session(op, context, src, body, rate) is None:
         src.close()
         return {"CANCELLED"}
