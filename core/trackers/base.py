@@ -24,6 +24,7 @@ Section 4.2: positions of the joints "relative to the root of the model").
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -115,6 +116,8 @@ class Tracker:
         if start_vel is not None:
             self.start_vel = np.asarray(start_vel, dtype=float).reshape(3).copy()
         self.k = 0
+        self.rejected = 0          # frames whose dt or data were not finite/positive
+        self._last_posture = None  # the last finite posture (stands in for a bad one)
         self._reset()
 
     def _reset(self):
@@ -131,7 +134,26 @@ class Tracker:
         posture = np.asarray(posture, dtype=float)
         acc_world = np.asarray(acc_world, dtype=float)
         dt = self.dt if dt is None else float(dt)
-        out = self._step(posture, acc_world, dt, bool(valid), **kw)
+        valid = bool(valid)
+        # Numerical safety (issue 8 §5): a clock glitch (dt zero, negative or
+        # NaN: a wrapped or repeated counter) or non-finite data never reach
+        # the filter.  The frame is counted in ``self.rejected``, advanced by
+        # the nominal 1/rate and treated as a dropout (no measurement), with
+        # the last finite posture and zero acceleration standing in.
+        if not (dt > 0.0 and math.isfinite(dt)):
+            dt, valid = self.dt, False
+            self.rejected += 1
+        if not np.isfinite(posture).all():
+            posture = self._last_posture if self._last_posture is not None else np.nan_to_num(posture)
+            valid = False
+            self.rejected += 1
+        else:
+            self._last_posture = posture
+        if not np.isfinite(acc_world).all():
+            acc_world = np.zeros(3)
+            valid = False
+            self.rejected += 1
+        out = self._step(posture, acc_world, dt, valid, **kw)
         self.k += 1
         return out
 
