@@ -14,13 +14,9 @@ Usage: ``python bench/bench_loss.py [--seeds 0 1 2] [--clips cmu16_15_walk ...] 
 from __future__ import annotations
 
 import argparse
-import io
-import os
 import sys
 import tempfile
-import threading
 import time
-import tty
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core.evaluate import CLIPS, load_clip  # noqa: E402
-from core.net.basestation import SCENARIOS, BaseStation  # noqa: E402
-from core.net.capture import capture  # noqa: E402
+from core.net.basestation import SCENARIOS  # noqa: E402
+from core.net.capture import serve_and_capture  # noqa: E402
 from core.sim import simulate  # noqa: E402
-from core.takefile import read_take  # noqa: E402
 from core.trackers import DEFAULT_TRACKER, track_take  # noqa: E402
 
 PATTERNS = {
@@ -45,29 +40,6 @@ PATTERNS = {
     "device vanishes": dict(bursts=SCENARIOS["vanish"]),
     "corrupt+dup+reorder": dict(loss=0.05, corrupt=0.01, dup=0.02, jitter_ms=8.0),
 }
-
-
-def through_pty(take, folder, speed, seed, **faults):
-    """Serve ``take`` on a pty with ``faults`` and capture it back."""
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    bs = BaseStation(take, master, speed=speed, seed=seed, out=io.StringIO(), **faults)
-    th = threading.Thread(target=bs.run, daemon=True)
-    th.start()
-    out = Path(folder) / "cap.otake"
-    try:
-        capture(os.ttyname(slave), out, duration=take.n_frames / take.rate, body=take.body,
-                calibration=take.calibration)
-    finally:
-        bs.stop_requested = True
-        th.join(5)
-        os.close(master)
-        os.close(slave)
-    got = read_take(out)
-    got.truth = take.truth
-    got.header = dict(take.header)
-    return got
 
 
 def pct_error(take):
@@ -92,7 +64,7 @@ def main(argv=None) -> int:
             for seed in args.seeds:
                 src = simulate(clip, noise="consumer", seed=seed)
                 for label, faults in PATTERNS.items():
-                    got = through_pty(src, tmp, args.speed, seed + 1, **faults)
+                    got, _ = serve_and_capture(src, Path(tmp) / "cap.otake", speed=args.speed, seed=seed + 1, **faults)
                     rows.setdefault((name, label), []).append(pct_error(got))
     print(f"default tracker `{DEFAULT_TRACKER}`, consumer noise, seeds {args.seeds}, through a pty at "
           f"{args.speed:g}x; final horizontal error, % of distance (mean over seeds) and ratio to lossless")

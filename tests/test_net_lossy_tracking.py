@@ -11,16 +11,11 @@ network); capture reads the pty with pyserial."""
 
 from __future__ import annotations
 
-import io
-import os
-import threading
-import tty
-
 import numpy as np
 import pytest
 
-from core.net.basestation import SCENARIOS, BaseStation  # noqa: E402
-from core.net.capture import capture  # noqa: E402
+from core.net.basestation import SCENARIOS  # noqa: E402
+from core.net.capture import serve_and_capture  # noqa: E402
 
 PATTERNS = {
     "loss 1%": dict(loss=0.01),
@@ -42,26 +37,7 @@ def performances():
 
 
 def through_pty(take, tmp_path, speed=16.0, **faults):
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    bs = BaseStation(take, master, speed=speed, seed=1, out=io.StringIO(), **faults)
-    th = threading.Thread(target=bs.run, daemon=True)
-    th.start()
-    try:
-        out = tmp_path / "cap.otake"
-        capture(os.ttyname(slave), out, duration=take.n_frames / take.rate, body=take.body, calibration=take.calibration)
-    finally:
-        bs.stop_requested = True
-        th.join(5)
-        os.close(master)
-        os.close(slave)
-    from core.takefile import read_take
-
-    got = read_take(out)
-    got.truth = take.truth
-    got.header = dict(take.header)
-    return got, bs._logs[0]
+    return serve_and_capture(take, tmp_path / "cap.otake", speed=speed, seed=1, **faults)
 
 
 def errors(take):

@@ -237,3 +237,40 @@ def _disk_fault(exc, path):
     else:
         why = str(exc)
     return CaptureError(f"{path}: writing the take failed: {why}; the take so far is kept", None)
+
+
+def serve_and_capture(take, path, speed=16.0, seed=1, **faults):
+    """Rehearse the whole network path on this machine: serve ``take``
+    through the simulated base station (:class:`core.net.basestation.BaseStation`,
+    in a thread, with ``faults`` such as ``loss``, ``corrupt``, ``dup``,
+    ``jitter_ms``, ``bursts``) on a real pseudo-terminal, capture it with
+    pyserial into the take file ``path``, and read it back.
+
+    Returns ``(captured Take, the server's delivery Schedule)``; the captured
+    take gets the source's truth and header (for evaluation).  POSIX only.
+    """
+    import io
+    import os
+    import tty
+
+    from ..takefile import read_take
+    from .basestation import BaseStation
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    bs = BaseStation(take, master, speed=speed, seed=seed, out=io.StringIO(), **faults)
+    th = threading.Thread(target=bs.run, daemon=True)
+    th.start()
+    try:
+        capture(os.ttyname(slave), path, duration=take.n_frames / take.rate, body=take.body,
+                calibration=take.calibration)
+    finally:
+        bs.stop_requested = True
+        th.join(5)
+        os.close(master)
+        os.close(slave)
+    got = read_take(path)
+    got.truth = take.truth
+    got.header = dict(take.header)
+    return got, bs._logs[0]
