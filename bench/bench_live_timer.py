@@ -39,6 +39,20 @@ from core.takefile import write_take  # noqa: E402
 from orient_addon import armature, bonemap, keying, live  # noqa: E402
 
 
+
+def drive(sess, seconds):
+    """Call the timer function at Blender's 60 Hz for ``seconds``, as
+    ``bpy.app.timers`` would; returns (frames drained, CPU ms per tick)."""
+    t_end = time.monotonic() + seconds
+    n_frames = 0
+    cpu = []
+    while time.monotonic() < t_end:
+        time.sleep(1 / 60)
+        c0 = time.thread_time()
+        n_frames += sess.tick()
+        cpu.append((time.thread_time() - c0) * 1e3)
+    return n_frames, cpu
+
 def walk_take(seconds):
     body = BodyModel.builtin()
     rate = 128.0
@@ -98,14 +112,7 @@ def main():
         sess.start(timers=False)
         sess.start_recording(os.path.join(tmp, "rec.otake"))
         sess.tick_times.clear()
-        t_end = time.monotonic() + args.seconds
-        n_frames = 0
-        cpu = []
-        while time.monotonic() < t_end:
-            time.sleep(1 / 60)
-            c0 = time.thread_time()
-            n_frames += sess.tick()
-            cpu.append((time.thread_time() - c0) * 1e3)
+        n_frames, cpu = drive(sess, args.seconds)
         times = np.array(sess.tick_times) * 1e3
         sess.stop()
         print(f"under load (pty + SerialReader + tracker thread + recording, {args.seconds:g} s): "
@@ -129,14 +136,7 @@ def main():
             time.sleep(0.5)
             sess.tick()
             sess.tick_times.clear()
-            t_end = time.monotonic() + args.seconds
-            n_frames = 0
-            cpu = []
-            while time.monotonic() < t_end:
-                time.sleep(1 / 60)
-                c0 = time.thread_time()
-                n_frames += sess.tick()
-                cpu.append((time.thread_time() - c0) * 1e3)
+            n_frames, cpu = drive(sess, args.seconds)
             times = np.array(sess.tick_times) * 1e3
             sess.stop()
         finally:

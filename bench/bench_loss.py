@@ -25,21 +25,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core.evaluate import CLIPS, load_clip  # noqa: E402
-from core.net.basestation import SCENARIOS  # noqa: E402
+from core.net.basestation import LOSS_PATTERNS  # noqa: E402
 from core.net.capture import serve_and_capture  # noqa: E402
 from core.sim import simulate  # noqa: E402
 from core.trackers import DEFAULT_TRACKER, track_take  # noqa: E402
 
-PATTERNS = {
-    "lossless": {},
-    "loss 1%": dict(loss=0.01),
-    "loss 10%": dict(loss=0.10),
-    "loss 30%": dict(loss=0.30),
-    "one silent 2 s": dict(bursts=SCENARIOS["one-silent"]),
-    "all silent 0.5 s": dict(bursts=SCENARIOS["all-silent"]),
-    "device vanishes": dict(bursts=SCENARIOS["vanish"]),
-    "corrupt+dup+reorder": dict(loss=0.05, corrupt=0.01, dup=0.02, jitter_ms=8.0),
-}
+PATTERNS = {"lossless": {}, **LOSS_PATTERNS}
 
 
 def pct_error(take):

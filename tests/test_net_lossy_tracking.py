@@ -14,18 +14,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.net.basestation import SCENARIOS  # noqa: E402
+from core.net.basestation import LOSS_PATTERNS  # noqa: E402
 from core.net.capture import serve_and_capture  # noqa: E402
 
-PATTERNS = {
-    "loss 1%": dict(loss=0.01),
-    "loss 10%": dict(loss=0.10),
-    "loss 30%": dict(loss=0.30),
-    "one silent 2 s": dict(bursts=SCENARIOS["one-silent"]),
-    "all silent 0.5 s": dict(bursts=SCENARIOS["all-silent"]),
-    "device vanishes": dict(bursts=SCENARIOS["vanish"]),
-    "corrupt+dup+reorder": dict(loss=0.05, corrupt=0.01, dup=0.02, jitter_ms=8.0),
-}
+PATTERNS = LOSS_PATTERNS
 
 
 @pytest.fixture(scope="module")

@@ -51,6 +51,18 @@ SCENARIOS = {
     "vanish": [(SEGMENT_INDEX["hand_r"], 0.5, 3.0)],
 }
 
+#: The lossy-radio patterns of issue 8 §2, as BaseStation fault options
+#: (used by tests/test_net_lossy_tracking.py and bench/bench_loss.py).
+LOSS_PATTERNS = {
+    "loss 1%": dict(loss=0.01),
+    "loss 10%": dict(loss=0.10),
+    "loss 30%": dict(loss=0.30),
+    "one silent 2 s": dict(bursts=SCENARIOS["one-silent"]),
+    "all silent 0.5 s": dict(bursts=SCENARIOS["all-silent"]),
+    "device vanishes": dict(bursts=SCENARIOS["vanish"]),
+    "corrupt+dup+reorder": dict(loss=0.05, corrupt=0.01, dup=0.02, jitter_ms=8.0),
+}
+
 
 def parse_scenario(spec: str):
     """``NAME`` from :data:`SCENARIOS`, or ``DEV:START:DUR[,...]`` with DEV a
