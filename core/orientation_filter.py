@@ -12,8 +12,11 @@ complementary form in the spirit of Mahony and of VQF (Laidig & Seel 2023):
    time constant ``tau_acc``).  In ``I`` the linear acceleration of a body
    that does not travel far averages out while gravity stays put, so the
    filtered vector is a clean "up" even during motion — the guard against
-   linear acceleration.  In addition, samples whose norm deviates from g by
-   more than ``acc_gate`` m/s² are not fed to the low-pass (gating).  A tilt
+   linear acceleration.  Optionally (``acc_gate``, off by default) samples
+   whose norm deviates from g by more than ``acc_gate`` m/s² are not fed to
+   the low-pass: dropping samples biases the average (the dropped ones are
+   the strongest accelerations of each stride, always at the same phase), so
+   the default feeds every sample.  A tilt
    quaternion ``q_acc`` (rotation about a horizontal axis) is updated every
    sample so that ``q_acc ⊗ lp(a_I)`` points along world +Z.
 3. **Heading correction** from the magnetometer that cannot tilt the
@@ -80,7 +83,7 @@ DEFAULTS = dict(
     start_average=True,
     tau_mag=15.0,
     gravity=9.80665,
-    acc_gate=5.0,
+    acc_gate=math.inf,
     mag_norm_tol=0.1,
     mag_dip_tol=math.radians(10.0),
     tau_mag_ref=20.0,
@@ -220,7 +223,9 @@ class OrientationFilter:
     gravity : m/s²
         Expected specific-force norm at rest.
     acc_gate : m/s²
-        Samples with |‖a‖ − gravity| above this are not fed to the low-pass.
+        Samples with |‖a‖ − gravity| above this are not fed to the low-pass
+        (default ``inf``: none is dropped; see docs/orientation-filter.md for
+        the measurement behind the default).
     mag_norm_tol : 1
         Relative field-norm deviation from the reference that counts as a
         magnetic disturbance (0.1 = 10 %).
