@@ -33,7 +33,7 @@ def ext_zip():
     (offline when the wheels are cached)."""
     if sys.platform != "linux":
         pytest.skip("the test installs the linux-x64 build")
-    cached = len(glob.glob(str(ROOT / "wheels" / "*.whl"))) >= 5
+    cached = len(glob.glob(str(ROOT / "wheels" / "*.whl"))) >= 9   # pyserial + scipy × 4 platforms × cp311/cp313
     cmd = [sys.executable, str(ROOT / "tools" / "build_extension.py")] + (["--offline"] if cached else [])
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     if r.returncode != 0:

@@ -3,10 +3,17 @@
 
 Steps
 1. Collect the wheels the core needs and Blender lacks, for every platform
-   Blender ships on (``pip download --only-binary=:all: --platform ...
-   --python-version 3.11 --no-deps``): pyserial (pure Python) and scipy
-   (one wheel per platform).  numpy ships with Blender.  Wheels are cached
-   in ``wheels/`` (git-ignored); nothing is pip-installed at run time.
+   Blender ships on and every Python it runs (``pip download
+   --only-binary=:all: --platform ... --python-version 3.11|3.13
+   --no-deps``): pyserial (pure Python) and scipy (one wheel per platform
+   and Python).  numpy ships with Blender.  Wheels are cached in
+   ``wheels/`` (git-ignored); nothing is pip-installed at run time.
+   Blender (4.2 and later) extracts only the wheels whose tags match the
+   running Python and platform, and refuses to enable an extension whose
+   wheels name no matching Python ("This Python version (3.13) isn't
+   compatible with (3.11)") — hence cp313 beside cp311: Linux distributions
+   build Blender on their system Python (Debian 13's Blender 4.3 runs
+   Python 3.13; tests/test_blender_binary.py installs the zip there).
 2. Stage only what the extension needs (root ``__init__.py``, the manifest,
    ``orient_addon/``, ``core/``, ``wheels/``) in a temporary folder and
    write the ``wheels`` list, ``platforms`` and ``version`` (from
@@ -35,10 +42,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WHEELS = os.path.join(ROOT, "wheels")
 MANIFEST = os.path.join(ROOT, "blender_manifest.toml")
 
-#: Blender 4.2–5.0 run CPython 3.11.
-PYTHON_VERSION = "3.11"
-#: scipy 1.15.x: cp311 wheels for all four platforms and it accepts the
-#: numpy Blender bundles (1.26 in 4.2 LTS; scipy 1.15 needs numpy >= 1.23.5).
+#: Blender's official 4.2–5.0 builds run CPython 3.11; distributions'
+#: builds run their system Python (3.13 in Debian 13 "trixie").
+PYTHON_VERSIONS = ("3.11", "3.13")
+#: scipy 1.15.x: cp311 and cp313 wheels for all four platforms and it
+#: accepts the numpy Blender bundles (1.26 in 4.2 LTS; scipy 1.15 needs
+#: numpy >= 1.23.5) and Debian 13's numpy 2.2.
 REQUIREMENTS = {"pyserial": "pyserial==3.5", "scipy": "scipy==1.15.3"}
 #: Blender platform → pip --platform tags (most specific first; pip takes
 #: any listed).
@@ -64,14 +73,17 @@ def blender_ext():
     return sorted(hits)[-1]
 
 
-def wheel_for(dist, platform):
-    """The cached wheel of ``dist`` usable on ``platform`` (or None)."""
+def wheel_for(dist, platform, python):
+    """The cached wheel of ``dist`` usable on ``platform`` with CPython
+    ``python`` ("3.11"), or None."""
     pat = dist.replace("-", "_")
+    cp = "cp" + python.replace(".", "")
     for w in sorted(glob.glob(os.path.join(WHEELS, f"{pat}-*.whl"))):
         name = os.path.basename(w)
         if name.endswith("-none-any.whl"):
             return w
-        if any(tag in name for tag in PLATFORMS[platform]):
+        py_tag = name[:-4].split("-")[-3]
+        if cp in py_tag.split(".") and any(tag in name for tag in PLATFORMS[platform]):
             return w
     return None
 
@@ -80,19 +92,22 @@ def download(offline=False):
     os.makedirs(WHEELS, exist_ok=True)
     for dist, req in REQUIREMENTS.items():
         for plat, tags in PLATFORMS.items():
-            if wheel_for(dist, plat):
-                continue
-            if offline:
-                sys.exit(f"build_extension: no cached {dist} wheel for {plat} in {WHEELS} (run without --offline)")
-            cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps",
-                   "--python-version", PYTHON_VERSION, "--implementation", "cp", "--dest", WHEELS, req]
-            for t in tags:
-                cmd += ["--platform", t]
-            print("build_extension:", " ".join(cmd[3:]), flush=True)
-            subprocess.run(cmd, check=True)
-            if not wheel_for(dist, plat):
-                sys.exit(f"build_extension: pip found no {req} wheel for {plat}")
-    wheels = sorted({os.path.basename(wheel_for(d, p)) for d in REQUIREMENTS for p in PLATFORMS})
+            for py in PYTHON_VERSIONS:
+                if wheel_for(dist, plat, py):
+                    continue
+                if offline:
+                    sys.exit(f"build_extension: no cached {dist} wheel for {plat}, Python {py} in {WHEELS} "
+                             f"(run without --offline)")
+                cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps",
+                       "--python-version", py, "--implementation", "cp", "--dest", WHEELS, req]
+                for t in tags:
+                    cmd += ["--platform", t]
+                print("build_extension:", " ".join(cmd[3:]), flush=True)
+                subprocess.run(cmd, check=True)
+                if not wheel_for(dist, plat, py):
+                    sys.exit(f"build_extension: pip found no {req} wheel for {plat}, Python {py}")
+    wheels = sorted({os.path.basename(wheel_for(d, p, py))
+                     for d in REQUIREMENTS for p in PLATFORMS for py in PYTHON_VERSIONS})
     # drop stale wheels of other versions so the staged folder matches the manifest
     for w in glob.glob(os.path.join(WHEELS, "*.whl")):
         if os.path.basename(w) not in wheels:
