@@ -6,7 +6,11 @@ command line, with the ``bpy`` module), ``blender -b -c orient convert``
 Everything here is synchronous: no timers, no modal operators (neither runs
 under ``blender -b``).
 
-Per file, in a fresh empty scene (``read_factory_settings(use_empty=True)``):
+Per file, in a fresh empty scene (``read_homefile(use_empty=True,
+use_factory_startup=True)``: the factory startup file, emptied; unlike
+``read_factory_settings`` it leaves the preferences and the enabled
+extensions — this one included — alone, and costs ~10 ms instead of
+~100–300 ms):
 
 1. the take is read (:func:`core.takefile.read_take`), or a mocap file
    (BVH, ASF/AMC, DeepMimic, MVNX) is loaded (:func:`core.mocap.load_mocap`)
@@ -197,7 +201,7 @@ def _ensure_props():
 def _new_scene():
     import bpy
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     _ensure_props()
     return bpy.context
 

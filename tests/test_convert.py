@@ -461,3 +461,23 @@ def test_blend_is_saved_before_any_export(tmp_path, monkeypatch):
     assert r.ok, r.error
     assert seen == [("bvh", True), ("fbx", True)]
     assert [Path(p).suffix for p in r.outputs] == [".blend", ".bvh", ".fbx"]
+
+
+def test_consecutive_files_in_one_process_do_not_share_data(tmp_path):
+    """A worker converts file after file in one process: each .blend holds
+    only its own take (one armature, one Action named for it), the second
+    file's scene keeps none of the first's objects, actions or frame range."""
+    from orient_addon import cli_command
+
+    a = _make_take(tmp_path / "first.otake", 4, n=120)
+    b = _make_take(tmp_path / "second.otake", 5, n=60)
+    code = cli_command.handle(["convert", str(a), str(b), "-o", str(tmp_path / "o"), "--format", "blend"])
+    assert code == 0
+    for stem, path in (("first", a), ("second", b)):
+        n = read_take(path).n_frames
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "o" / f"{stem}.blend"))
+        arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+        assert len(arms) == 1 and len(bpy.data.actions) == 1, (stem, [o.name for o in bpy.data.objects],
+                                                               [a.name for a in bpy.data.actions])
+        assert stem in bpy.data.actions[0].name
+        assert bpy.context.scene.frame_end == n, (stem, bpy.context.scene.frame_end)
