@@ -96,7 +96,7 @@ import bpy
 files = json.loads(sys.argv[1])
 out = []
 for f in files:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)  # the same fresh scene as orient convert
     t0 = time.perf_counter()
     bpy.ops.import_anim.bvh(filepath=f, frame_start=1, use_fps_scale=False, update_scene_fps=True,
                             update_scene_duration=True)
