@@ -7,10 +7,10 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv demo test test-fast extension bench accuracy sample-data lock clean
+.PHONY: help venv demo test test-fast test-blender-binary blender-chroot extension bench accuracy sample-data lock clean
 
 help: ## list the targets
-	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-12s %s\n", $$1, $$2}'
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  make %-20s %s\n", $$1, $$2}'
 
 $(STAMP): pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found. Orient needs Python 3.11 (the bpy wheel exists for 3.11 only): install it (e.g. pyenv install 3.11, or your system's python3.11 package) or run make PYTHON=/path/to/python3.11"; exit 1; }
@@ -29,6 +29,12 @@ test: $(STAMP) ## run the whole test suite (Blender tests on the bpy wheel inclu
 
 test-fast: $(STAMP) ## the suite without the Blender tests
 	$(PY) -m pytest -q -m "not blender"
+
+blender-chroot: ## build (once, cached) the Debian 13 chroot with Debian's Blender 4.3 binary (root, network)
+	tools/blender_chroot.sh build
+
+test-blender-binary: $(STAMP) blender-chroot ## the extension and batch commands under that real Blender binary (root)
+	ORIENT_REQUIRE_BLENDER_BINARY=1 $(PY) -m pytest -q tests/test_blender_binary.py
 
 extension: $(STAMP) ## build dist/orient_mocap-<version>-<platform>.zip with Blender's extension builder
 	$(PY) tools/build_extension.py

@@ -151,6 +151,17 @@ def host_convert(take, out, formats="blend,fbx"):
     assert r.returncode == 0, f"host orient convert failed:\n{r.stdout}\n{r.stderr}"
 
 
+def wheels_in_place(d):
+    """The extension's wheels Blender extracted at install are still there.
+    (A fresh scene from ``read_factory_settings`` resets the preferences,
+    which disables the extension, and Blender then deletes its wheels: the
+    next start re-extracts them, and with ``--jobs 2`` one worker deleted
+    scipy while the other was importing it — "No module named
+    'scipy.sparse._matrix'".  convert uses ``read_homefile`` since 10abd91.)"""
+    site = list((d / "user" / "extensions" / ".local" / "lib").glob("python3.*/site-packages"))
+    return bool(site) and (site[0] / "scipy" / "__init__.py").is_file()
+
+
 def check_progress(r, ok, failed=()):
     """Exit status, one progress line per file, the summary and one error
     line per failed file (and no traceback)."""
@@ -288,6 +299,7 @@ def test_cli_command_converts_a_take_like_the_bpy_module(work, tmp_path):
                        "--format", "blend,fbx"])
     check_progress(r, ok=["walk.otake"])
     assert (work / "out_c" / "walk.blend").is_file() and (work / "out_c" / "walk.fbx").is_file()
+    assert wheels_in_place(work), "the conversion removed the extension's wheels (scipy) from disk"
     host_convert(work / "in" / "walk.otake", tmp_path / "host")
     res = verify([dict(name="walk", take=str(work / "in" / "walk.otake"), blend=str(work / "out_c" / "walk.blend"),
                        host_blend=str(tmp_path / "host" / "walk.blend"), fbx=str(work / "out_c" / "walk.fbx"),
@@ -308,6 +320,7 @@ def test_cli_command_jobs_with_a_corrupt_take(work, tmp_path):
                        f"{GUEST}/in/walk.otake", "-o", f"{GUEST}/out_j", "--format", "blend", "--jobs", "2"])
     check_progress(r, ok=["run.otake", "walk.otake"], failed=["broken.otake"])
     assert sorted(p.name for p in (work / "out_j").iterdir()) == ["run.blend", "walk.blend"]
+    assert wheels_in_place(work), "the conversion removed the extension's wheels (scipy) from disk"
     res = verify([dict(name="run", take=str(work / "in" / "run.otake"), blend=str(work / "out_j" / "run.blend"))],
                  tmp_path)["run"]
     print("run (blender -c orient --jobs 2):", json.dumps(res))
