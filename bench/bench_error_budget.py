@@ -31,6 +31,13 @@ shared heading      tilt errors as they are, but every device's heading error
                     replaced by the mean over the 15 devices (per frame): a
                     heading reference common to all segments (posture
                     undistorted, the whole body turned by the mean)
+knee hinge heading  the preset's take with the thigh and shank headings of
+                    each leg made consistent across the knee
+                    (:func:`knee_hinge_heading`, after Laidig et al. 2017):
+                    a candidate host-side stage, measured here, not adopted
+filter only         re-simulated with every sensor error, the clock error and
+                    the mounting error zeroed, the device filter still
+                    running: the filter's own dynamic error
 no <term>           re-simulated with that term of the preset zeroed
 =================== ===========================================================
 
@@ -169,7 +176,52 @@ def presets_variants(preset):
         "no gyro saturation": replace(preset, gyr=replace(g, range=math.inf)),
         "no mounting error": replace(preset, mount_error_deg=0.0),
         "no clock error": replace(preset, clock_ppm=0.0),
+        "filter only": replace(preset, gyr=replace(g, **_NO_ERR), acc=replace(a, **_NO_ERR),
+                               mag=replace(m, **_NO_ERR), g_sensitivity=0.0, mount_error_deg=0.0,
+                               clock_ppm=0.0),
     }
+
+
+#: Every error term of a :class:`core.sim.presets.SensorSpec` at zero.
+_NO_ERR = dict(noise_density=0.0, noise_rms=0.0, bias=0.0, turn_on_bias=0.0, bias_rw=0.0, scale=0.0,
+               cross_axis=0.0, range=math.inf, lsb=0.0)
+
+#: Hinge-like joints whose flexion axis is the body's lateral axis at rest.
+KNEES = (("thigh_l", "shank_l"), ("thigh_r", "shank_r"))
+
+
+def knee_hinge_heading(seg_quat, body):
+    """Per-frame heading corrections (N, 15), radians about world Z, that
+    make the thigh and shank of each leg agree on the knee axis.
+
+    A hinge's axis is one line in both segments (Laidig, Müller, Seel 2017,
+    "Exploiting kinematic constraints to compensate magnetic disturbances
+    when calculating joint angles of approximate hinge joints from
+    orientation estimates of inertial sensors", ICORR): with the axis ``j``
+    (the body's rest lateral axis, hip_l − hip_r) in each segment's frame,
+    ``a = R_thigh j`` and ``b = R_shank j`` must coincide in the world, so a
+    heading offset δ between the two devices is the rotation about Z that
+    best takes ``b`` onto ``a`` over the take (closed form on the horizontal
+    components).  Both segments are then turned to the mean of their two
+    headings (δ/2 each way): the pair's common heading error stays."""
+    from core.body import SEGMENT_INDEX as SI
+
+    seg_quat = np.asarray(seg_quat, float)
+    n = seg_quat.shape[0]
+    j = body.rest_joints()
+    lat = j[SI["thigh_l"]] - j[SI["thigh_r"]]
+    lat[2] = 0.0
+    lat /= np.linalg.norm(lat)
+    corr = np.zeros(seg_quat.shape[:2])
+    for up, lo in KNEES:
+        ax = [Q.rotate(seg_quat[:, SI[s]], np.broadcast_to(Q.rotate_inv(body.rest_quat[SI[s]], lat), (n, 3)))
+              for s in (up, lo)]
+        a, b = ax
+        delta = math.atan2(float(np.sum(b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0])),
+                           float(np.sum(b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1])))
+        corr[:, SI[up]] = -0.5 * delta
+        corr[:, SI[lo]] = +0.5 * delta
+    return corr
 
 
 def variant_takes(full: Take, ideal: Take):
@@ -185,6 +237,7 @@ def variant_takes(full: Take, ideal: Take):
     t_mean = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.mean(head, axis=1))[:, None, :]
     q_shared = Q.mul(t_mean, Q.mul(sw, q_true))
     a_true = ideal.pelvis_acc_world()
+    rz_knee = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), knee_hinge_heading(full.segment_quat(), full.body))
     return {
         "acc only": derived_take(full, q_true, mount_true, full.acc, "acc only"),
         "orientation only": derived_take(full, full.quat, mount_true, ideal.acc, "orientation only"),
@@ -193,6 +246,8 @@ def variant_takes(full: Take, ideal: Take):
         "heading only": derived_take(full, q_head, mount_true, ideal.acc, "heading only"),
         "tilt only": derived_take(full, q_tilt, mount_true, ideal.acc, "tilt only"),
         "shared heading": derived_take(full, q_shared, mount_true, ideal.acc, "shared heading"),
+        "knee hinge heading": derived_take(full, Q.mul(rz_knee, full.quat), full.calibration["mount"], full.acc,
+                                           "knee hinge heading"),
     }
 
 
@@ -281,7 +336,7 @@ def add_vs_ideal(row, ideal_row, trackers=TRACKERS):
 
 
 ORDER = ("ideal", "full", "acc only", "orientation only", "exact world acc", "heading only", "tilt only",
-         "shared heading")
+         "shared heading", "knee hinge heading", "filter only")
 
 
 def run(presets, clips, seeds, trackers=TRACKERS, log=print):
@@ -408,7 +463,8 @@ def corr_table(corr):
     return "\n".join(lines)
 
 
-PER_CLIP = ("ideal", "full", "acc only", "orientation only", "heading only", "tilt only", "shared heading",
+PER_CLIP = ("ideal", "full", "filter only", "acc only", "orientation only", "heading only", "tilt only", "shared heading",
+            "knee hinge heading",
             "no acc offset+cross", "no gyro saturation")
 
 
