@@ -81,7 +81,8 @@ cmd_build() {
   t0=$(date +%s)
   if ! command -v debootstrap >/dev/null 2>&1; then
     echo "blender_chroot: installing debootstrap on the host"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap >/dev/null 2>&1 ||
+      { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap >/dev/null; }
   fi
   mkdir -p "$DIR"
   if [ ! -x "$DIR/usr/bin/apt-get" ] || [ ! -x "$DIR/usr/bin/env" ] || [ -d "$DIR/debootstrap" ]; then
