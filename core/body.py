@@ -268,6 +268,7 @@ class BodyModel:
         forward=(0.0, -1.0, 0.0),
         extra_points=None,
         name="body",
+        rings=False,
     ) -> "BodyModel":
         """Build a model from a rest pose given in world axes.
 
@@ -285,6 +286,9 @@ class BodyModel:
             Extra or overriding surface points (e.g. DeepMimic foot-box
             corners); a name already generated is replaced.
 
+        rings: bool
+            Also generate the rolling rings of the back (:func:`rolling_rings`).
+
         The standard surface points are generated from the rest geometry
         (see :func:`standard_points`).
         """
@@ -300,6 +304,8 @@ class BodyModel:
         world_pts = standard_points(jr, ends_rest, forward)
         for k, (seg, pos) in (extra_points or {}).items():
             world_pts[k] = (seg, np.asarray(pos, dtype=float) - np.asarray(joints_rest, dtype=float)[0])
+        if rings:
+            world_pts.update(rolling_rings(world_pts, jr, forward))
         names, segs, local = [], [], []
         for k, (seg, pos) in world_pts.items():
             if np.linalg.norm(pos) < PELVIS_COINCIDENT_M:
@@ -313,7 +319,7 @@ class BodyModel:
         return cls(offsets, rq, names, segs, local, end_local, name)
 
     @classmethod
-    def builtin(cls, height=1.75) -> "BodyModel":
+    def builtin(cls, height=1.75, rings=False) -> "BodyModel":
         """Orient's own adult body in a T-pose, facing −Y (Blender's front
         view), left side on +X, segment frames world-aligned at rest.
 
@@ -340,7 +346,51 @@ class BodyModel:
         for side, sx in (("l", 1.0), ("r", -1.0)):
             ends[f"hand_{side}"] = j[SEGMENT_INDEX[f"hand_{side}"]] + [sx * 0.108 * H, 0, 0]
             ends[f"foot_{side}"] = [sx * 0.055 * H, -0.117 * H, 0.0]
-        return cls.from_rest(j, None, ends, forward=(0, -1, 0), name="builtin")
+        return cls.from_rest(j, None, ends, forward=(0, -1, 0), name="builtin", rings=rings)
+
+
+#: Rolling surfaces: (back point, segment) — a ring of points in the sagittal
+#: plane through each back point (see :func:`rolling_rings`).
+#: Opt-in (``rings=True``): measured on the evaluation clips they did not pay
+#: off yet (docs/trackers.md, "Rolling rings").
+RING_BACK_POINTS = (("sacrum", "pelvis"), ("mid_back", "chest"), ("back_of_head", "head"))
+#: Ring angles (degrees from the back point: + towards the head, − towards
+#: the feet); 0 is the back point itself.
+RING_ANGLES_DEG = (-60, -45, -30, -15, 15, 30, 45, 60, 75, 90)
+
+
+def rolling_rings(world_pts, joints_rest, forward):
+    """Dense points on the rolling surfaces of the back (a forward or
+    backward roll): for each back point of :data:`RING_BACK_POINTS` present
+    in ``world_pts`` ({name: (segment, (3,) rest position)}), a circle in
+    the sagittal plane (forward, up) through it, centred on the segment's
+    vertical axis at the back point's height, radius = the back point's
+    distance behind that axis (DeepMimic: the body sphere's centre and
+    radius).  Points every 15° (:data:`RING_ANGLES_DEG`), named
+    ``<back point><angle:+d>`` (e.g. ``"sacrum+15"``).
+
+    Rolling without slipping on a surface of radius r, the material point at
+    the contact is still and a neighbour at angle θ has moved only ~rθ³/6,
+    so with 15° spacing a nearly stationary point is always available to the
+    trackers (Listing 1's lowest-point switch hands the anchor on)."""
+    jr = np.asarray(joints_rest, dtype=float)
+    fwd = np.asarray(forward, dtype=float).copy()
+    fwd[2] = 0.0
+    fwd /= np.linalg.norm(fwd)
+    up = np.array([0.0, 0.0, 1.0])
+    out = {}
+    for back, seg in RING_BACK_POINTS:
+        if back not in world_pts or world_pts[back][0] != seg:
+            continue
+        b = np.asarray(world_pts[back][1], dtype=float)
+        r = float(np.dot(jr[SEGMENT_INDEX[seg]] - b, fwd))
+        if not r > 0.02:
+            continue
+        centre = b + r * fwd
+        for deg in RING_ANGLES_DEG:
+            ph = np.radians(deg)
+            out[f"{back}{deg:+d}"] = (seg, centre + r * (-np.cos(ph) * fwd + np.sin(ph) * up))
+    return out
 
 
 def standard_points(joints_rest, ends_rest, forward):

@@ -363,3 +363,54 @@ def test_vertical_lock_mode(walk):
     assert _err(r, walk).max() < 0.05
     with pytest.raises(ValueError):
         make_tracker("contact", walk["body"], 64.0, vertical="floor")
+
+
+# ------------------------------------------- rolling on the back's ring points
+def test_rolling_disc_follows_centre_with_ring_points():
+    """A rigid disc (the built-in body's pelvis rolling ring) rolls without
+    slipping through 150°: the contact tracker's pelvis follows the analytic
+    centre path to within a few mm, handing the anchor on along the ring;
+    with the back point alone (no ring) it is dragged > 5 cm."""
+    sc = S.rolling_disc()
+    body = sc["body"]
+    assert len(body.point_names) == 11 and sc["radius"] == pytest.approx(0.06 * 1.75)
+    dist = abs(sc["pos"][-1, 1] - sc["pos"][0, 1])
+    assert dist == pytest.approx(sc["radius"] * np.radians(150.0))
+    r = _run("contact", sc, start_vel=sc["vel"][0])
+    e = _err(r, sc)
+    assert e.max() < 0.006 and e[-1] < 0.003, (e.max(), e[-1])
+    used = set(np.unique(r.anchor[r.anchor >= 0]).tolist())
+    assert len(used) >= 8                          # the anchor walks along the ring
+    ok = r.anchor >= 0
+    k = np.flatnonzero(ok)
+    h = sc["pos"][k, 2] + sc["posture"][k, r.anchor[k], 2]       # the anchor's true height
+    assert h.max() < 0.006                         # ... on a point within one ring step of the contact
+    # no ring: the back point only
+    j = body.point_index("sacrum")
+    one = BodyModel(body.offsets, body.rest_quat, ["sacrum"], body.point_segment[[j]], body.point_local[[j]])
+    tr = make_tracker("contact", one, 1.0 / sc["dt"], start_pos=sc["pos"][0], start_vel=sc["vel"][0])
+    r1 = tr.run(sc["posture"][:, [j]], sc["acc"], sc["dt"])
+    assert np.linalg.norm(r1.pos - sc["pos"], axis=1)[-1] > 0.05
+
+
+def test_body_rolling_rings_geometry():
+    """The ring points of every back point lie on a circle in the sagittal
+    plane, centred on the segment's vertical axis, 15° apart."""
+    from core.body import RING_ANGLES_DEG, RING_BACK_POINTS
+    b = BodyModel.builtin(rings=True)
+    assert BodyModel.builtin().n_points == b.n_points - 30      # opt-in
+    rest = b.rest_points()
+    joints = b.rest_joints()
+    fwd = np.array([0.0, -1.0, 0.0])
+    for back, seg in RING_BACK_POINTS:
+        p0 = rest[b.point_index(back)]
+        s = b.point_segment[b.point_index(back)]
+        radius = float(np.dot(joints[s] - p0, fwd))
+        centre = p0 + radius * fwd
+        for deg in RING_ANGLES_DEG:
+            p = rest[b.point_index(f"{back}{deg:+d}")]
+            assert b.point_segment[b.point_index(f"{back}{deg:+d}")] == s
+            assert np.linalg.norm(p - centre) == pytest.approx(radius, abs=1e-9)
+            assert p[0] == pytest.approx(centre[0], abs=1e-9)          # sagittal plane
+            ph = np.arctan2(p[2] - centre[2], -np.dot(p - centre, fwd))
+            assert np.degrees(ph) == pytest.approx(deg, abs=1e-6)

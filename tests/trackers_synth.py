@@ -207,3 +207,44 @@ def two_foot_walk(rate=64.0, duration=20.0, speed=1.2, period=1.0, duty=0.6, lif
         contacts[:, idx] = (c < duty)[:, None]
     return dict(posture=posture, acc=acc, pos=pos, vel=vel, dt=1.0 / rate, body=body,
                 contacts=contacts, times=t)
+
+
+def rolling_disc(rate=64.0, t_rest=0.3, t_roll=1.2, t_after=0.3, theta=(np.radians(30.0), np.pi),
+                 ring="sacrum"):
+    """A rigid disc rolling without slipping on the floor: the built-in
+    body's pelvis rolling ring (``core.body.rolling_rings``: the back point
+    ``ring`` and its ring points, a circle of radius r about the pelvis
+    origin in the sagittal plane) and nothing else.
+
+    Orientation R_x(−θ(t)), θ from ``theta[0]`` to ``theta[1]`` by a quintic
+    smoothstep over ``t_roll`` s (at rest before and after): the contact
+    moves along the ring from its −60° point to its +90° point.  Rolling
+    without slipping, the contact point is still: the pelvis (the disc's
+    centre) stays at height r and moves by ``r (θ − θ0)`` along +Y.  Returns
+    the usual scenario dict with a ``body`` holding only those points (the
+    contact labels: the lowest point)."""
+    full = BodyModel.builtin(rings=True)
+    idx = [i for i, n in enumerate(full.point_names) if n == ring or (n.startswith(ring) and n[len(ring):][:1] in "+-")]
+    body = BodyModel(full.offsets, full.rest_quat, [full.point_names[i] for i in idx], full.point_segment[idx],
+                     full.point_local[idx], full.end_local, "disc")
+    rest = body.rest_points()
+    r = float(np.linalg.norm(rest[0]))
+    t = np.arange(int(round((t_rest + t_roll + t_after) * rate)) + 1) / rate
+    s, ds, dds = _smoothstep((t - t_rest) / t_roll)
+    th0, th1 = theta
+    th = th0 + (th1 - th0) * s
+    w = (th1 - th0) * ds / t_roll
+    dw = (th1 - th0) * dds / t_roll ** 2
+    pos = np.zeros((len(t), 3))
+    pos[:, 1] = r * (th - th0)
+    pos[:, 2] = r
+    vel = np.zeros_like(pos)
+    vel[:, 1] = r * w
+    acc = np.zeros_like(pos)
+    acc[:, 1] = r * dw
+    q = np.stack([np.cos(th / 2), -np.sin(th / 2), np.zeros_like(th), np.zeros_like(th)], axis=1)  # R_x(−θ)
+    posture = Q.rotate(q[:, None, :], rest[None])
+    z = posture[:, :, 2]
+    contacts = z <= z.min(axis=1, keepdims=True) + 1e-9
+    return dict(posture=posture, acc=acc, pos=pos, vel=vel, dt=1.0 / rate, body=body, contacts=contacts,
+                times=t, radius=r)
