@@ -12,10 +12,18 @@ All functions broadcast over leading axes and never loop over samples.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
+
+
+def _rotation():
+    """scipy's ``Rotation`` class, imported on first use: scipy costs
+    ~0.15 s to import, and Blender imports this module whenever it enables
+    the extension (at every start), most of which never need it."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 def normalize(q):
     """Unit quaternions (..., 4).  Zero-norm inputs become the identity."""
@@ -82,7 +90,7 @@ def from_matrix(m):
     """Unit quaternions (w >= 0) from rotation matrices (..., 3, 3)."""
     m = np.asarray(m, dtype=float)
     shape = m.shape[:-2]
-    return positive_w(from_scipy(Rotation.from_matrix(m.reshape(-1, 3, 3)), shape))
+    return positive_w(from_scipy(_rotation().from_matrix(m.reshape(-1, 3, 3)), shape))
 
 
 def from_rotvec(r):
@@ -121,14 +129,14 @@ def from_euler(seq, angles, degrees=False):
     """Quaternions from Euler angles, ``seq`` as in scipy ('XYZ' intrinsic,
     'xyz' extrinsic); ``angles`` (..., len(seq))."""
     angles = np.asarray(angles, dtype=float)
-    rot = Rotation.from_euler(seq, angles.reshape(-1, len(seq)), degrees=degrees)
+    rot = _rotation().from_euler(seq, angles.reshape(-1, len(seq)), degrees=degrees)
     return from_scipy(rot, angles.shape[:-1])
 
 
 def to_scipy(q):
     """A scipy ``Rotation`` from (w, x, y, z) quaternions (flattened)."""
     q = np.asarray(q, dtype=float).reshape(-1, 4)
-    return Rotation.from_quat(q[:, [1, 2, 3, 0]])
+    return _rotation().from_quat(q[:, [1, 2, 3, 0]])
 
 
 def from_scipy(rot, shape=None):
