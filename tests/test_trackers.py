@@ -414,3 +414,26 @@ def test_body_rolling_rings_geometry():
             assert p[0] == pytest.approx(centre[0], abs=1e-9)          # sagittal plane
             ph = np.arctan2(p[2] - centre[2], -np.dot(p - centre, fwd))
             assert np.degrees(ph) == pytest.approx(deg, abs=1e-6)
+
+
+@pytest.mark.parametrize("v_peel", [0.3, 0.8])
+def test_peeling_toe_take_off_velocity(v_peel):
+    """A foot that slides through the last 6 stance frames before a ballistic
+    take-off (a peeling toe) must not drag the take-off velocity: the lock's
+    slip test against the acceleration-only prediction from 6 frames back
+    flags those frames and the release undoes them.  Without it
+    (``n_rollback=0``) the lock follows the point and the flight starts
+    0.05–0.2 m/s off and lands 3–8 cm off."""
+    sc = S.peeling_take_off(v_peel=v_peel)
+    k2 = sc["take_off"]
+    def run(**kw):
+        tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+        r = tr.run(sc["posture"], sc["acc"], sc["dt"])
+        ev = np.linalg.norm(r.info["vel"][k2:k2 + 3, :2] - sc["vel"][k2:k2 + 3, :2], axis=1).max()
+        ep = np.linalg.norm(r.pos[-1, :2] - sc["pos"][-1, :2])
+        return ev, ep
+    ev, ep = run()
+    assert ev < 0.03, ev            # analytic take-off velocity within 3 cm/s
+    assert ep < 0.01, ep
+    ev0, ep0 = run(n_rollback=0)
+    assert ev0 > 0.15 * v_peel and ep0 > 0.03, (ev0, ep0)

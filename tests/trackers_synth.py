@@ -248,3 +248,24 @@ def rolling_disc(rate=64.0, t_rest=0.3, t_roll=1.2, t_after=0.3, theta=(np.radia
     contacts = z <= z.min(axis=1, keepdims=True) + 1e-9
     return dict(posture=posture, acc=acc, pos=pos, vel=vel, dt=1.0 / rate, body=body, contacts=contacts,
                 times=t, radius=r)
+
+
+def peeling_take_off(v_peel=0.5, n_peel=6, **kw):
+    """:func:`ballistic_jump` whose foot points slide forward (+x) at
+    ``v_peel`` m/s through the last ``n_peel`` stance frames before take-off
+    (a toe peeling off: the model point is not where the foot still pushes),
+    while the pelvis keeps the analytic push-off; the feet stay displaced
+    through the flight and land where they arrive.  A lock that follows the
+    sliding point drags the pelvis back by up to ``v_peel`` m/s."""
+    sc = ballistic_jump(**kw)
+    k2 = int(np.flatnonzero(sc["flight"])[0])
+    rate = 1.0 / sc["dt"]
+    d = np.zeros((len(sc["times"]), 3))
+    ramp = np.arange(1, n_peel + 1) / rate * v_peel
+    d[k2 - n_peel:k2, 0] = ramp
+    d[k2:, 0] = ramp[-1]
+    feet = _foot_mask(sc["body"])
+    sc["posture"] = sc["posture"].copy()
+    sc["posture"][:, feet] += d[:, None]
+    sc["take_off"] = k2
+    return sc

@@ -97,6 +97,21 @@ Parameters (units; defaults tuned on ``../shared/data`` clips only, see
 ``t_lockout`` (s, 0.4), ``sigma_reacq`` (m/s/√s, 5.0)
     lock-out recovery: velocity process noise added after ``t_lockout``
     seconds without a contact measurement.
+``n_rollback`` (frames, 6), ``slip_v`` (m/s, 0.25)
+    peel-off undo: while locked, the locked point's horizontal candidate
+    velocity is tested against a lock-free prediction (the state
+    ``n_rollback`` frames back propagated with the acceleration alone); at
+    the lock's release the frames that failed the test (a toe peeling off
+    and dragging the pelvis) are replaced by that acceleration-only
+    propagation (position and velocity; ``n_rollback=0``: off).
+``b_max`` (m/s², 0.5)
+    cap on each bias component (≈ 3° of tilt; ``None``: off).
+``pda_bias_min`` (probability, 0.9)
+    the PDA update (no lock) does not update the bias when the total
+    contact probability is below this (a doubtful contact; ``None``: off).
+``group_segments`` (bool, False)
+    PDA: only the most likely point of each segment is a hypothesis, so
+    several points of one segment (ring points) cannot outvote "none".
 """
 
 from __future__ import annotations
@@ -120,7 +135,13 @@ class ContactTracker(Tracker):
                  r_vel=0.25, r_pos=0.02, sigma_slip=0.01, gate=3.0, height_scale=0.04, p_lock=0.8,
                  p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.12, floor_eps=0.01,
                  t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, vertical="lowest",
-                 r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, f_free=3.0, f_width=1.0, **kw):
+                 r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, f_free=3.0, f_width=1.0, n_rollback=6,
+                 slip_v=0.25, b_max=0.5, pda_bias_min=0.9, group_segments=False, **kw):
+        self.group_segments = bool(group_segments)
+        self.b_max = None if b_max is None else float(b_max)
+        self.pda_bias_min = None if pda_bias_min is None else float(pda_bias_min)
+        self.slip_v = float(slip_v)
+        self.n_rollback = int(n_rollback)
         self.f_free = None if f_free is None else float(f_free)
         self.f_width = float(f_width)
         self.floor_gate = float(floor_gate)
@@ -183,6 +204,15 @@ class ContactTracker(Tracker):
         self._t_still = 0.0
         self._floors = []
         self._cache_dt = None
+        self._hist = []       # post states of the last n_rollback+1 frames
+        self._uhist = []      # their prediction inputs
+        self._n_locked = 0
+        self._n_slip = 0
+        self._usx = self._usy = 0.0
+        self._uvh = []        # horizontal velocity inputs ā dt of those frames
+        self._vbh = []        # horizontal (v, b) of the stored post states
+        self._seg = np.asarray(self.body.point_segment, np.int64)
+        self._nseg = int(self._seg.max()) + 1
         self._I4 = np.eye(4)
         L0 = math.exp(-0.5 * self.gate ** 2)
         self._L0 = L0
@@ -297,6 +327,18 @@ class ContactTracker(Tracker):
         if u is None:
             u = (0.5 * (self._a_prev + a))[:, None] * self._cu
         self._a_prev = a
+        if self.n_rollback:
+            uh = self._uhist
+            uh.append(u)
+            uv = u[:2, _V].tolist()
+            self._uvh.append(uv)
+            self._usx += uv[0]
+            self._usy += uv[1]
+            if len(uh) > self.n_rollback + 1:
+                ux, uy = self._uvh.pop(0)
+                self._usx -= ux
+                self._usy -= uy
+                del uh[0]
         # ---- predict: x += v dt + (ā − b) dt²/2, v += (ā − b) dt
         np.matmul(s, self._FT, out=self._s_tmp)
         np.add(self._s_tmp, u, out=s)
@@ -338,8 +380,10 @@ class ContactTracker(Tracker):
             self._new_floor(ilow, zmin, Lv, dh, dt)
             # ---- lock management
             lock = self._lock
+            released = False
             if lock >= 0 and probs[lock] < self.p_release:
                 lock = -1
+                released = True
             new_lock = False
             if lock >= 0 and self.lp_switch is not None:
                 # Listing 1 inside the contact: a still-plausible point that
@@ -356,7 +400,35 @@ class ContactTracker(Tracker):
                 i = int(np.argmax(L))
                 if probs[i] >= self.p_lock:
                     lock, new_lock = i, True
+            if self.n_rollback:
+                # slip test of the locked point against a lock-free
+                # prediction: the state n_rollback frames ago propagated with
+                # the acceleration alone (the lock has not dragged it); the
+                # frames since the test last passed are the peel-off, undone
+                # at the release (see _rollback)
+                if lock >= 0 and not new_lock and self._n_locked > self.n_rollback and \
+                        len(self._hist) > self.n_rollback:
+                    # v − Σ b dt + Σ ā dt (the V row of the propagation;
+                    # the running sum of the inputs keeps it O(1))
+                    hx, hy = self._vbh[0]
+                    cb = (self.n_rollback + 1) * dt
+                    ux, uy = self._uvh[-1]
+                    vx, vy = vj[lock, :2].tolist()
+                    dvx = vx - (hx[0] - cb * hx[1] + self._usx - 0.5 * ux)   # mid-interval velocity
+                    dvy = vy - (hy[0] - cb * hy[1] + self._usy - 0.5 * uy)
+                    if math.hypot(dvx, dvy) > self.slip_v:
+                        self._n_slip += 1
+                    else:
+                        self._n_slip = 0
+                if released and self._n_slip:
+                    self._rollback(self._n_slip)
+                if released or lock < 0:
+                    self._n_slip = 0
             self._lock = lock
+            if lock >= 0:
+                self._n_locked = 1 if new_lock else self._n_locked + 1
+            else:
+                self._n_locked = 0
             if lock >= 0:
                 if new_lock:
                     # A := x + p_j (+ noise r_pos): a linear transition
@@ -390,8 +462,16 @@ class ContactTracker(Tracker):
             else:
                 if rec is not None:
                     rec.append(Ftot, s, P)
-                Lsum = float(L.sum())
-                beta = L / (self._L0 + Lsum)
+                if self.group_segments:
+                    seg = self._seg
+                    sm = np.zeros(self._nseg)
+                    np.maximum.at(sm, seg, L)
+                    Lg = np.where(L >= sm[seg], L, 0.0)
+                    Lsum = float(sm.sum())
+                    beta = Lg / (self._L0 + Lsum)
+                else:
+                    Lsum = float(L.sum())
+                    beta = L / (self._L0 + Lsum)
                 b_contact = float(beta.sum())
                 if b_contact > 1e-3:
                     self._pda_update(nu, beta, b_contact, Sv)
@@ -409,9 +489,39 @@ class ContactTracker(Tracker):
             P[...] = 0.5 * (P + P.transpose(0, 2, 1))
             self._nsym = 0
         self._t_free = 0.0 if used else self._t_free + dt
+        if self.b_max is not None:
+            np.clip(s[:, _B], -self.b_max, self.b_max, out=s[:, _B])
+        if self.n_rollback:
+            self._hist.append(s.copy())
+            self._vbh.append(s[:2, _V:_B + 1].tolist())
+            if len(self._hist) > self.n_rollback + 1:
+                del self._hist[0]
+                del self._vbh[0]
         if rec is not None:
             rec.post(s, P, not used)
         return anchor
+
+    def _propagate(self, m):
+        """The post state of m+1 frames ago propagated to this frame with
+        the acceleration inputs alone (no measurement)."""
+        r = self._hist[-1 - m].copy()
+        F = self._F
+        for u in self._uhist[-1 - m:]:
+            r = r @ F.T + u
+        return r
+
+    def _rollback(self, m):
+        """At a lock's release after m frames that failed the slip test: those
+        frames are where the anchor peeled off (a toe rolling and lifting)
+        and dragged the pelvis; the state from before them is propagated
+        again with the acceleration alone, replacing the dragged position
+        and velocity (all three axes; bias, anchor and covariance kept)."""
+        m = min(m, self._n_locked - 1, len(self._hist) - 1)
+        if m <= 0:
+            return
+        r = self._propagate(m)
+        self._s[:, _X] = r[:, _X]
+        self._s[:, _V] = r[:, _V]
 
     def _pda_update(self, nu, beta, b_contact, Sv):
         """PDA velocity update: combined innovation Σβ_j ν_j; covariance
@@ -420,6 +530,8 @@ class ContactTracker(Tracker):
         s, P = self._s, self._P
         Ph = P[:, :, _V]                                  # (3, 4)
         K = Ph / Sv[:, None]
+        if self.pda_bias_min is not None and b_contact < self.pda_bias_min:
+            K[:, _B] = 0.0        # a doubtful contact does not teach the bias
         nu_c = beta @ nu                                  # (3,)
         s += K * nu_c[:, None]
         spread = beta @ (nu * nu) - nu_c * nu_c           # (3,)
