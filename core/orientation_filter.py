@@ -35,6 +35,15 @@ complementary form in the spirit of Mahony and of VQF (Laidig & Seel 2023):
    motion it is nudged slowly (``tau_bias_motion``) by the corrections the
    accelerometer and magnetometer had to apply (a Mahony-style integral term,
    expressed in the sensor frame).  The estimate is clipped to ``bias_max``.
+5. **Gyro saturation** (only when the device's range ``gyr_range`` is given):
+   a clipped axis under-reads, so the strapdown misses part of the rotation
+   — about that sensor axis, in the sign of the reading.  While any axis
+   reads ``|ω| ≥ clip_frac · gyr_range`` and for ``clip_hold`` s after,
+   ``q_I`` is turned (time constant ``tau_clip``) so that the measured field
+   points along its reference (the learned dip and the heading δ̂): first
+   about the clipped axis, then by the minimal rotation.  The magnetometer is
+   unaffected by acceleration, so it gives these 2 DOF during the swing; a
+   rotation about the field itself is left to steps 2–3.
 
 Frames and units
 ----------------
@@ -76,6 +85,7 @@ FLAG_MAG_INVALID = 8   #: magnetometer sample non-finite or ~zero: no heading up
 FLAG_MAG_DISTURBED = 16  #: field norm / dip off the references: no heading update
 FLAG_UNINITIALISED = 32  #: no valid accelerometer sample yet: output is q0 / identity
 FLAG_REST = 64         #: rest detected: gyro bias being estimated
+FLAG_GYR_CLIPPED = 128  #: gyro at its range on some axis, or shortly after: clip recovery active
 
 #: Default parameters (units in the name's docstring in :class:`OrientationFilter`).
 DEFAULTS = dict(
@@ -99,6 +109,10 @@ DEFAULTS = dict(
     heading_offset=0.0,
     world_alignment=None,
     bias0=None,
+    gyr_range=math.inf,
+    clip_frac=0.98,
+    tau_clip=0.01,
+    clip_hold=0.2,
 )
 
 
@@ -252,6 +266,26 @@ class OrientationFilter:
         Extra world rotation applied on the left after ``heading_offset``.
     bias0 : (3,) or (D, 3) rad/s
         Initial gyro-bias estimate (e.g. from a still power-up calibration).
+    gyr_range : rad/s
+        The gyro's full-scale range (default ``inf``: unknown, no saturation
+        handling — the output is then bit-identical to a filter without it).
+        The device knows it from its datasheet (ADXRS300: 300 °/s); the
+        simulator passes the preset's range.  Enables step 5.
+    clip_frac : 1
+        A sample counts as clipped when an axis reads ``≥ clip_frac ·
+        gyr_range`` (0.98: below the rail by more than a turn-on offset
+        subtracted by a still calibration, ~5 °/s of 300).
+    tau_clip : s
+        Time constant of the realignment to the magnetometer while clipped
+        (0.01 s, ~3 samples at 256 Hz: 0.01–0.05 s and 0 measured within
+        noise of each other on the simulated clips; 0.2 s is clearly worse).
+    clip_hold : s
+        How long after the last clipped sample the realignment continues
+        (0.2 s; 0.05–0.5 s measured within noise).
+
+    Measured (orient3 preset, contact tracker, 10 clips × 3 seeds, see
+    docs/orientation-filter.md): walk/run mean 19.97 % → 4.72 % of distance
+    (no saturation at all: 4.10 %), tilt RMS 18.7° → 5.8° (5.6°).
 
     Attributes
     ----------
@@ -282,6 +316,14 @@ class OrientationFilter:
         self._k_bmot = f64(1.0 / tbm) if tbm else 0.0
         self._bias_mag_w = f64(p["bias_from_mag"])
         self._dt64 = f64(dt)
+        # gyro-saturation recovery (only with a finite gyr_range)
+        gr = float(p["gyr_range"])
+        if not gr > 0:
+            raise ValueError(f"gyr_range must be a positive rad/s value or inf, got {gr!r}")
+        self._clip_on = math.isfinite(gr)
+        self._clip_thr = f64(p["clip_frac"] * gr) if self._clip_on else f64(math.inf)
+        self._k_clip = f64(_k(p["tau_clip"], dt))
+        self._clip_hold = f64(p["clip_hold"])
         # the numeric parameters the step uses, as numpy scalars
         self._p64 = {k: f64(p[k]) for k in (
             "gravity", "acc_gate", "mag_norm_tol", "mag_dip_tol", "mag_new_time",
@@ -344,6 +386,8 @@ class OrientationFilter:
         self._mcand_dip = z.copy()
         self._all_init = self._all_rlp = self._all_lp_ok = False
         self._all_mref = self._all_head = False
+        self._clip_t = z.copy()            # s of clip recovery left
+        self._clip_axis = np.zeros((3, D))  # sensor axis of the missing rotation (last clip)
         if self._q0 is not None:
             q0 = Q.normalize(np.broadcast_to(self._q0, (D, 4)))
             qi = Q.mul(Q.conj(self._align), q0)
@@ -390,6 +434,60 @@ class OrientationFilter:
         out = np.empty((self._D, 4))
         self._step(g2, a2, m2, out)
         return out[0] if single else out
+
+    def _clip_realign(self, qI, mx, my, mz, mn, use):
+        """q_I after one clip-recovery step for the devices in ``use``.
+
+        In the tilt-corrected frame the measured field direction ``h`` is
+        brought towards its reference ``f`` (learned dip, heading δ̂) in two
+        stages, each a fraction ``1 − exp(−Δt/tau_clip)`` of the way:
+
+        1. a rotation about the clipped sensor axis ``e`` (the missing
+           rotation is about it): the angle that turns ``h``'s part across
+           ``e`` onto ``f``'s;
+        2. the minimal rotation (about ``h × f``) for what is left (the
+           other axes of a multi-axis clip, errors from before).
+
+        Right-multiplying q_I by a sensor-frame rotation left-multiplies
+        q6 = q_acc ⊗ q_I by the same rotation expressed in the tilted frame.
+        """
+        D = self._D
+        qa = self._qa
+        k = self._k_clip
+        R6 = _rmat_a(_qmul_a(qa, qI))
+        ms = np.array((mx, my, mz)) / np.where(mn > 0, mn, _ONE)
+        h = (R6 * ms[None]).sum(axis=1)
+        cd = np.cos(self._mdip)
+        f = np.array((cd * np.cos(self._delta), cd * np.sin(self._delta), np.sin(self._mdip)))
+        # stage 1: about e
+        ea = self._clip_axis
+        e6 = (R6 * ea[None]).sum(axis=1)
+        hp = h - (h * e6).sum(axis=0) * e6
+        fp = f - (f * e6).sum(axis=0) * e6
+        crs = np.array((hp[1] * fp[2] - hp[2] * fp[1], hp[2] * fp[0] - hp[0] * fp[2],
+                        hp[0] * fp[1] - hp[1] * fp[0]))
+        th = np.arctan2((e6 * crs).sum(axis=0), (hp * fp).sum(axis=0))
+        # weight: how well the field observes a rotation about e (0 along it)
+        wt = np.sqrt((hp * hp).sum(axis=0) * (fp * fp).sum(axis=0))
+        half = _HALF * np.where(use, k * wt * th, 0.0)
+        dq = np.empty((4, D))
+        dq[0] = np.cos(half)
+        dq[1:] = ea * np.sin(half)
+        qI = _qmul_a(qI, dq)
+        qI /= np.sqrt((qI * qI).sum(axis=0))
+        # stage 2: minimal rotation
+        R6 = _rmat_a(_qmul_a(qa, qI))
+        h = (R6 * ms[None]).sum(axis=1)
+        n = np.array((h[1] * f[2] - h[2] * f[1], h[2] * f[0] - h[0] * f[2], h[0] * f[1] - h[1] * f[0]))
+        sn = np.sqrt((n * n).sum(axis=0))
+        ang = np.arctan2(sn, (h * f).sum(axis=0))
+        n = n / np.where(sn > 1e-12, sn, _ONE)
+        ns = (R6 * n[:, None]).sum(axis=0)  # R6ᵀ n: the axis in the sensor frame
+        half = _HALF * np.where(use, k * ang, 0.0)
+        dq[0] = np.cos(half)
+        dq[1:] = ns * np.sin(half)
+        qI = _qmul_a(qI, dq)
+        return qI / np.sqrt((qI * qI).sum(axis=0))
 
     def _step(self, g, a, m, out):
         """The per-sample update on (D, 3) inputs; writes (D, 4) into out."""
@@ -501,6 +599,34 @@ class OrientationFilter:
             if hold.any():
                 qI = np.where(hold, self._qI, qI)
         self._qI = qI
+
+        # ---- gyro saturation: realign to the magnetometer ------------------
+        # A clipped axis under-reads, so the strapdown misses part of the
+        # rotation, about that sensor axis.  While any axis is at its range
+        # (|ω| ≥ clip_frac · gyr_range) and for clip_hold s after, q_I is
+        # turned so that the measured field points along its reference (dip
+        # and heading learned before), time constant tau_clip: first about
+        # the clipped axis, then by the minimal rotation (_clip_realign).  The
+        # magnetometer is unaffected by acceleration, so this holds during the
+        # swing; a rotation about the field itself is left to the usual
+        # accelerometer / heading corrections.
+        if self._clip_on:
+            cl = ((np.abs(g3) >= self._clip_thr).any(axis=0)) & gv
+            ct = self._clip_t
+            active = cl | (ct > 0)
+            if active.any():
+                self._clip_t = np.where(cl, self._clip_hold, np.maximum(ct - dt, 0.0))
+                if cl.any():
+                    sa = np.where(np.abs(g3) >= self._clip_thr, np.sign(g3), 0.0)
+                    sn_ = np.sqrt((sa * sa).sum(axis=0))
+                    self._clip_axis = np.where(cl, sa / np.where(sn_ > 0, sn_, _ONE), self._clip_axis)
+                flags |= np.where(active, FLAG_GYR_CLIPPED, 0).astype(np.uint8)
+                use_c = active & mv & self._mref_init & self._head_init \
+                    & (np.abs(mn - self._mnorm) <= p["mag_norm_tol"] * self._mnorm)
+                if waiting is not None:
+                    use_c &= self._init
+                if use_c.any():
+                    self._qI = qI = self._clip_realign(qI, mx, my, mz, mn, use_c)
 
         # ---- inclination: low-pass of the specific force in I ---------------
         aI = (_rmat_a(qI) * a3[None]).sum(axis=1)  # (3, D): a in I

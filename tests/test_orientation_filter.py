@@ -15,7 +15,7 @@ import pytest
 
 from core import quat as Q
 from core.orientation_filter import (
-    FLAG_ACC_INVALID, FLAG_GYR_INVALID, FLAG_MAG_DISTURBED, FLAG_MAG_INVALID,
+    FLAG_ACC_INVALID, FLAG_GYR_CLIPPED, FLAG_GYR_INVALID, FLAG_MAG_DISTURBED, FLAG_MAG_INVALID,
     FLAG_REST, FLAG_UNINITIALISED, OrientationFilter, run_filter,
 )
 from conftest import shared_path
@@ -286,20 +286,103 @@ def test_q0_in_an_offset_world_is_consistent():
     assert deg(Q.angle_between(q_b, expect).max()) < 1e-5
 
 
+# ------------------------------------------------------- gyro saturation
+def clipped_spin(axis, rate=256.0, w_dps=500.0, range_dps=300.0, t_spin=0.3):
+    """5 s still at the identity, then a spin at ``w_dps`` about the sensor
+    ``axis`` for ``t_spin`` s, then 2 s still.  Truth analytic: the axis is
+    fixed in the sensor and in the world, so q(t) = Rot(axis, ω·(t − t0))
+    (exact per sample).  The gyro reads the rate clipped per axis to
+    ±``range_dps``.  Returns gyr, acc, mag, q_true, index of the spin's last
+    sample."""
+    n0, nc, n1 = int(5 * rate), int(round(t_spin * rate)), int(2 * rate)
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    w = math.radians(w_dps)
+    ang = np.clip(np.arange(n0 + nc + n1) - n0 + 1, 0, nc) * w / rate
+    q_true = np.concatenate([np.cos(ang / 2)[:, None], np.sin(ang / 2)[:, None] * axis], axis=1)
+    gyr, acc, mag = ideal(q_true)
+    r = math.radians(range_dps)
+    gyr[n0:n0 + nc] = np.clip(w * axis, -r, r)
+    return gyr, acc, mag, q_true, n0 + nc - 1
+
+
+def test_clipped_gyro_recovered_when_the_range_is_known():
+    """500 °/s for 0.3 s through a ±300 °/s gyro about the sensor Y axis
+    (horizontal, across the field: a shank swinging on a walk towards
+    magnetic north).  The unaware filter integrates 300 °/s and is
+    (500 − 300) · 0.3 = 60° off, and still > 55° 0.3 s later (tau_acc 3 s);
+    with gyr_range it is within 1° 0.1 s after the spin and stays there."""
+    rate = 256.0
+    gyr, acc, mag, q_true, e = clipped_spin([0.0, 1.0, 0.0], rate)
+    q_u = run_filter(gyr, acc, mag, rate, q0=Q.IDENTITY)
+    q_k, flags = run_filter(gyr, acc, mag, rate, q0=Q.IDENTITY, return_flags=True,
+                            gyr_range=math.radians(300.0))
+    err_u = deg(Q.angle_between(q_u, q_true))
+    err_k = deg(Q.angle_between(q_k, q_true))
+    assert abs(err_u[e] - 60.0) < 1.0  # the analytic lag of the unaware filter
+    assert err_u[e + int(0.3 * rate)] > 55.0
+    after = slice(e + int(0.1 * rate), None)
+    assert err_k[after].max() < 1.0
+    assert err_k[e] < 3.0  # tracked during the spin already
+    assert err_k[: e - int(0.3 * rate)].max() < 1e-6  # still start: untouched
+    # flagged while clipped and for clip_hold (0.2 s) after, nowhere else
+    clipped = (flags & FLAG_GYR_CLIPPED) > 0
+    n0 = e - int(round(0.3 * rate)) + 1
+    hold = math.ceil(0.2 * rate)
+    assert clipped[n0:e + 1 + hold].all()
+    assert not clipped[:n0].any() and not clipped[e + 2 + hold:].any()
+
+
+def test_clipped_gyro_about_an_axis_near_the_field_is_still_helped():
+    """About sensor X (60° from the field) the magnetometer sees 87 % of the
+    missing rotation: the aware filter is well inside the unaware one's 60°
+    0.1 s after the spin (measured 15°: the rest, about the field, is left to
+    the accelerometer and heading corrections)."""
+    rate = 256.0
+    gyr, acc, mag, q_true, e = clipped_spin([1.0, 0.0, 0.0], rate)
+    err_u = deg(Q.angle_between(run_filter(gyr, acc, mag, rate, q0=Q.IDENTITY), q_true))
+    err_k = deg(Q.angle_between(run_filter(gyr, acc, mag, rate, q0=Q.IDENTITY,
+                                           gyr_range=math.radians(300.0)), q_true))
+    k = e + int(0.1 * rate)
+    assert err_u[k] > 55.0
+    assert err_k[k:].max() < 20.0
+
+
+def test_gyr_range_changes_nothing_when_nothing_clips():
+    """A finite range the rates never reach gives the default (inf) output
+    bit for bit: no regression for sensors that do not saturate."""
+    rng = np.random.default_rng(3)
+    M = 600
+    gyr = rng.normal(0, 0.8, (M, 3))
+    acc = np.array([0, 0, G]) + rng.normal(0, 2.0, (M, 3))
+    mag = M_WORLD + rng.normal(0, 5.0, (M, 3))
+    q_inf = run_filter(gyr, acc, mag, 128.0)
+    q_rng, flags = run_filter(gyr, acc, mag, 128.0, return_flags=True,
+                              gyr_range=1.01 * np.abs(gyr).max() / 0.98)
+    assert np.array_equal(q_inf, q_rng)
+    assert not np.any(flags & FLAG_GYR_CLIPPED)
+    with pytest.raises(ValueError):
+        OrientationFilter(100.0, gyr_range=0.0)
+    with pytest.raises(ValueError):
+        OrientationFilter(100.0, gyr_range=-1.0)
+
+
 # ------------------------------------------------------- streaming vs batch
-@pytest.mark.parametrize("D", [None, 3])
-def test_streaming_equals_batch(D):
+@pytest.mark.parametrize("D,gyr_range", [(None, math.inf), (3, math.inf), (None, 1.0), (3, 1.0)])
+def test_streaming_equals_batch(D, gyr_range):
     rng = np.random.default_rng(7)
     M = 400
     shape = (M, 3) if D is None else (M, D, 3)
     gyr = rng.normal(0, 0.8, shape)
+    if math.isfinite(gyr_range):
+        gyr = np.clip(gyr, -gyr_range, gyr_range)  # saturating gyro: recovery active
     acc = np.array([0, 0, G]) + rng.normal(0, 2.0, shape)
     mag = M_WORLD + rng.normal(0, 5.0, shape)
     gyr[50] = np.nan
     acc[80] = 0.0
     mag[120:125] = np.nan
-    q_batch = run_filter(gyr, acc, mag, 128.0)
-    f = OrientationFilter(128.0)
+    q_batch, flags = run_filter(gyr, acc, mag, 128.0, return_flags=True, gyr_range=gyr_range)
+    assert np.any(flags & FLAG_GYR_CLIPPED) == math.isfinite(gyr_range)
+    f = OrientationFilter(128.0, gyr_range=gyr_range)
     q_stream = np.stack([f.step(gyr[k], acc[k], mag[k]) for k in range(M)])
     assert q_stream.shape == q_batch.shape
     assert np.array_equal(q_stream, q_batch)

@@ -180,7 +180,8 @@ class NoisePreset:
         take starts (the performer stands still for the T-pose); the device
         also calibrates its gyro offset on it (see ``turn_on_bias``).
     field: :class:`MagneticField`.
-    filter_params: keyword parameters for ``run_filter``.
+    filter_params: keyword parameters for ``run_filter`` (``gyr_range``
+        defaults to ``gyr.range``: the device knows its gyro's range).
     source: one line naming where the numbers come from.
     """
 

@@ -30,7 +30,9 @@ once):
    valid: packet loss concerns the network frames); the calibration is in
    the header.
 4. Each device runs :func:`core.orientation_filter.run_filter` at the
-   nominal raw rate.  The filter's world has X along *magnetic* north; a
+   nominal raw rate, knowing its own gyro range (``gyr_range`` =
+   ``preset.gyr.range`` unless ``preset.filter_params`` sets it; ``inf``
+   makes the filter unaware of saturation).  The filter's world has X along *magnetic* north; a
    fixed, known alignment ``Rz(−declination)`` takes it into the clip's
    world (true north on +X, east on −Y), so tracker output and truth share
    one frame.  For ``ideal`` the filter is **bypassed** and the device
@@ -215,7 +217,12 @@ def simulate(clip, noise="ideal", seed=0, rate=64.0, loss=0.0, raw=False, durati
         # still power-up calibration: the device averages its gyro over the
         # still warm-up and subtracts it before its filter
         gyro_cal = gyr_m[:W].mean(axis=0) if W else np.zeros((D, 3))
-        q_f = run_filter(gyr_m - gyro_cal[None], acc_m, mag_m, fr, **preset.filter_params)[W:]
+        # the device knows its own gyro range (saturation recovery in the
+        # filter); filter_params may override it (e.g. gyr_range=inf: unaware)
+        fparams = dict(preset.filter_params)
+        if "gyr_range" not in fparams and math.isfinite(preset.gyr.range):
+            fparams["gyr_range"] = preset.gyr.range
+        q_f = run_filter(gyr_m - gyro_cal[None], acc_m, mag_m, fr, **fparams)[W:]
         q_dev = Q.mul(filter_to_world(preset.field), q_f)
         filter_note = "core.orientation_filter.run_filter (filter frame X = magnetic north) then Rz(-declination)"
     else:
