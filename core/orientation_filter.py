@@ -277,8 +277,8 @@ class OrientationFilter:
         subtracted by a still calibration, ~5 °/s of 300).
     tau_clip : s
         Time constant of the realignment to the magnetometer while clipped
-        (0.01 s, ~3 samples at 256 Hz: 0.01–0.05 s and 0 measured within
-        noise of each other on the simulated clips; 0.2 s is clearly worse).
+        (0.01 s, ~3 samples at 256 Hz; 0–0.05 s measured close on the
+        simulated clips, 0.2 s clearly worse; see docs/orientation-filter.md).
     clip_hold : s
         How long after the last clipped sample the realignment continues
         (0.2 s; 0.05–0.5 s measured within noise).
