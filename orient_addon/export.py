@@ -417,8 +417,9 @@ def _pose_basis_arrays(obj, fs, fe):
             raise _NotFast(f"keys on {path}")
         if prop == "rotation_quaternion" and obj.pose.bones[bone].rotation_mode != "QUATERNION":
             raise _NotFast("quaternion keys on a non-quaternion bone")
-        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float64)
+        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)     # Blender's own type: a plain copy
         fc.keyframe_points.foreach_get("co", co)
+        co = co.astype(np.float64)
         kf, kv = co[0::2], co[1::2]
         if len(fc.modifiers):
             raise _NotFast("F-curve modifiers")
@@ -470,8 +471,9 @@ def _euler_xyz_deg(Rm):
     solution with the smaller angles (as Blender does without a previous
     Euler), and each later frame the solution nearest (sum of wrapped
     component differences) the one chosen on the previous frame: a two-state
-    scan, a Python loop over frames on precomputed (frames, matrices)
-    boolean arrays; the angles themselves are closed form and vectorised.
+    scan on precomputed (frames, matrices) boolean arrays, vectorised over
+    frames (:func:`_branch_scan`) unless some frame is gimbal-locked (then a
+    Python loop over frames); the angles themselves are closed form.
     Then each component is unwrapped by whole turns.  At gimbal lock
     (|cos y| < 1e-6, only x ∓ z is defined) z keeps the previous frame's
     value (0 on frame 0) and x carries the rest."""
@@ -500,7 +502,10 @@ def _euler_xyz_deg(Rm):
     use_b[0] = np.abs(e2[0]).sum(axis=-1) < np.abs(e1[0]).sum(axis=-1)
     lock_row = lock.any(axis=1).tolist()
     up = -r20 > 0                        # lock at y = +90° (x − z fixed) or −90° (x + z fixed)
-    for n in range(1, len(use_b)):       # the recursive choice, on precomputed arrays
+    if not any(lock_row):                # no gimbal lock: the same recursion as a scan, without the loop
+        use_b = _branch_scan(use_b[0], to_b_from_a, to_b_from_b)
+        lock_row = []
+    for n in range(1, len(lock_row)):    # the recursive choice, on precomputed arrays
         use_b[n] = np.where(use_b[n - 1], to_b_from_b[n - 1], to_b_from_a[n - 1])
         if lock_row[n - 1]:              # the previous frame's (locked) angles were re-chosen below
             m = lock[n - 1]
@@ -514,6 +519,56 @@ def _euler_xyz_deg(Rm):
             e1[n, m] = e2[n, m] = np.stack([x, e1[n, m, 1], z], axis=-1)
     e = np.where(use_b[..., None], e2, e1)
     return np.degrees(np.unwrap(e, axis=0)).reshape(shape + (3,))
+
+
+def _branch_scan(first, to_b_from_a, to_b_from_b):
+    """``use[n] = to_b_from_b[n-1] if use[n-1] else to_b_from_a[n-1]``
+    (``use[0] = first``) for every column at once, without a loop over
+    frames — exactly the loop's booleans.  Each step maps the previous
+    state through one of four functions: constant (both inputs equal),
+    identity (False from a, True from b) or negation (True from a, False
+    from b); so ``use[n]`` is the value set by the last constant step at or
+    before ``n`` (``first`` if none), flipped once per negation since."""
+    import numpy as np
+
+    a, b = np.asarray(to_b_from_a, dtype=bool), np.asarray(to_b_from_b, dtype=bool)
+    n = len(a) + 1
+    const = np.empty((n,) + a.shape[1:], dtype=bool)
+    const[0] = True
+    const[1:] = a == b
+    val = np.empty_like(const)
+    val[0] = first
+    val[1:] = a
+    neg = np.zeros(const.shape, dtype=np.int64)
+    neg[1:] = a & ~b
+    steps = np.arange(n).reshape((n,) + (1,) * (const.ndim - 1))
+    last = np.maximum.accumulate(np.where(const, steps, 0), axis=0)
+    negs = np.cumsum(neg, axis=0)
+    flips = (negs - np.take_along_axis(negs, last, axis=0)) % 2 == 1
+    return np.take_along_axis(val, last, axis=0) ^ flips
+
+
+def _euler_matrix(e_rad):
+    """Rotation matrices (..., 3, 3) of Blender 'XYZ' Euler angles (radians):
+    ``Rz(z) Ry(y) Rx(x)`` (scipy's extrinsic 'xyz')."""
+    import numpy as np
+
+    x, y, z = np.moveaxis(np.asarray(e_rad, dtype=np.float64), -1, 0)
+    cx, sx, cy, sy, cz, sz = np.cos(x), np.sin(x), np.cos(y), np.sin(y), np.cos(z), np.sin(z)
+    return np.stack([np.stack([cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx], -1),
+                     np.stack([sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx], -1),
+                     np.stack([-sy, cy * sx, cy * cx], -1)], -2)
+
+
+def _rotation_gap_deg(e1_deg, e2_deg):
+    """Angle (degrees) between the rotations of two sets of 'XYZ' Euler
+    angles, from the Frobenius distance of their matrices
+    (``|R1 − R2|_F = 2√2 sin(θ/2)``, well conditioned for small angles)."""
+    import numpy as np
+
+    d = _euler_matrix(np.radians(e1_deg)) - _euler_matrix(np.radians(e2_deg))
+    s = np.sqrt(np.einsum("...ij,...ij->...", d, d)) / (2.0 * np.sqrt(2.0))
+    return np.degrees(2.0 * np.arcsin(np.clip(s, 0.0, 1.0)))
 
 
 def _fast_animation(context, obj, path, opts, fs, fe):
@@ -589,8 +644,6 @@ def _fast_animation(context, obj, path, opts, fs, fe):
             new_curves[cid] = np.full(n, kv[0])
     # rotations: compare as rotations (Euler branches may differ), then
     # write ours (continuous over the whole take)
-    from scipy.spatial.transform import Rotation
-
     rot_curves = {}
     for cid, (nid, ch) in chan_of.items():
         mid, prop = node_of.get(nid, (None, None))
@@ -602,9 +655,7 @@ def _fast_animation(context, obj, path, opts, fs, fe):
             raise _NotFast("a rotation curve node without three curves")
         theirs = np.stack([np.asarray({k.id: k for k in by_id[chans[a]].elems}[b"KeyValueFloat"].props[0],
                                       dtype=np.float64) for a in range(3)], axis=1)
-        q_theirs = Rotation.from_euler("xyz", np.radians(theirs))
-        q_ours = Rotation.from_euler("xyz", np.radians(E[:2, b]))
-        if np.degrees((q_theirs.inv() * q_ours).magnitude()).max() > 1e-3:
+        if _rotation_gap_deg(theirs, E[:2, b]).max() > 1e-3:
             raise _NotFast(f"{model_name[mid]} rotation differs from the exporter's")
         for a in range(3):
             new_curves[chans[a]] = E[:, b, a]
@@ -620,7 +671,170 @@ def _fast_animation(context, obj, path, opts, fs, fe):
 
 
 def _write_patched(path, root, version, new_curves, times, encode_bin):
-    """Re-encode the parsed file with the new curves and the time span."""
+    """Write the exporter's two-frame file again with the new curves and
+    the time span, patching its bytes (:func:`_patched_bytes`): byte for
+    byte what re-encoding the parsed tree writes
+    (:func:`_write_patched_reencode`, which the tests compare it with) in
+    a fraction of the time.  ``root`` and ``encode_bin`` are unused (the
+    re-encoder's signature)."""
+    with open(os.fspath(path), "rb") as fh:
+        data = fh.read()
+    out = _patched_bytes(data, version, new_curves, times)
+    with open(os.fspath(path), "wb") as fh:
+        fh.write(out)
+
+
+_FBX_HEAD = 27          # b"Kaydara FBX Binary  \x00\x1a\x00" + uint32 version
+
+
+def _fbx_array(code, values):
+    """One array property's bytes after its type code, as encode_bin writes
+    them: (count, encoding, byte length) + data, zlib level 1 above 128 bytes."""
+    import struct
+    import zlib
+
+    import numpy as np
+
+    dtype = {b"l": "<i8", b"f": "<f4", b"i": "<i4", b"d": "<f8"}.get(code)
+    if dtype is None:
+        raise _NotFast(f"unknown FBX array type {code!r}")
+    a = np.ascontiguousarray(values, dtype=dtype)
+    raw = a.tobytes()
+    if len(raw) <= 128:
+        return struct.pack("<3I", a.size, 0, len(raw)) + raw
+    if code == b"l":                    # every curve shares the key times: compress them once
+        packed = _PACKED_TIMES.get(raw)
+        if packed is None:
+            comp = zlib.compress(raw, 1)
+            packed = struct.pack("<3I", a.size, 1, len(comp)) + comp
+            _PACKED_TIMES.clear()
+            _PACKED_TIMES[raw] = packed
+        return packed
+    comp = zlib.compress(raw, 1)
+    return struct.pack("<3I", a.size, 1, len(comp)) + comp
+
+
+_PACKED_TIMES = {}
+
+
+def _fbx_props(data, ps, pe):
+    """[(type code, start, end)] of the properties in ``data[ps:pe]``
+    (the value's bytes, after the type code)."""
+    import struct
+
+    fixed = {b"Y": 2, b"C": 1, b"B": 1, b"I": 4, b"F": 4, b"D": 8, b"L": 8, b"Z": 1}
+    out = []
+    i = ps
+    while i < pe:
+        code = data[i:i + 1]
+        i += 1
+        if code in fixed:
+            size = fixed[code]
+        elif code in (b"S", b"R"):
+            size = 4 + struct.unpack_from("<I", data, i)[0]
+        elif code in (b"f", b"d", b"l", b"i", b"b", b"c"):
+            size = 12 + struct.unpack_from("<3I", data, i)[2]
+        else:
+            raise _NotFast(f"unknown FBX property type {code!r}")
+        out.append((code, i, i + size))
+        i += size
+    if i != pe:
+        raise _NotFast("FBX property list does not add up")
+    return out
+
+
+def _patched_bytes(data, version, new_curves, times):
+    """The FBX file ``data`` (as encode_bin wrote it) with every
+    AnimationCurve whose id is in ``new_curves`` given the keys ``times`` /
+    ``new_curves[id]`` (KeyTime, KeyValueFloat, KeyAttrRefCount), the
+    time-span properties (``P`` LocalStart ... TimeSpanStop; LocalTime,
+    ReferenceTime) set to the first and last time, everything else copied
+    as it is; element end offsets (absolute in FBX) recomputed."""
+    import struct
+
+    import numpy as np
+
+    meta = struct.Struct("<3I" if version < 7500 else "<3Q")
+    msize = meta.size
+    t0, t1 = int(times[0]), int(times[-1])
+    n = len(times)
+    span = {b"LocalStart": t0, b"ReferenceStart": t0, b"TimeSpanStart": t0,
+            b"LocalStop": t1, b"ReferenceStop": t1, b"TimeSpanStop": t1}
+    span = {struct.pack("<I", len(k)) + k: v for k, v in span.items()}
+    q = struct.Struct("<q")
+    times_arr = np.asarray(times, dtype=np.int64)
+    chunks = []
+    size = 0                                      # bytes in chunks so far (= output offset)
+
+    def put(b):
+        nonlocal size
+        chunks.append(b)
+        size += len(b)
+
+    def elem(pos, curve):
+        """Copy (patched) the element at ``pos``; returns the input offset after it."""
+        nonlocal size
+        end, nprops, plen = meta.unpack_from(data, pos)
+        nlen = data[pos + msize]
+        name = data[pos + msize + 1:pos + msize + 1 + nlen]
+        ps = pos + msize + 1 + nlen
+        pe = ps + plen
+        props = data[ps:pe]
+        if curve is not None and name in (b"KeyTime", b"KeyValueFloat", b"KeyAttrRefCount"):
+            v = {b"KeyTime": times_arr, b"KeyValueFloat": curve, b"KeyAttrRefCount": [n]}[name]
+            props = b"".join(code + _fbx_array(code, v) for code, _, _ in _fbx_props(data, ps, pe))
+        elif name == b"P" and nprops and data[ps:ps + 1] == b"S":
+            plist = _fbx_props(data, ps, pe)
+            key = data[plist[0][1]:plist[0][2]]
+            if key in span and plist[-1][0] == b"L":
+                a = plist[-1][1]
+                props = data[ps:a] + q.pack(span[key]) + data[a + 8:pe]
+        elif name in (b"LocalTime", b"ReferenceTime") and nprops == 2:
+            plist = _fbx_props(data, ps, pe)
+            if not all(c == b"L" for c, _, _ in plist):
+                raise _NotFast(f"{name.decode()} is not two KTime values")
+            props = b"L" + q.pack(t0) + b"L" + q.pack(t1)
+        sub = None
+        if name == b"AnimationCurve" and nprops and data[ps:ps + 1] == b"L":
+            sub = new_curves.get(q.unpack_from(data, ps + 1)[0])
+        head = len(chunks)
+        put(bytes(msize))                         # the header, filled in once the end is known
+        put(data[pos + msize:ps])                 # name length + name
+        put(props)
+        i = pe
+        while i < end:
+            if meta.unpack_from(data, i)[0] == 0:  # block sentinel
+                put(data[i:i + msize + 1])
+                i += msize + 1
+            else:
+                i = elem(i, sub if sub is not None else curve)
+        if i != end:
+            raise _NotFast("FBX element end offset does not add up")
+        chunks[head] = meta.pack(size, nprops, len(props))
+        return end
+
+    put(data[:_FBX_HEAD])
+    i = _FBX_HEAD
+    while meta.unpack_from(data, i)[0] != 0:
+        i = elem(i, None)
+    # root sentinel, footer id + 4 zero bytes, zero padding to a multiple of
+    # 16 (16 if already aligned), version, 120 zero bytes, magic (encode_bin.write)
+    foot = i + msize + 1 + 20
+
+    def pad(ofs):
+        return ((ofs + 15) & ~15) - ofs or 16
+
+    if len(data) - foot - 140 != pad(foot):
+        raise _NotFast("FBX footer not as encode_bin writes it")
+    put(data[i:foot])
+    put(bytes(pad(size)))
+    put(data[-140:])
+    return b"".join(chunks)
+
+
+def _write_patched_reencode(path, root, version, new_curves, times, encode_bin):
+    """Re-encode the parsed file with the new curves and the time span
+    (the slower reference for :func:`_write_patched`)."""
     import numpy as np
 
     t0, t1 = int(times[0]), int(times[-1])

@@ -442,3 +442,69 @@ def test_fbx_bone_pitching_through_90_degrees_round_trip(tmp_path):
     back = _import_fbx(path)
     got, _ = _sample(back, SEGMENTS, frames)
     assert np.degrees(Q.angle_between(_rot(got), _rot(src))).max() < 0.5
+
+
+@pytest.mark.parametrize("preset", ["unity", "unreal"])
+def test_patched_fbx_bytes_equal_the_reencoded_file(tmp_path, monkeypatch, preset):
+    """The fast path patches the exporter's two-frame file in its bytes
+    (``_write_patched``): on the same two-frame file that is byte for byte
+    what re-encoding the parsed tree writes (``_write_patched_reencode``,
+    the previous implementation), with the curves on every frame."""
+    _ensure_fbx_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ctx = bpy.context
+    body = BodyModel.builtin(1.8)
+    seg, pel = _motion(body)
+    obj = armature.create_body_armature(ctx, body)
+    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "bytes")
+    sc = ctx.scene
+    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+    real = export._write_patched
+    out = {}
+
+    def both(path, *args):
+        two = Path(path).read_bytes()
+        export._write_patched_reencode(path, *args)
+        out["reencoded"] = Path(path).read_bytes()
+        Path(path).write_bytes(two)
+        real(path, *args)
+        out["patched"] = Path(path).read_bytes()
+
+    monkeypatch.setattr(export, "_write_patched", both)
+    path = str(tmp_path / "b.fbx")
+    export.export_fbx(ctx, obj, path, preset)
+    assert export.LAST_FBX_ANIMATION == "fast"
+    assert len(out["patched"]) > 0 and out["patched"] == out["reencoded"]
+    assert _curves(path, "pelvis").shape == (N, 3)
+
+
+def test_branch_scan_equals_the_loop():
+    """The vectorised two-state scan of the Euler branch choice gives the
+    loop's booleans exactly (random transitions, every combination)."""
+    rng = np.random.default_rng(3)
+    for shape in ((200, 5), (1, 3), (50, 1)):
+        a, b = rng.random(shape) < 0.5, rng.random(shape) < 0.5
+        for p in (0.02, 0.5):                               # mostly identity steps, and random ones
+            keep = rng.random(shape) < 1 - p
+            a2, b2 = np.where(keep, False, a), np.where(keep, True, b)
+            first = rng.random(shape[1:]) < 0.5
+            want = np.empty((shape[0] + 1,) + shape[1:], dtype=bool)
+            want[0] = first
+            for n in range(1, len(want)):
+                want[n] = np.where(want[n - 1], b2[n - 1], a2[n - 1])
+            assert np.array_equal(export._branch_scan(first, a2, b2), want)
+
+
+def test_rotation_gap_matches_scipy():
+    """The fast path's check of the exporter's two frames (angle between
+    two 'XYZ' Euler rotations) agrees with scipy's."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    e1 = rng.uniform(-180, 180, (200, 3))
+    for scale in (1e-4, 1e-2, 5.0, 90.0):
+        e2 = e1 + rng.normal(0, scale, e1.shape)
+        want = np.degrees((Rotation.from_euler("xyz", e1, degrees=True).inv() *
+                           Rotation.from_euler("xyz", e2, degrees=True)).magnitude())
+        got = export._rotation_gap_deg(e1, e2)
+        assert np.allclose(got, want, rtol=1e-6, atol=1e-9), np.abs(got - want).max()
