@@ -16,8 +16,11 @@ the same sensor samples inside the simulation, but not identically:
   device, constant over a short take) dominates.
 
 Measured (walk after 1.5 s still, orient3, seed 3; upperarm_r, forearm_l,
-shank_r): median 1.9 / 4.6 / 2.2°, max 2.7 / 5.7 / 4.6° — so the test
-allows a median of 5° and a maximum of 8° per device.  The raw samples
+shank_r; host filter told the ADXRS300's ±300 °/s with --gyro-range, as the
+on-board one knows it): median 2.0 / 4.6 / 1.9°, max 2.7 / 5.7 / 7.4° — so
+the test allows a median of 5° and a maximum of 8° per device.  (Without
+--gyro-range the host does not recover from the shank's clipped swing
+rates while the on-board filter does: shank_r median 6.1°, max 43°.)  The raw samples
 must equal the source's to the wire's rounding (half an LSB)."""
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ from core.net.protocol import ACC_SCALE, GYR_SCALE, MAG_SCALE
 from core.takefile import read_take, take_quat_int16, write_take
 
 RAW = {"upperarm_r": 6, "forearm_l": 4, "shank_r": 13}
+#: The source is simulated with the orient3 preset, whose ADXRS300 gyros clip
+#: at ±300 °/s; its on-board filters know it, so the host's must too.
+GYRO_RANGE_DPS = 300
 
 
 def _angle_deg(a, b):
@@ -63,7 +69,8 @@ def test_serve_raw_devices_capture_fuses_them_on_the_host(raw_source, tmp_path):
     path, src, declination = raw_source
     out = tmp_path / "raw_cap.otake"
     with served(path, "--speed", 8, "--raw-devices", ",".join(RAW)) as (proc, pty):
-        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet", "--declination", declination)
+        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet", "--declination", declination,
+                   "--gyro-range", GYRO_RANGE_DPS)
     assert r.returncode == 0, r.stderr
     got = read_take(out)
     np.testing.assert_array_equal(got.frame_index, src.frame_index)
@@ -161,7 +168,8 @@ def test_lossy_raw_devices_flags_match_and_fusion_survives(raw_source, tmp_path)
     out, log = tmp_path / "raw_lossy.otake", tmp_path / "raw_drops.npz"
     with served(path, "--speed", 8, "--raw-devices", ",".join(RAW), "--loss", 0.1, "--scenario", "forearm_l:2.0:0.5",
                 "--seed", 7, "--log", log) as (proc, pty):
-        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet", "--declination", declination)
+        r = orient("capture", pty, "-o", out, "--duration", src.n_frames / 64, "--quiet", "--declination", declination,
+                   "--gyro-range", GYRO_RANGE_DPS)
         proc.wait(10)
     assert r.returncode == 0, r.stderr
     got = read_take(out)
@@ -180,3 +188,9 @@ def test_lossy_raw_devices_flags_match_and_fusion_survives(raw_source, tmp_path)
             assert e.max() < 30.0, e.max()
         else:
             assert np.median(e) < 5.0 and e.max() < 10.0, (name, np.median(e), e.max())
+
+
+def test_gyro_range_option_is_checked(tmp_path):
+    r = orient("capture", tmp_path / "no-such-port", "-o", tmp_path / "x.otake", "--gyro-range", "-300")
+    assert r.returncode != 0 and "--gyro-range" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -39,6 +39,10 @@ def add_link_options(p):
     p.add_argument("--baud", type=int, default=921600, help="baud rate of a real serial port (default 921600)")
     p.add_argument("--declination", type=float, default=0.0, metavar="DEG",
                    help="magnetic declination of the site, degrees east (for devices in raw mode, fused on the host)")
+    p.add_argument("--gyro-range", type=float, default=None, metavar="DPS",
+                   help="gyroscope full-scale range of the devices in raw mode, degrees/s (e.g. 300 for Orient-3's "
+                        "ADXRS300, 2000 for an ICM-20948 at its widest): lets the host filter recover from clipped "
+                        "rates as the on-board filter does (default: unknown, no recovery)")
     p.add_argument("--body-from", metavar="TAKE", help="copy the body model and calibration from this take")
 
 
@@ -47,6 +51,8 @@ def link_options(args):
     (``(None, None)`` without it).  Raises OrientInputError naming the option."""
     if not (-180.0 <= args.declination <= 180.0):
         raise OrientInputError("--declination", None, "a magnetic declination in degrees, -180..180", args.declination)
+    if args.gyro_range is not None and not (0 < args.gyro_range < 1e5):
+        raise OrientInputError("--gyro-range", None, "a gyroscope range in degrees/s, > 0", args.gyro_range)
     if args.duration is not None and not (args.duration > 0):
         raise OrientInputError("--duration", None, "a positive number of seconds", args.duration)
     if not args.body_from:
@@ -97,7 +103,8 @@ def run(args) -> int:
 
     try:
         summ = capture(args.port, args.output, duration=args.duration, body=body, calibration=calibration,
-                       stop=stop, baudrate=args.baud, on_progress=progress, rate=args.rate, declination_deg=args.declination)
+                       stop=stop, baudrate=args.baud, on_progress=progress, rate=args.rate, declination_deg=args.declination,
+                       gyro_range_dps=args.gyro_range)
     except CaptureError as exc:
         if not args.quiet:
             print(file=sys.stderr)

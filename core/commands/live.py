@@ -81,7 +81,7 @@ def run(args) -> int:
     signal.signal(signal.SIGINT, lambda s, f: stop.set())
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
     live = LiveTracker(args.port, tracker=tracker, body=body, calibration=calibration, baudrate=args.baud, rate=args.rate,
-                       declination_deg=args.declination)
+                       declination_deg=args.declination, gyro_range_dps=args.gyro_range)
     if live.tracker_error:
         print(f"live: {live.tracker_error}; showing posture only", file=sys.stderr)
     first = None

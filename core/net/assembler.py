@@ -155,24 +155,30 @@ def raw_samples(raw, first_frame, rate=FRAME_RATE, n_dev=N_SEGMENTS):
     return RawSamples(rate=float(rate), times=(frames - first_frame) / float(rate), gyr=gyr, acc=acc, mag=mag, valid=valid)
 
 
-def host_raw_filter(rate=FRAME_RATE, declination_deg=0.0, **params):
+def host_raw_filter(rate=FRAME_RATE, declination_deg=0.0, gyro_range_dps=None, **params):
     """Factory for :class:`FrameAssembler`'s ``raw_filter``: one streaming
     :class:`core.orientation_filter.OrientationFilter` per raw-mode device,
     at the TDMA rate (one raw sample per frame), with its output turned
     from the filter's world (X = magnetic north) into the take's world
     (X = true north) by ``heading_offset = −declination`` (the magnetic
     declination of the site, degrees east; as :func:`core.sim.simulate`'s
-    ``Rz(−declination)``).  ``params``: other filter parameters."""
+    ``Rz(−declination)``).  ``gyro_range_dps``: the raw devices' gyroscope
+    full-scale range (°/s, as configured in their hardware; None = unknown):
+    the filter's clipped-gyro recovery (``gyr_range``,
+    docs/orientation-filter.md) needs it, as the on-board filter of such a
+    device has it.  ``params``: other filter parameters."""
     from ..orientation_filter import OrientationFilter
 
     params = dict(params)
     params.setdefault("heading_offset", -math.radians(float(declination_deg)))
+    if gyro_range_dps is not None:
+        params.setdefault("gyr_range", math.radians(float(gyro_range_dps)))
 
     def make(dev):
         return OrientationFilter(float(rate), **params)
 
     make.rate = float(rate)
-    make.at_rate = lambda r: host_raw_filter(r, declination_deg, **params)  # the same filters at another rate
+    make.at_rate = lambda r: host_raw_filter(r, declination_deg, **params)  # params carries gyr_range  # the same filters at another rate
     return make
 
 

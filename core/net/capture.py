@@ -66,7 +66,7 @@ class CaptureSummary:
 
 def capture(port, path, duration=None, body=None, calibration=None, header=None, stop: threading.Event | None = None,
             baudrate=921600, flush_s=0.5, poll_s=0.05, on_progress=None, reader=None, rate=None, declination_deg=0.0,
-            fuse_raw=True) -> CaptureSummary:
+            fuse_raw=True, gyro_range_dps=None) -> CaptureSummary:
     """Record from ``port`` into the take file ``path`` until stopped.
 
     duration: seconds of take time (frames / rate, from the TDMA counter);
@@ -84,7 +84,9 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
     take has quaternions for every device; their raw samples are stored as
     well (``take.raw``, one sample per frame at the frame rate);
     declination_deg: the site's magnetic declination, degrees east, which
-    turns the filter's magnetic-north world into the take's true-north one.
+    turns the filter's magnetic-north world into the take's true-north one;
+    gyro_range_dps: the raw devices' gyroscope range (°/s, None = unknown),
+    for the filter's clipped-gyro recovery.
     Raises :class:`CaptureError` (with the summary) when the port vanishes
     or the disk fails — after closing the take.
     """
@@ -95,7 +97,7 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
     if reader is None:
         from .assembler import host_raw_filter
 
-        raw_filter = host_raw_filter(rate or 64.0, declination_deg) if fuse_raw else None
+        raw_filter = host_raw_filter(rate or 64.0, declination_deg, gyro_range_dps) if fuse_raw else None
         reader = SerialReader(port, baudrate=baudrate, rate=rate, raw_filter=raw_filter)
     rd = reader
     rate = rd.assembler.rate
@@ -103,7 +105,8 @@ def capture(port, path, duration=None, body=None, calibration=None, header=None,
            "frame_rate": {"hz": rate, "from": "the base station's ACK to SET_RATE" if getattr(rd, "rate_confirmed", False) else "the reader's clock (no SET_RATE sent)"}}
     if rd.assembler.raw_filter is not None:
         hdr["raw_fusion"] = {"filter": "core.orientation_filter.OrientationFilter (streaming, on the host, one sample per frame)",
-                             "rate_hz": rate, "declination_deg": float(declination_deg)}
+                             "rate_hz": rate, "declination_deg": float(declination_deg),
+                             "gyro_range_dps": None if gyro_range_dps is None else float(gyro_range_dps)}
     hdr.update(header or {})
     summ = CaptureSummary(path=str(path), rate=rate)
     max_frames = None if duration is None else max(1, int(round(duration * rate)))
