@@ -6,10 +6,13 @@
 What is measured (issue 7 §3), in one run:
 
 A. ``orient convert`` of N one-minute takes (64 Hz, 3840 frames, 15
-   segments) to ``.blend`` and ``.fbx`` with ``--jobs 2`` (the real batch
-   path: worker processes, each starting Python + bpy, fresh scene, read,
-   track with the default tracker, key, save, FBX export).  Wall clock, and
-   per file (inside the worker) with a breakdown by phase.
+   segments) to ``.blend`` and ``.fbx`` with ``--jobs 2``: the command
+   itself, ``python -m orient_addon.convert`` in a new process (what
+   ``orient convert`` hands over to: its start-up, worker processes each
+   starting Python + bpy, fresh scene, read, track with the default
+   tracker, key, save, FBX export).  Wall clock of the whole command, and
+   per file (inside the worker) with a breakdown by phase (the command
+   writes its results to ``$ORIENT_CONVERT_RESULTS``).
 B. Blender's own BVH importer (``bpy.ops.import_anim.bvh``) on the same
    motions — the BVH of each converted take, same length, rate and
    skeleton — also in 2 worker processes, each file into a fresh empty
@@ -171,12 +174,17 @@ def main(argv=None):
         # on a shared machine affects both alike; means are reported.
         def run_a(k):
             out = d / f"out{k}"
+            dump = d / f"results{k}.json"
+            env = dict(os.environ, ORIENT_CONVERT_RESULTS=str(dump), PYTHONPATH=str(ROOT))
             t0 = time.perf_counter()
-            res = convert.run_batch([str(p) for p in takes],
-                                    convert.ConvertOptions(outdir=str(out), formats="blend,fbx"), jobs=a.jobs,
-                                    log=lambda s: None)
+            p = subprocess.run([sys.executable, "-m", "orient_addon.convert", *[str(p) for p in takes], "-o",
+                                str(out), "--format", "blend,fbx", "--jobs", str(a.jobs)],
+                               capture_output=True, text=True, env=env, cwd=str(ROOT))
             wall = time.perf_counter() - t0
             shutil.rmtree(out, ignore_errors=True)
+            if not dump.is_file():
+                raise RuntimeError(f"orient convert failed ({p.returncode}): {p.stderr.strip()[-500:]}")
+            res = [convert.FileResult(**r) for r in json.loads(dump.read_text())]
             return wall, res
 
         order = "ABBA" if a.full else "AB"

@@ -521,7 +521,8 @@ class _Worker:
         self.err = tempfile.TemporaryFile(mode="w+")
         self.proc = subprocess.Popen(_worker_command(opts), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=self.err, bufsize=0, env=_worker_env())
-        self.job = None          # (index, path, t0)
+        self.jobs = []           # [(index, path, t0)] sent, not answered yet, in order
+        self.answered = 0        # files it has answered
         self.buf = b""
 
     def lines(self):
@@ -535,8 +536,14 @@ class _Worker:
         *done, self.buf = self.buf.split(b"\n")
         return [ln.decode("utf-8", "replace") for ln in done]
 
+    @property
+    def job(self):
+        """The file it is converting now (the first one sent and not
+        answered), or None."""
+        return self.jobs[0] if self.jobs else None
+
     def send(self, i, path):
-        self.job = (i, path, time.perf_counter())
+        self.jobs.append((i, path, time.perf_counter()))
         try:
             self.proc.stdin.write((json.dumps({"path": os.fspath(path)}) + "\n").encode())
             self.proc.stdin.flush()
@@ -556,13 +563,31 @@ class _Worker:
         return f"worker exited with status {code}: {tail[-1] if tail else 'no output'}"
 
 
+def parent_converts() -> bool:
+    """True when, with ``--jobs N``, this process converts files itself
+    next to N − 1 workers instead of waiting for N: inside Blender's own
+    binary (``blender -b -c orient convert``, ``-P scripts/orient_convert.py``),
+    where this process has already paid Blender's start-up and, unlike the
+    bpy 4.2 *module*, exits cleanly (:func:`bpy_exit_crashes`) — one
+    Blender start fewer per batch.  Never with the ``bpy`` module (``orient
+    convert``): there the parent does not even import bpy with ``--jobs``
+    > 1, and a crash while converting stays confined to a worker."""
+    bpy = sys.modules.get("bpy")
+    binary = (getattr(bpy.app, "binary_path", "") or "") if bpy is not None else ""
+    return bool(binary) and os.path.basename(binary).lower().startswith("blender") and not bpy_exit_crashes()
+
+
 def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
     """Convert every input; ``jobs`` > 1 runs that many worker processes,
     each converting one file at a time (a process per worker, not per file,
     so interpreter and bpy start-up are paid once per worker; a crashed
-    worker fails only its current file and is replaced).  ``log(line)``
-    gets one progress line per finished file.  Returns the
-    :class:`FileResult` list in input order."""
+    worker fails only its current file and is replaced).  Inside Blender's
+    own binary this process is one of the ``jobs`` (:func:`parent_converts`):
+    ``jobs`` − 1 workers, and this process converts files between handing
+    them out (each worker then has up to two files queued, so that it does
+    not wait while this process is busy).  ``log(line)`` gets one progress
+    line per finished file.  Returns the :class:`FileResult` list in input
+    order."""
     import selectors
 
     log = log or (lambda s: print(s, flush=True))
@@ -579,6 +604,9 @@ def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
         extra = f"{r.frames} frames, {r.seconds:.1f} s" if r.ok else r.error
         log(f"[{done}/{total}] {r.file}: {state} ({extra})")
 
+    local = False
+    if jobs <= 1 or total == 1:
+        import bpy  # noqa: F401  (converting here needs it, and bpy_exit_crashes looks at the loaded one)
     if (jobs <= 1 or total == 1) and bpy_exit_crashes() and not _props_registered():
         # Converting here would register the add-on's properties in this
         # process, and the bpy 4.2 module then segfaults when it exits
@@ -591,47 +619,74 @@ def run_batch(inputs, opts: ConvertOptions, jobs: int = 1, log=None) -> list:
             results[i] = convert_file(f, opts)
             report(results[i])
         return results
+    elif parent_converts():
+        local = True
+        jobs -= 1
     pending = list(enumerate(files))
     sel = selectors.DefaultSelector()
+
+    def depth(w):
+        # a second file queued only once the worker has started (answered a
+        # file) and while this process converts too: near the end of the
+        # batch, files stay here for whoever is free first
+        return 2 if local and w.answered and len(pending) > 1 else 1
+
+    def fill(w):
+        while pending and len(w.jobs) < depth(w):
+            w.send(*pending.pop(0))
 
     def start():
         w = _Worker(opts)
         sel.register(w.proc.stdout, selectors.EVENT_READ, w)
-        i, f = pending.pop(0)
-        w.send(i, f)
+        fill(w)
+
+    def handle(w):
+        lines = w.lines()
+        if lines is None:                         # EOF: the worker ended
+            sel.unregister(w.proc.stdout)
+            if w.jobs:                            # ... in the middle of a file
+                i, f, t0 = w.jobs.pop(0)
+                results[i] = FileResult(file=os.fspath(f), error=f"{f}: {w.failure()}",
+                                        seconds=time.perf_counter() - t0)
+                report(results[i])
+                pending[:0] = [(j, g) for j, g, _ in w.jobs]     # queued, not started: back in line
+                w.jobs = []
+                if pending:
+                    start()
+            else:
+                w.proc.wait()
+            w.err.close()
+            return
+        for line in lines:
+            if not line.startswith(RESULT_TAG) or not w.jobs:
+                continue                          # Blender's own chatter
+            i, f, t0 = w.jobs.pop(0)
+            w.answered += 1
+            results[i] = FileResult(**json.loads(line[len(RESULT_TAG):]))
+            report(results[i])
+        fill(w)
+        if not w.jobs:
+            w.close()
 
     try:
         for _ in range(min(jobs, total)):
-            start()
-        while sel.get_map():
-            for key, _ in sel.select(timeout=1.0):
-                w = key.data
-                lines = w.lines()
-                if lines is None:                         # EOF: the worker ended
-                    sel.unregister(w.proc.stdout)
-                    if w.job is not None:                 # ... in the middle of a file
-                        i, f, t0 = w.job
-                        results[i] = FileResult(file=os.fspath(f), error=f"{f}: {w.failure()}",
-                                                seconds=time.perf_counter() - t0)
-                        report(results[i])
-                        if pending:
-                            start()
-                    else:
-                        w.proc.wait()
-                    w.err.close()
-                    continue
-                for line in lines:
-                    if not line.startswith(RESULT_TAG) or w.job is None:
-                        continue                          # Blender's own chatter
-                    i, f, t0 = w.job
-                    w.job = None
-                    results[i] = FileResult(**json.loads(line[len(RESULT_TAG):]))
+            if pending:
+                start()
+        while sel.get_map() or (local and pending):
+            if local and pending:
+                for key, _ in (sel.select(timeout=0) if sel.get_map() else ()):
+                    handle(key.data)
+                if pending:
+                    i, f = pending.pop(0)
+                    results[i] = convert_file(f, opts)
                     report(results[i])
-                    if pending:
-                        j, g = pending.pop(0)
-                        w.send(j, g)
-                    else:
-                        w.close()
+                    if not pending:
+                        for key in list(sel.get_map().values()):
+                            if not key.data.jobs:
+                                key.data.close()
+                continue
+            for key, _ in sel.select(timeout=1.0):
+                handle(key.data)
     finally:
         for key in list(sel.get_map().values()):
             key.data.close()
@@ -702,6 +757,10 @@ def main_args(args, log=None) -> int:
     opts = options_from_args(args)
     t0 = time.perf_counter()
     results = run_batch(args.inputs, opts, jobs=args.jobs, log=log)
+    dump = os.environ.get("ORIENT_CONVERT_RESULTS")
+    if dump:                                   # bench/bench_convert.py: per-file phases of the real command
+        with open(dump, "w") as fh:
+            json.dump([asdict(r) for r in results], fh)
     log("")
     log(summary_table(results))
     log(f"total {time.perf_counter() - t0:.1f} s")
@@ -726,7 +785,15 @@ def main(argv=None, prog="orient convert") -> int:
     does a missing ``bpy`` module."""
     args = build_parser(prog).parse_args(argv)
     try:
-        import bpy  # noqa: F401  (Blender, or Blender as a Python module)
+        if args.jobs > 1 and "bpy" not in sys.modules:
+            # workers do the work: this process need not pay bpy's start-up
+            # (~0.5 s) just to wait for them; it only checks bpy is there
+            import importlib.util
+
+            if importlib.util.find_spec("bpy") is None:
+                raise ImportError("No module named 'bpy'")
+        else:
+            import bpy  # noqa: F401  (Blender, or Blender as a Python module)
     except ImportError as exc:
         print(f"{prog}: error: needs Blender's Python module 'bpy' (pip install bpy, Python 3.11), or run "
               f"`blender -b -c orient convert ...` with the Orient extension installed ({exc})", file=sys.stderr)

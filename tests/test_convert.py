@@ -481,3 +481,69 @@ def test_consecutive_files_in_one_process_do_not_share_data(tmp_path):
                                                                [a.name for a in bpy.data.actions])
         assert stem in bpy.data.actions[0].name
         assert bpy.context.scene.frame_end == n, (stem, bpy.context.scene.frame_end)
+
+
+def test_parent_converts_next_to_its_workers(tmp_path, monkeypatch):
+    """Inside Blender's own binary (parent_converts) --jobs N starts N − 1
+    workers and this process converts files too: every file is converted
+    once, reported once, in input order, and the .blend files hold the same
+    keys as a --jobs 1 run; a worker that dies fails only the file it was
+    on, its queued files go back in line."""
+    from orient_addon import convert
+
+    takes = [str(_make_take(tmp_path / f"p{k}.otake", 11 + k, n=40)) for k in range(5)]
+    started = []
+    real_worker = convert._Worker
+
+    class Counting(real_worker):
+        def __init__(self, opts):
+            started.append(1)
+            super().__init__(opts)
+
+    monkeypatch.setattr(convert, "_Worker", Counting)
+    monkeypatch.setattr(convert, "parent_converts", lambda: True)
+    lines = []
+    res = convert.run_batch(takes, convert.ConvertOptions(outdir=str(tmp_path / "j3"), formats="blend"), jobs=3,
+                            log=lines.append)
+    assert [r.file for r in res] == takes and all(r.ok for r in res), [r.error for r in res]
+    assert len(lines) == 5 and len(started) == 2
+    ref = convert.run_batch(takes, convert.ConvertOptions(outdir=str(tmp_path / "j1"), formats="blend"), jobs=1,
+                            log=lambda s: None)
+    assert all(r.ok for r in ref)
+
+    def keys(path):
+        bpy.ops.wm.open_mainfile(filepath=path)
+        act = bpy.data.actions[0]
+        fcs = keying_fcurves(act)
+        out = {}
+        for fc in fcs:
+            co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+            fc.keyframe_points.foreach_get("co", co)
+            out[(fc.data_path, fc.array_index)] = co
+        return out
+
+    for t in takes:
+        stem = Path(t).stem
+        a, b = keys(str(tmp_path / "j3" / f"{stem}.blend")), keys(str(tmp_path / "j1" / f"{stem}.blend"))
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), stem
+
+    # workers that die at once: each fails the file it was on, nothing hangs
+    started.clear()
+    monkeypatch.setattr(convert, "_worker_command",
+                        lambda opts: [sys.executable, "-c", "import sys; sys.stderr.write('boom\\n'); sys.exit(3)"])
+    lines = []
+    res = convert.run_batch(takes, convert.ConvertOptions(outdir=str(tmp_path / "jc"), formats="blend"), jobs=2,
+                            log=lines.append)
+    assert [r.file for r in res] == takes and len(lines) == 5
+    assert all(r.ok or ("status 3" in r.error and "boom" in r.error) for r in res)
+    assert any(r.ok for r in res)                                   # this process converted some
+
+
+def keying_fcurves(act):
+    try:
+        from bpy_extras import anim_utils
+
+        bags = [anim_utils.action_get_channelbag_for_slot(act, s) for s in act.slots]
+        return [fc for bag in bags if bag is not None for fc in bag.fcurves]
+    except AttributeError:
+        return list(act.fcurves)

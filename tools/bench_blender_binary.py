@@ -139,12 +139,14 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--keep", action="store_true")
+    ap.add_argument("--zip", help="the extension zip to install (default: the one in dist/); e.g. an older build "
+                                  "for a before/after comparison")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     if os.geteuid() != 0:
         sys.exit("bench_blender_binary: needs root (the chroot)")
-    zips = sorted((ROOT / "dist").glob("orient_mocap-*-linux_x64.zip"))
-    if len(zips) != 1:
+    zips = [Path(a.zip)] if a.zip else sorted((ROOT / "dist").glob("orient_mocap-*-linux_x64.zip"))
+    if len(zips) != 1 or not zips[0].is_file():
         sys.exit("bench_blender_binary: build the extension first (make extension)")
     subprocess.run([str(TOOL), "build"], check=True)
     d = Path(tempfile.mkdtemp(prefix="orient_bench_binary_"))
