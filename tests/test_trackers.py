@@ -349,10 +349,43 @@ def test_track_take_fills_missing_frames(walk):
         ref = track_take(full, name).pos[keep]
         np.testing.assert_allclose(r.pos[:100], ref[:100], atol=1e-12)   # identical before the gap
     # the contact tracker re-anchors after the gap (its time axis was kept):
-    # within 2 cm of the uninterrupted run, while Int carried the held
-    # acceleration through the gap
+    # within 2 cm of the uninterrupted run, while Int, which has nothing to
+    # re-anchor on, keeps what the gap cost it (it coasts through the gap on
+    # the fading last acceleration: 4.1 cm here)
     assert np.abs(track_take(gap, "contact").pos - track_take(full, "contact").pos[keep]).max() < 0.02
-    assert np.abs(track_take(gap, "int").pos - track_take(full, "int").pos[keep]).max() > 0.05
+    assert np.abs(track_take(gap, "int").pos - track_take(full, "int").pos[keep]).max() > 0.02
+
+
+def test_dropout_acceleration_fades_to_zero():
+    """Through a dropout the last valid acceleration fades with
+    DROPOUT_ACC_TAU (analytic: a·exp(−g·dt/τ) g frames in), zero before the
+    first valid frame; streaming (step) and batch (run) use the same
+    values: Int's velocity gained over a long gap is a·dt·Σ_g exp(−g·dt/τ)
+    (trapezoid over the frames), not the held a times the gap."""
+    from core.body import BodyModel
+    from core.trackers.base import DROPOUT_ACC_TAU, dropout_acc
+
+    dt = 1 / 64
+    acc = np.zeros((80, 3))
+    acc[:, 0] = 10.0                      # 10 m/s² along x, held through the gap by the take
+    valid = np.ones(80, bool)
+    valid[:3] = False                     # before the first valid frame
+    valid[20:60] = False                  # a 0.625 s gap
+    got = dropout_acc(acc, valid, dt)
+    g = np.arange(1, 41)
+    np.testing.assert_allclose(got[20:60, 0], 10.0 * np.exp(-g * dt / DROPOUT_ACC_TAU), rtol=1e-12)
+    assert (got[:3] == 0).all() and (got[valid] == acc[valid]).all()
+    body = BodyModel.builtin()
+    post = np.zeros((80, body.n_points, 3))
+    trk = make_tracker("int", body, 64.0)
+    batch = trk.run(post, acc, dt, valid=valid)
+    trk.reset()
+    stream = np.array([trk.step(post[k], acc[k], dt, valid[k]).pos for k in range(80)])
+    np.testing.assert_allclose(stream, batch.pos, atol=1e-12)
+    dv = batch.info["vel"][60, 0] - batch.info["vel"][19, 0]
+    w = np.r_[1.0, np.exp(-g * dt / DROPOUT_ACC_TAU), 1.0]           # frames 19..60
+    want = float(np.sum(0.5 * (w[:-1] + w[1:]) * 10.0 * dt))
+    assert abs(dv - want) < 1e-9 and dv < 0.1 * 10.0 * 41 * dt, (dv, want)
 
 
 def test_vertical_lock_mode(walk):

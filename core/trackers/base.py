@@ -62,8 +62,12 @@ class TrackResult:
     info: dict = field(default_factory=dict)
 
 
-def _check_arrays(posture, acc_world, n_points=None):
-    """Shapes of batch inputs (programming errors, not user input)."""
+def _check_arrays(posture, acc_world, n_points=None, valid=None, dt=None):
+    """Shapes of batch inputs (programming errors, not user input).
+
+    With ``valid`` (N,) bool and ``dt`` (s), the acceleration of every
+    invalid frame is replaced as :func:`dropout_acc` says, as
+    :meth:`Tracker.step` does."""
     posture = np.asarray(posture, dtype=float)
     acc_world = np.asarray(acc_world, dtype=float)
     if posture.ndim != 3 or posture.shape[2] != 3:
@@ -72,7 +76,50 @@ def _check_arrays(posture, acc_world, n_points=None):
         raise ValueError(f"acc_world must be ({posture.shape[0]}, 3), got {acc_world.shape}")
     if n_points is not None and posture.shape[1] != n_points:
         raise ValueError(f"posture has {posture.shape[1]} points, the body model has {n_points}")
+    if valid is not None:
+        acc_world = dropout_acc(acc_world, valid, dt)
     return posture, acc_world
+
+
+#: Time constant (s) with which the last valid pelvis acceleration fades to
+#: zero through a dropout (see :func:`dropout_acc`).
+DROPOUT_ACC_TAU = 0.05
+
+
+def dropout_fade(gap, dt, tau=None):
+    """Weight of the last valid acceleration ``gap`` frames into a dropout:
+    ``exp(−gap·dt/τ)`` (gap ≥ 1; 0 before any valid frame: gap < 0)."""
+    tau = DROPOUT_ACC_TAU if tau is None else tau
+    gap = np.asarray(gap, dtype=float)
+    return np.where(gap < 0, 0.0, np.exp(-np.maximum(gap, 0.0) * (dt / tau)))
+
+
+def dropout_acc(acc_world, valid, dt, tau=None):
+    """(N, 3) m/s²: ``acc_world`` with each invalid frame's row replaced by
+    the last valid frame's acceleration times :func:`dropout_fade` of the
+    frames since it (zero before the first valid frame).
+
+    A dropout frame carries the pelvis sample held from before the gap
+    (:func:`core.take.hold_last_valid`).  For a frame or two that is the
+    best guess there is, but integrated for a whole gap it turns one
+    stride's peak (10–20 m/s² at a heel strike) into metres of drift (a
+    0.5 s silence of every unit: 2.6 m).  So the held value fades, with
+    ``DROPOUT_ACC_TAU`` (its integral is ``a·τ``), towards zero acceleration
+    — constant velocity, the motion model's own mean — and the process
+    noise grows the uncertainty as usual.  The same weights as
+    :meth:`Tracker.step` uses frame by frame."""
+    valid = np.asarray(valid, bool).reshape(-1)
+    if valid.all():
+        return acc_world
+    n = valid.shape[0]
+    idx = np.where(valid, np.arange(n), -1)
+    last = np.maximum.accumulate(idx)                  # last valid frame <= k (-1: none yet)
+    gap = np.where(last < 0, -1, np.arange(n) - last)
+    w = dropout_fade(gap, float(dt))
+    out = np.array(acc_world, dtype=float, copy=True)
+    bad = ~valid
+    out[bad] = out[np.maximum(last, 0)][bad] * w[bad, None]
+    return out
 
 
 class Tracker:
@@ -118,6 +165,7 @@ class Tracker:
         self.k = 0
         self.rejected = 0          # frames whose dt or data were not finite/positive
         self._last_posture = None  # the last finite posture (stands in for a bad one)
+        self._acc_last, self._acc_gap = None, 0  # the last valid acceleration, frames since it
         self._reset()
 
     def _reset(self):
@@ -153,6 +201,12 @@ class Tracker:
             acc_world = np.zeros(3)
             valid = False
             self.rejected += 1
+        if valid:
+            self._acc_last, self._acc_gap = acc_world, 0
+        else:  # a dropout: the last valid acceleration, fading (dropout_acc)
+            self._acc_gap += 1
+            acc_world = (np.zeros(3) if self._acc_last is None
+                         else self._acc_last * float(dropout_fade(self._acc_gap, self.dt)))
         out = self._step(posture, acc_world, dt, valid, **kw)
         self.k += 1
         return out

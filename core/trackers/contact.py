@@ -586,8 +586,8 @@ class ContactTracker(Tracker):
         """Batch: the recursion of :meth:`step` over precomputed candidate
         velocities and priors.  ``smooth=True`` adds the RTS backward pass
         (offline; ``info["pos_filtered"]`` keeps the causal path)."""
-        p, acc = _check_arrays(posture, acc_world, self.n_points)
         dt = self.dt if dt is None else float(dt)
+        p, acc = _check_arrays(posture, acc_world, self.n_points, valid, self.dt)
         n, npts = p.shape[:2]
         valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
         self.reset()

@@ -226,7 +226,7 @@ class CTKFTracker(Tracker):
     def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None) -> TrackResult:
         """The recursion of :meth:`step` over the take (with diagnostics),
         candidate velocities precomputed for all frames."""
-        p, acc = _check_arrays(posture, acc_world, self.n_points)
+        p, acc = _check_arrays(posture, acc_world, self.n_points, valid, self.dt)
         n, npts = p.shape[:2]
         dt = self.dt if dt is None else float(dt)
         valid_l = (np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)).tolist()

@@ -43,7 +43,7 @@ class IntTracker(Tracker):
 
     def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None) -> TrackResult:
         """Vectorised: two cumulative sums (same sums, same order as ``step``)."""
-        posture, acc = _check_arrays(posture, acc_world, self.n_points)
+        posture, acc = _check_arrays(posture, acc_world, self.n_points, valid, self.dt)
         dt = self.dt if dt is None else float(dt)
         n = acc.shape[0]
         self.reset()
