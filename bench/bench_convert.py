@@ -108,6 +108,16 @@ print("BVH_TIMES " + json.dumps(out), flush=True)
 """
 
 
+def cpu_children():
+    """CPU seconds (user + system) of every finished child process so far
+    (each figure's processes, workers included), less dependent on what
+    else a shared machine runs than wall clock."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def bvh_import_bench(bvhs, jobs=2):
     """Blender's BVH importer in ``jobs`` processes (files split evenly);
     returns (wall seconds, per-file seconds)."""
@@ -189,7 +199,9 @@ def main(argv=None):
 
         order = "ABBA" if a.full else "AB"
         walls_a, walls_b, per_b, results = [], [], [], []
+        cpu = {"A": [], "B": []}
         for k, which in enumerate(order):
+            c0 = cpu_children()
             if which == "A":
                 w, res = run_a(k)
                 bad = [r for r in res if not r.ok]
@@ -202,6 +214,7 @@ def main(argv=None):
                 w, times = bvh_import_bench(bvhs, a.jobs)
                 walls_b.append(w)
                 per_b += times
+            cpu[which].append(cpu_children() - c0)
         wall_a, wall_b = statistics.mean(walls_a), statistics.mean(walls_b)
         per_a = [r.seconds for r in results]
         phases = {}
@@ -220,6 +233,8 @@ def main(argv=None):
               f"per file {statistics.mean(per_b):.2f} s (operator only)")
         print(f"ratio A/B: wall {wall_a / wall_b:.2f}, per file {statistics.mean(per_a) / statistics.mean(per_b):.2f}"
               f"   (< 1 means converting a take is faster than Blender importing the equivalent BVH)")
+        ca, cb = statistics.mean(cpu["A"]), statistics.mean(cpu["B"])
+        print(f"   CPU, all processes: A {ca:.1f} s, B {cb:.1f} s, ratio {ca / cb:.2f}")
         no_fbx = statistics.mean([sum(v for k, v in r.timings.items() if k != "fbx") for r in results])
         print(f"   without the FBX export: per file {no_fbx:.2f} s, ratio {no_fbx / statistics.mean(per_b):.2f}")
         paths = {}

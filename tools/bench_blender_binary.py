@@ -61,10 +61,25 @@ def chroot_cmd(d, args):
             f"HOME={GUEST}/home", "OMP_NUM_THREADS=1", "OPENBLAS_NUM_THREADS=1", "blender", *args]
 
 
+def cpu_children():
+    """CPU seconds (user + system) of every finished child process so far
+    (Blender and its workers: each waits for its own), so that a figure
+    does not depend on what else the machine is running."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+CPU = {}         # last run's CPU seconds, by kind
+
+
 def run(d, args, check=True):
     t0 = time.perf_counter()
+    c0 = cpu_children()
     r = subprocess.run(chroot_cmd(d, args), capture_output=True, text=True, timeout=3600)
     wall = time.perf_counter() - t0
+    CPU["run"] = cpu_children() - c0
     if check and r.returncode != 0:
         sys.exit(f"bench_blender_binary: blender {' '.join(args[:4])} ... failed ({r.returncode}):\n"
                  f"{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
@@ -81,15 +96,17 @@ def convert(d, names, out, formats, jobs):
     args = ["-b", "-c", "orient", "convert", *[f"{GUEST}/in/{n}" for n in names], "-o", f"{GUEST}/{out}",
             "--format", formats, "--jobs", str(jobs)]
     wall, r = run(d, args)
+    cpu = CPU["run"]
     secs = per_file_seconds(r.stdout)
     assert len(secs) == len(names), r.stdout
     shutil.rmtree(d / out, ignore_errors=True)
-    return wall, secs
+    return wall, secs, cpu
 
 
 def bvh_import(d, bvhs, jobs):
     chunks = [bvhs[i::jobs] for i in range(jobs) if bvhs[i::jobs]]
     t0 = time.perf_counter()
+    c0 = cpu_children()
     procs = [subprocess.Popen(chroot_cmd(d, ["-b", "--factory-startup", "--python-exit-code", "1",
                                              "--python-expr", BVH_WORKER, "--",
                                              json.dumps([f"{GUEST}/bvh/{b}" for b in c])]),
@@ -101,7 +118,7 @@ def bvh_import(d, bvhs, jobs):
         if p.returncode or not line:
             sys.exit(f"bench_blender_binary: BVH import failed ({p.returncode}):\n{out[-1500:]}\n{err[-1500:]}")
         times += json.loads(line[0][len("BVH_TIMES "):])
-    return time.perf_counter() - t0, times
+    return time.perf_counter() - t0, times, cpu_children() - c0
 
 
 def bench_set(d, label, names, jobs, repeats):
@@ -119,18 +136,21 @@ def bench_set(d, label, names, jobs, repeats):
         for key, fn in (("A  -c orient convert (.blend+.fbx)", lambda: convert(d, names, "o1", "blend,fbx", jobs)),
                         ("A' -c orient convert (.blend)", lambda: convert(d, names, "o2", "blend", jobs)),
                         ("B  --python-expr import_anim.bvh", lambda: bvh_import(d, bvhs, jobs))):
-            w, per = fn()
-            rows.setdefault(key, ([], []))
+            w, per, cpu = fn()
+            rows.setdefault(key, ([], [], []))
             rows[key][0].append(w)
             rows[key][1].extend(per)
+            rows[key][2].append(cpu)
     print(f"\n{label}: {len(names)} takes, {minutes:.2f} min of capture, --jobs {jobs}, {repeats} run(s) each "
           f"(mean wall; per file: A from the summary table, B the operator alone)")
-    for key, (walls, per) in rows.items():
+    for key, (walls, per, cpus) in rows.items():
         w = statistics.mean(walls)
         print(f"  {key:38s} wall {w:6.1f} s  ({w / minutes:5.2f} s per capture-minute)   "
-              f"per file {statistics.mean(per):.2f} s")
-    a, b = statistics.mean(rows[list(rows)[0]][0]), statistics.mean(rows[list(rows)[2]][0])
-    print(f"  ratio A/B wall {a / b:.2f}")
+              f"per file {statistics.mean(per):.2f} s   CPU {statistics.mean(cpus):5.1f} s (all processes)")
+    k = list(rows)
+    a, b = statistics.mean(rows[k[0]][0]), statistics.mean(rows[k[2]][0])
+    ca, cb = statistics.mean(rows[k[0]][2]), statistics.mean(rows[k[2]][2])
+    print(f"  ratio A/B wall {a / b:.2f}, CPU {ca / cb:.2f}")
 
 
 def main(argv=None):
@@ -160,10 +180,15 @@ def main(argv=None):
         w, r = run(d, ["-b", "--command", "extension", "install-file", "-r", "user_default", "--enable",
                        f"{GUEST}/{zips[0].name}"])
         print(f"blender: {r.stdout.strip().splitlines()[-1]}; extension installed in {w:.1f} s")
-        starts = [run(d, ["-b", "--factory-startup", "--python-expr", "pass"])[0] for _ in range(3)]
-        starts_ext = [run(d, ["-b", "--python-expr", "pass"])[0] for _ in range(3)]
+        starts, starts_ext, cpu, cpu_ext = [], [], [], []
+        for _ in range(3):
+            starts.append(run(d, ["-b", "--factory-startup", "--python-expr", "pass"])[0])
+            cpu.append(CPU["run"])
+            starts_ext.append(run(d, ["-b", "--python-expr", "pass"])[0])
+            cpu_ext.append(CPU["run"])
         print(f"start-up alone: {statistics.median(starts):.2f} s (factory), "
-              f"{statistics.median(starts_ext):.2f} s (with the extension enabled)")
+              f"{statistics.median(starts_ext):.2f} s (with the extension enabled); CPU "
+              f"{statistics.median(cpu):.2f} / {statistics.median(cpu_ext):.2f} s")
         bench_set(d, "sample takes", samples, 1, a.repeats)
         bench_set(d, "sample takes", samples, a.jobs, a.repeats)
         if a.minutes:
