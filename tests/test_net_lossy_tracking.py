@@ -5,8 +5,9 @@ random, one device silent 2 s, all devices silent 0.5 s, a device that
 vanishes and comes back, corruption + duplicates + reordering) makes it
 diverge: its final and its worst error stay below max(3 × lossless,
 lossless + 0.3 m).  (The lossless errors themselves are the default
-tracker's: 2.1 m final on the walk, 6.8 m on the run, measured with
-this file's setup.)  The server runs in a thread (as in the add-on's simulated
+tracker's: 0.50 m final on the walk, 2.45 m on the run, measured with
+this file's setup — orient3 noise, whose clipped gyros the device filter
+now recovers; 2.1 m and 6.8 m before.)  The server runs in a thread (as in the add-on's simulated
 network); capture reads the pty with pyserial."""
 
 from __future__ import annotations
@@ -51,9 +52,9 @@ def test_tracking_degrades_gracefully_under_loss(performances, tmp_path, name):
         np.testing.assert_array_equal(got.valid, sched.delivered)  # flagged exactly what was lost
         final, worst = errors(got)
         assert np.isfinite(final) and np.isfinite(worst), label
-        if label == "loss 10%":  # issue 8 §2: within 1.5x of lossless (measured: 0.93x on both)
+        if label == "loss 10%":  # issue 8 §2: within 1.5x of lossless (measured: walk 1.22x, run 0.69x)
             assert final <= 1.5 * lossless, (label, final, lossless)
         # "diverges" = the final error, or the worst error along the way, beyond max(3x lossless, lossless + 0.3 m);
-        # measured worst cases: walk all-silent 0.5 s 1.84x, walk 30 % loss 1.77x, run 30 % loss 1.45x
+        # measured worst cases: walk all-silent 0.5 s 1.71x (0.86 m), run one silent 2 s 1.13x
         assert final < max(3.0 * lossless, lossless + 0.3), (label, final, lossless)
         assert worst < max(3.0 * lossless_max, lossless_max + 0.3), (label, worst, lossless_max)
