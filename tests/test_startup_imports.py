@@ -16,7 +16,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_core_modules_the_addon_registers_with_do_not_import_scipy():
-    code = ("import sys; import core.quat, core.body, core.take, core.errors; "
+    """Also what a conversion worker imports before its first take (the
+    trackers: the CTKF needs scipy's erfc only when it runs)."""
+    code = ("import sys; import core.quat, core.body, core.take, core.errors, core.takefile, core.trackers; "
             "q = core.quat.from_axis_angle([0, 0, 1], 0.5); core.body.BodyModel.builtin().fk(q[None, None].repeat(15, 1)); "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'); "
             "print(bad[:5]); sys.exit(1 if bad else 0)")

@@ -60,16 +60,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import erfc
 
 from .base import StepResult, Tracker, TrackResult, _check_arrays
 
 _SQRT1_2 = 1.0 / math.sqrt(2.0)
 
 
+def _erfc():
+    """scipy's ``erfc`` ufunc, imported on first use (scipy costs ~0.1 s to
+    import, paid by every conversion worker that never runs the CTKF)."""
+    from scipy.special import erfc
+
+    return erfc
+
+
 def p_h0(d):
     """Eq. 6: ``P(H0) = 2 Φ(−|d|) = erfc(|d| / √2)`` (vectorised)."""
-    return erfc(np.abs(d) * _SQRT1_2)
+    return _erfc()(np.abs(d) * _SQRT1_2)
 
 
 class CTKFTracker(Tracker):
@@ -98,6 +105,7 @@ class CTKFTracker(Tracker):
         return c, self.sigma_vel_proc ** 2 * dt, self.sigma_acc ** 2 * (1.0 - c * c)
 
     def _reset(self):
+        self._erfc = _erfc()
         self._v = [float(x) for x in self.start_vel]     # m/s, per axis
         self._a = [0.0, 0.0, 0.0]                         # m/s²
         # the shared 2×2 covariance (P = P₂ ⊗ I₃)
@@ -192,7 +200,7 @@ class CTKFTracker(Tracker):
         d2 *= 1.0 / sig
         np.sqrt(d2, out=d2)
         d2 *= _SQRT1_2
-        erfc(d2, out=probs)                                    # Eq. 6 (d ≥ 0)
+        self._erfc(d2, out=probs)                              # Eq. 6 (d ≥ 0)
         j = int(np.argmax(probs))                              # Eq. 7
         if valid and probs[j] >= self.reject:
             self._update_full(vj[j].tolist(), am)
