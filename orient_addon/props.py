@@ -195,8 +195,12 @@ CLASSES = (OrientPort, OrientTrackerParam, OrientBoneMapItem, OrientBoneMap, Ori
 
 
 def register():
+    """Register the PropertyGroups; idempotent, because the batch converter
+    (:func:`orient_addon.convert._ensure_props`) registers them in a plain
+    ``bpy`` process and the whole add-on may be registered after it."""
     for c in CLASSES:
-        bpy.utils.register_class(c)
+        if not getattr(c, "is_registered", False):
+            bpy.utils.register_class(c)
     bpy.types.Scene.orient = PointerProperty(type=OrientSceneSettings)
     bpy.types.Object.orient_map = PointerProperty(type=OrientBoneMap)
     bpy.types.WindowManager.orient_ports = CollectionProperty(type=OrientPort)
