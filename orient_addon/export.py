@@ -655,7 +655,10 @@ def _fast_animation(context, obj, path, opts, fs, fe):
             raise _NotFast("a rotation curve node without three curves")
         theirs = np.stack([np.asarray({k.id: k for k in by_id[chans[a]].elems}[b"KeyValueFloat"].props[0],
                                       dtype=np.float64) for a in range(3)], axis=1)
-        if _rotation_gap_deg(theirs, E[:2, b]).max() > 1e-3:
+        # 0.01°: a convention mismatch shows as degrees; the exporter's own
+        # float32 matrix → Euler step near gimbal lock differs from ours by
+        # ~1e-3° (roll.otake's upperarm_l at Y = −90.3°: 1.1e-3°)
+        if _rotation_gap_deg(theirs, E[:2, b]).max() > 1e-2:
             raise _NotFast(f"{model_name[mid]} rotation differs from the exporter's")
         for a in range(3):
             new_curves[chans[a]] = E[:, b, a]

@@ -508,3 +508,26 @@ def test_rotation_gap_matches_scipy():
                            Rotation.from_euler("xyz", e2, degrees=True)).magnitude())
         got = export._rotation_gap_deg(e1, e2)
         assert np.allclose(got, want, rtol=1e-6, atol=1e-9), np.abs(got - want).max()
+
+
+def test_near_gimbal_lock_take_uses_the_fast_path_and_round_trips(tmp_path):
+    """sample_data/roll.otake has an upper arm at Y ≈ −90° (gimbal lock of
+    the FBX 'XYZ' Euler keys), where Blender's float32 matrix → Euler step
+    differs from ours by ~1e-3°: the fast path's convention check must
+    still accept it (it used to fall back to the frame-by-frame bake), and
+    the file read back by Blender's FBX importer equals the converted
+    .blend's pose on every frame."""
+    from orient_addon import convert as C
+
+    take = Path(__file__).resolve().parents[1] / "sample_data" / "roll.otake"
+    r = C.convert_file(take, C.ConvertOptions(outdir=str(tmp_path), formats=("blend", "fbx")))
+    assert r.ok, r.error
+    assert any(n == "fbx animation: fast" for n in r.notes), r.notes
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "roll.blend"))
+    src_obj = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+    frames = list(range(bpy.context.scene.frame_start, bpy.context.scene.frame_end + 1))
+    src, _ = _sample(src_obj, SEGMENTS, frames)
+    obj = _import_fbx(str(tmp_path / "roll.fbx"))
+    got, _ = _sample(obj, SEGMENTS, frames)
+    assert np.degrees(Q.angle_between(_rot(got), _rot(src))).max() < 0.01
+    assert np.linalg.norm(got[..., :3, 3] - src[..., :3, 3], axis=-1).max() < 1e-4
