@@ -1084,3 +1084,39 @@ def test_asf_multi_angle_axis_and_dofs_analytic(tmp_path):
     for letter in order[::-1]:
         Crev = R[letter](ang[letter]) @ Crev
     assert np.linalg.norm(2.0 * Crev @ E @ Crev.T @ d - expected) > 0.1
+
+
+def test_deepmimic_sphere_points_lie_on_the_trunk_spheres(character):
+    """``sphere_points=True``: points on the back half of the root, chest and
+    neck spheres (BodyDefs: diameters 0.18 / 0.22 / 0.205 m), each at the
+    sphere's radius from its centre in the rest pose and over the whole
+    clip; without the option there are none."""
+    path = shared_path("deepmimic", "humanoid3d_roll.txt")
+    plain = load_mocap(path, character=character)
+    clip = load_mocap(path, character=character, sphere_points=True)
+    assert not any("_sphere" in n for n in plain.body.point_names)
+    b = clip.body
+    # the other points are unchanged
+    for i, n in enumerate(plain.body.point_names):
+        assert np.allclose(b.point_local[b.point_index(n)], plain.body.point_local[i], atol=1e-12)
+    rest_j, rest_p = b.rest_joints(), b.rest_points()
+    world_j, world_p = clip.joints_world(), clip.points_world()
+    for seg, (r, up) in {"pelvis": (0.09, 0.07), "chest": (0.11, 0.12), "head": (0.1025, 0.175)}.items():
+        s = SEGMENT_INDEX[seg]
+        idx = [i for i, n in enumerate(b.point_names) if n.startswith(f"{seg}_sphere")]
+        assert len(idx) == 53  # pole + rings at 20, 40, 60, 80° of 6, 12, 17, 18 points
+        assert all(b.point_segment[i] == s for i in idx)
+        centre_local = np.array([0.0, 0.0, up])  # Y-up attach (0, up, 0) → Z-up
+        centre = rest_j[s] + Q.rotate(b.rest_quat[s], centre_local)
+        d = np.linalg.norm(rest_p[idx] - centre, axis=1)
+        assert np.allclose(d, r, atol=1e-9), (seg, d.min(), d.max())
+        # the back half: no point ahead of the centre (+x is forward in DeepMimic)
+        assert np.all(b.point_local[idx, 0] <= 1e-12)
+        assert b.point_local[idx[0]] == pytest.approx([-r, 0.0, up], abs=1e-12)
+        c_t = world_j[:, s] + Q.rotate(clip.seg_quat[:, s], centre_local)
+        d_t = np.linalg.norm(world_p[:, idx] - c_t[:, None], axis=-1)
+        assert np.allclose(d_t, r, atol=1e-9)
+        # spread: every point has a neighbour within ~20° and none closer than 10°
+        u = (b.point_local[idx] - centre_local) / r
+        ang = np.degrees(np.arccos(np.clip(u @ u.T, -1, 1))) + np.eye(len(idx)) * 1e3
+        assert 10.0 < ang.min() and ang.min(axis=1).max() < 21.0

@@ -58,7 +58,7 @@ def load_mocap(path, character=None, duration=None, scale=None, fmt=None, **opti
     fmt: force a format ("bvh", "amc", "deepmimic", "mvnx").
     options: passed to the reader — BVH ``drop_tpose``, ``joint_map``;
         AMC ``skeleton``, ``joint_map``, ``rate`` (Hz, default 120 as in
-        the CMU database); DeepMimic ``rate``, ``cycle_yaw``.
+        the CMU database); DeepMimic ``rate``, ``cycle_yaw``, ``sphere_points``.
 
     Every malformed input raises :class:`core.errors.OrientInputError`.
     """
@@ -69,7 +69,7 @@ def load_mocap(path, character=None, duration=None, scale=None, fmt=None, **opti
         fmt = detect_format(path)
     fmt = {"asf": "amc", "asf/amc": "amc", "json": "deepmimic"}.get(str(fmt).lower(), str(fmt).lower())
     allowed = {"bvh": {"drop_tpose", "joint_map", "name"}, "amc": {"skeleton", "joint_map", "name", "rate"},
-               "deepmimic": {"rate", "cycle_yaw", "name"}, "mvnx": {"name"}}
+               "deepmimic": {"rate", "cycle_yaw", "name", "sphere_points"}, "mvnx": {"name"}}
     if fmt not in allowed:
         raise OrientInputError(path, "option fmt", "one of " + ", ".join(FORMATS), fmt)
     bad = set(options) - allowed[fmt]

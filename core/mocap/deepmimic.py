@@ -260,7 +260,8 @@ def resample(times, root_pos, q_local, new_times):
     return pos, out
 
 
-def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=0.0, name=None):
+def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=0.0, name=None,
+                   sphere_points=False):
     """Read a DeepMimic humanoid motion into a :class:`Clip`.
 
     Parameters
@@ -279,6 +280,9 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
         along one axis — and DeepMimic tiles by translation only); ``"fit"``
         takes the whole-body yaw between the first and last keyframe
         (:func:`procrustes_yaw`) for clips that really turn.
+    sphere_points: also make contact candidates of points spread over the
+        back half of the root, chest and neck spheres
+        (:func:`sphere_surface_points`; opt-in, see docs/mocap.md).
     """
     path = Path(path)
     if character is None:
@@ -384,7 +388,7 @@ def read_deepmimic(path, character, duration=None, rate=DEFAULT_RATE, cycle_yaw=
     names = char["names"]
     idx = {n: i for i, n in enumerate(names)}
     seg_joint = np.array([idx[_SEGMENT_OF[s]] for s in C.SEGMENTS])
-    ends, extra = _contact_geometry(char)
+    ends, extra = _contact_geometry(char, sphere_points=sphere_points)
     return C.reduce_to_body(
         times, names, char["parents"], pos, qw, seg_joint,
         ends={k: pos[:, idx[_SEGMENT_OF[k]]] + Q.rotate(qw[:, idx[_SEGMENT_OF[k]]], v) for k, v in ends.items()},
@@ -415,7 +419,48 @@ def _plant_points(char):
     return out
 
 
-def _contact_geometry(char):
+#: Trunk spheres that get surface points with ``sphere_points=True``: body
+#: (joint) name → segment.
+SPHERE_BODIES = {"root": "pelvis", "chest": "chest", "neck": "head"}
+
+
+def sphere_directions(step_deg=20.0, max_deg=90.0):
+    """Unit vectors (k, 3), Y-up character axes, covering the cap within
+    ``max_deg`` of the backward axis (−x) at about ``step_deg`` spacing:
+    the pole, then rings at ``step_deg``, 2·``step_deg``, … from it, each
+    with ``round(360° sin(ring) / step_deg)`` points."""
+    out = [[-1.0, 0.0, 0.0]]
+    n_rings = int(np.floor(max_deg / step_deg + 1e-9))
+    for i in range(1, n_rings + 1):
+        a = np.radians(i * step_deg)
+        m = max(1, int(round(360.0 * np.sin(a) / step_deg)))
+        # rings start at the top (+y) so the sagittal great circle is sampled
+        phi = 2.0 * np.pi * np.arange(m) / m
+        for f in phi:
+            out.append([-np.cos(a), np.sin(a) * np.cos(f), np.sin(a) * np.sin(f)])
+    return np.array(out)
+
+
+def sphere_surface_points(char, step_deg=20.0, max_deg=90.0):
+    """Points on the back half of the root, chest and neck spheres
+    (``{name: (segment, (3,) local Z-up position)}``): centre (the body's
+    attach point) + radius · :func:`sphere_directions`.  A sphere rolling
+    without slipping has its lowest material point at rest, and one within
+    θ of it has moved only ~rθ³/6 horizontally."""
+    M = C.yup_to_zup
+    dirs = sphere_directions(step_deg, max_deg)
+    out = {}
+    for jn, seg in SPHERE_BODIES.items():
+        b = char["bodies"].get(jn)
+        if b is None or b["shape"] != "sphere":
+            continue
+        r = b["param"][0] / 2
+        for i, u in enumerate(dirs):
+            out[f"{seg}_sphere{i:02d}"] = (seg, M(b["attach"] + r * u))
+    return out
+
+
+def _contact_geometry(char, sphere_points=False):
     """End sites and surface points (segment local frames, Z-up axes, metres)
     from the character's BodyDefs.  DeepMimic sizes: box Param0-2 are the
     full x/y/z extents, a sphere's Param0 its diameter."""
@@ -458,4 +503,6 @@ def _contact_geometry(char):
             tip = hand["attach"] + [0.0, -r, 0.0]
             ends[f"hand_{side}"] = M(tip)
             extra[f"palm_{side}"] = (f"hand_{side}", M(tip))
+    if sphere_points:
+        extra.update(sphere_surface_points(char))
     return ends, extra
