@@ -224,7 +224,6 @@ class ContactTracker(Tracker):
         self._P16 = self._P.reshape(3, 16)           # a view: P is only ever updated in place
         self._P16_tmp = np.empty((3, 16))
         self._s_tmp = np.empty((3, 4))
-        self._z3 = np.empty((3, 1, 1))
         self._Pvv = self._P[:, _V, _V]                # views (s and P are updated in place)
         self._sv = self._s[:, _V]
         # constants as 0-d arrays (cheaper ufunc operands than Python floats)
@@ -232,6 +231,27 @@ class ContactTracker(Tracker):
         self._c_fs2 = np.array(self._m_half_inv_fs2)
         self._c_feps = np.array(self.floor_eps)
         self._c_L0 = np.array(L0)
+        # buffers and views of the lock update (_update_lock) and the
+        # hypotheses (no allocation per frame; s and P only change in place)
+        self._Ph = np.empty((3, 4, 1))
+        self._PhT = self._Ph.transpose(0, 2, 1)
+        self._Sl = np.empty((3, 1, 1))
+        self._Kl = np.empty((3, 4, 1))
+        self._KlT = self._Kl.transpose(0, 2, 1)
+        self._SK = np.empty((3, 4, 1))
+        self._inn = np.empty((3, 1, 1))
+        self._inn3 = self._inn.reshape(3)
+        self._Kinn = np.empty((3, 4, 1))
+        self._KPh = np.empty((3, 4, 4))
+        self._KPhT = self._KPh.transpose(0, 2, 1)
+        self._D = np.empty((3, 4, 4))
+        self._s_col = self._s[:, :, None]
+        self._sb = self._s[:, _B]
+        self._svb = self._s[:2, _V:_B + 1]
+        self._Sv = np.empty(3)
+        self._w3 = np.empty(3)
+        self._t4 = np.empty(4)
+        self._Y = None                              # hypothesis buffers, allocated at the first frame
 
     # ------------------------------------------------------- primitives
     def _scalar_update(self, h, z, r2, axes=slice(None)):
@@ -266,6 +286,45 @@ class ContactTracker(Tracker):
         D -= KPh.transpose(0, 2, 1)
         P += D
 
+    def _alloc_hyp(self, npts):
+        """Buffers of the hypothesis step for ``npts`` points."""
+        Y = self._Y = np.empty((npts, 4))          # [ν | dh]
+        Y2 = self._Y2 = np.empty((npts, 4))        # their squares
+        E = self._E = np.empty((2, npts))          # [Lv, W]
+        self._nu, self._dh = Y[:, :3], Y[:, 3]
+        self._nn, self._dh2 = Y2[:, :3], Y2[:, 3]
+        self._E0, self._E1 = E[0], E[1]
+
+    def _update_lock(self, zx, zy, zz):
+        """:meth:`_update3` of the lock measurement (``_H_LOCK``, ``_R_LOCK``,
+        z = (zx, zy, zz)) over all three axes: the same operations in the
+        same order, into preallocated buffers.  The innovation
+        ``z − H s`` is taken in floats: ``H s`` is ``A − x`` (horizontal)
+        and ``x`` (vertical), which the ±1/0 product gives exactly."""
+        Hc = self._H_LOCK
+        P = self._P
+        Ph, S, K = self._Ph, self._Sl, self._Kl
+        np.matmul(P, Hc, out=Ph)                      # (3, 4, 1) = P Hᵀ
+        np.matmul(self._PhT, Hc, out=S)
+        S += self._R_LOCK                             # S = H P Hᵀ + r
+        np.divide(Ph, S, out=K)
+        (x0, _, _, a0), (x1, _, _, a1), (x2, _, _, _) = self._s.tolist()
+        inn = self._inn
+        inn3 = self._inn3
+        inn3[0] = zx - (a0 - x0)
+        inn3[1] = zy - (a1 - x1)
+        inn3[2] = zz - x2
+        Kinn = self._Kinn
+        np.multiply(K, inn, out=Kinn)
+        self._s_col += Kinn
+        KPh, D, SK = self._KPh, self._D, self._SK
+        np.multiply(K, self._PhT, out=KPh)            # K Phᵀ
+        np.multiply(S, K, out=SK)
+        np.multiply(SK, self._KlT, out=D)             # (S K) Kᵀ
+        D -= KPh
+        D -= self._KPhT
+        P += D
+
     _H_POS = np.array([-1.0, 0.0, 0.0, 1.0])    # p_j = A − x
     _H_FLOOR = np.array([0.0, 0.0, 0.0, 1.0])   # A_z = floor level
     _H_VEL = np.array([0.0, 1.0, 0.0, 0.0])
@@ -275,7 +334,9 @@ class ContactTracker(Tracker):
         if self._prev is None or not valid:
             vj = None
         else:
-            vj = -(posture - self._prev) / (self._gap + dt)
+            vj = np.empty((posture.shape[0], 4))
+            vj[:, :3] = -(posture - self._prev) / (self._gap + dt)
+            vj[:, 3] = posture[:, 2]
         z = posture[:, 2]
         ilow = int(z.argmin())
         zmin = float(z[ilow])
@@ -296,15 +357,17 @@ class ContactTracker(Tracker):
         fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
         return 1.0 / (1.0 + math.exp(-(fmag - self.f_free) / self.f_width))
 
-    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin, probs, u=None, ff=None):
+    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin, probs, u=None, ff=None, uv=None):
         """One frame of the filter, from precomputed candidate velocities
-        ``vj`` (P, 3) (None on the first or an invalid frame) and posture
+        ``vj`` (P, 4) — columns 0–2 the candidate velocities, column 3 the
+        posture heights ``posture[:, 2]`` — (None on the first or an invalid frame) and posture
         prior (P,), the index and height of the lowest point (ilow, zmin, m).
         Writes the contact probabilities into ``probs`` (P,) (left as given —
         zeros — when there are no candidates) and returns the anchor index.
         ``u`` (3, 4): the prediction's input ``ā [dt²/2, dt, 0, 0]`` per axis
         and ``ff``: the free-fall factor, when the caller has them
-        precomputed (batch); computed here otherwise.  Shared by
+        precomputed (batch); computed here otherwise (``uv``: ``u[:2, V]`` as
+        a list, likewise).  Shared by
         :meth:`step` and :meth:`run`."""
         rec = self._record
         s, P = self._s, self._P
@@ -330,7 +393,8 @@ class ContactTracker(Tracker):
         if self.n_rollback:
             uh = self._uhist
             uh.append(u)
-            uv = u[:2, _V].tolist()
+            if uv is None:
+                uv = u[:2, _V].tolist()
             self._uvh.append(uv)
             self._usx += uv[0]
             self._usy += uv[1]
@@ -350,26 +414,40 @@ class ContactTracker(Tracker):
         used = False
         if vj is not None:
             # ---- hypotheses: which point is stationary? (Eq. 5 with S = P_vv + R)
-            Sv = self._Pvv + self._c_rv2                          # (3,) P_vv + r_vel²
-            nu = vj - self._sv                                    # (P, 3)
-            # exp(−d²/2), d² = Σ_a ν_a²/Sv_a (the −½ folded into the weights:
-            # a power-of-two scaling, exact)
-            Lv = np.exp((nu * nu) @ (-0.5 / Sv))
-            # world-height prior: the point's predicted height above the
-            # nearest learned floor level (flight: feet far above the floor)
-            pz = posture[:, 2]
+            Sv = np.add(self._Pvv, self._c_rv2, out=self._Sv)     # (3,) P_vv + r_vel²
+            Y = self._Y
+            if Y is None or Y.shape != vj.shape:
+                self._alloc_hyp(vj.shape[0])
+                Y = self._Y
+            # one subtraction for the innovations ν = v_j − v (columns 0–2)
+            # and the height above the floor dh = p_jz + (x_z − L) written
+            # p_jz − (−(x_z − L)) (exact: the same rounding) in column 3
+            (_, v0, _, _), (_, v1, _, _), (sz, v2, _, _) = s.tolist()
             fl = self._floors
-            sz = float(s[2, _X])
+            t4 = self._t4
             if len(fl) == 1:
-                dh = pz + (sz - fl[0])
+                t4[:] = (v0, v1, v2, -(sz - fl[0]))
+                np.subtract(vj, t4, out=Y)
             else:
-                h = sz + pz
+                t4[:] = (v0, v1, v2, 0.0)
+                np.subtract(vj, t4, out=Y)
+                # world-height prior: the point's predicted height above the
+                # nearest learned floor level (flight: feet far above the floor)
+                h = sz + vj[:, 3]
                 fa = np.asarray(fl)
-                dh = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
-            W = dh * dh
-            W *= self._c_fs2
-            np.exp(W, out=W)
+                Y[:, 3] = h - fa[np.argmin(np.abs(h[:, None] - fa[None]), axis=1)]
+            nu, dh = self._nu, self._dh                            # views of Y
+            Y2 = np.multiply(Y, Y, out=self._Y2)                  # ν², dh²
+            # exp(−d²/2), d² = Σ_a ν_a²/Sv_a (the −½ folded into the weights:
+            # a power-of-two scaling, exact), and the world-height prior
+            # exp(−½(dh/floor_sigma)²): both exponentials in one call
+            E = self._E
+            Lv, W = self._E0, self._E1
+            np.matmul(self._nn, np.divide(-0.5, Sv, out=self._w3), out=Lv)
+            np.multiply(self._dh2, self._c_fs2, out=W)
+            np.exp(E, out=E)
             W += self._c_feps
+            pz = posture[:, 2]
             L = prior * Lv
             L *= W
             if self.f_free is not None:
@@ -452,11 +530,8 @@ class ContactTracker(Tracker):
                     if zl is None:
                         self._scalar_update(self._H_POS, posture[lock, :2], self.r_pos ** 2, axes=slice(0, 2))
                     else:
-                        zv = self._z3
-                        zv[0, 0, 0] = posture[lock, 0]
-                        zv[1, 0, 0] = posture[lock, 1]
-                        zv[2, 0, 0] = zl
-                        self._update3(self._H_LOCK, zv, self._R_LOCK)
+                        zx, zy, _ = posture[lock].tolist()
+                        self._update_lock(zx, zy, zl)
                 anchor = lock
                 used = True
             else:
@@ -474,7 +549,7 @@ class ContactTracker(Tracker):
                     beta = L / (self._L0 + Lsum)
                 b_contact = float(beta.sum())
                 if b_contact > 1e-3:
-                    self._pda_update(nu, beta, b_contact, Sv)
+                    self._pda_update(np.ascontiguousarray(nu), beta, b_contact, Sv)   # (beta @ nu: the contiguous layout sums as before)
                     if b_contact >= 0.5:
                         anchor = int(np.argmax(beta))
                         used = True
@@ -489,11 +564,14 @@ class ContactTracker(Tracker):
             P[...] = 0.5 * (P + P.transpose(0, 2, 1))
             self._nsym = 0
         self._t_free = 0.0 if used else self._t_free + dt
-        if self.b_max is not None:
-            np.clip(s[:, _B], -self.b_max, self.b_max, out=s[:, _B])
+        bm = self.b_max
+        if bm is not None:
+            bx, by, bz = self._sb.tolist()
+            if not (-bm <= bx <= bm and -bm <= by <= bm and -bm <= bz <= bm):   # (clip is a no-op otherwise)
+                np.clip(s[:, _B], -bm, bm, out=s[:, _B])
         if self.n_rollback:
             self._hist.append(s.copy())
-            self._vbh.append(s[:2, _V:_B + 1].tolist())
+            self._vbh.append(self._svb.tolist())
             if len(self._hist) > self.n_rollback + 1:
                 del self._hist[0]
                 del self._vbh[0]
@@ -550,10 +628,10 @@ class ContactTracker(Tracker):
         ``aPos.height = 0`` as a measurement): ``x_z = L − min_j p_jz``
         (noise ``r_lowz``).  ``None`` when the nearest level is further than
         ``max(floor_tol, floor_gate·σ_z)`` (a new level is being learned)."""
-        h = float(self._s[2, _X]) + zmin
+        h = self._s.item(2, _X) + zmin
         fl = self._floors
         L = fl[0] if len(fl) == 1 else min(fl, key=lambda f: abs(h - f))
-        gate = self.floor_gate * math.sqrt(float(self._P[2, _X, _X]) + self.r_lowz ** 2)
+        gate = self.floor_gate * math.sqrt(self._P.item(2, _X, _X) + self.r_lowz ** 2)
         if gate < self.floor_tol:
             gate = self.floor_tol
         return L - zmin if abs(h - L) <= gate else None
@@ -562,7 +640,7 @@ class ContactTracker(Tracker):
         """Learn a floor level where the lowest point has looked stationary
         (velocity evidence alone, ``exp(−d²/2) > 0.5``) for ``t_newfloor``
         seconds while far (> floor_tol) from every known level."""
-        if Lv[i] > 0.5 and abs(dh[i]) > self.floor_tol:
+        if Lv.item(i) > 0.5 and abs(dh.item(i)) > self.floor_tol:
             self._t_still += dt
             if self._t_still >= self.t_newfloor and len(self._floors) < self.max_floors:
                 self._floors.append(float(self._s[2, _X]) + zmin)
@@ -602,7 +680,9 @@ class ContactTracker(Tracker):
         prev_valid[1:] = last[:-1]
         gap = (np.arange(n) - prev_valid) * dt
         gap[0] = dt
-        vj = -(p - p[prev_valid]) / gap[:, None, None]
+        vj = np.empty((n, npts, 4))       # [v_j | p_jz] per frame (see _advance)
+        vj[:, :, :3] = -(p - p[prev_valid]) / gap[:, None, None]
+        vj[:, :, 3] = p[:, :, 2]
         z = p[:, :, 2]
         ilow = z.argmin(axis=1)
         zmin = z[np.arange(n), ilow]
@@ -614,6 +694,8 @@ class ContactTracker(Tracker):
         cu = np.array([0.5 * dt * dt, dt, 0.0, 0.0])
         u = np.empty((n, 3, 4))
         u[1:] = (0.5 * (acc[:-1] + acc[1:]))[:, :, None] * cu
+        u[0] = 0.0   # (frame 0 predicts nothing)
+        uv_l = u[:, :2, _V].tolist()
         if self.f_free is not None:
             fz = acc[:, 2] + _G
             fmag = np.sqrt(acc[:, 0] * acc[:, 0] + acc[:, 1] * acc[:, 1] + fz * fz)
@@ -630,10 +712,12 @@ class ContactTracker(Tracker):
         try:
             st = self._s
             adv = self._advance
+            p_l, acc_l, vj_l, prior_l, probs_l, u_l = list(p), list(acc), list(vj), list(prior), list(probs), list(u)
+            vj_l[0] = None
             for k in range(n):
-                v_k = vj[k] if (k > 0 and valid_l[k]) else None
-                anchor_l[k] = adv(p[k], acc[k], dt, valid_l[k], v_k, prior[k], ilow_l[k], zmin_l[k], probs[k],
-                                  u[k], ff_l[k])
+                v_k = vj_l[k] if valid_l[k] else None
+                anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k], probs_l[k],
+                                  u_l[k], ff_l[k], uv_l[k])
                 states[k] = st
                 locked_l[k] = self._lock >= 0
         finally:
