@@ -204,8 +204,7 @@ def knee_hinge_heading(seg_quat, body):
     best takes ``b`` onto ``a`` over the take (closed form on the horizontal
     components).  Both segments are then turned to the mean of their two
     headings (δ/2 each way): the pair's common heading error stays."""
-    from core.body import SEGMENT_INDEX as SI
-
+    SI = SEGMENT_INDEX
     seg_quat = np.asarray(seg_quat, float)
     n = seg_quat.shape[0]
     j = body.rest_joints()

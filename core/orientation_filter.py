@@ -198,6 +198,11 @@ def _rmat_a(q):
     return (_RMAT @ (q[:, None, :] * q[None, :, :]).reshape(16, -1)).reshape(3, 3, -1)
 
 
+def _cross_a(u, v):
+    """Cross products of (3, D) vector arrays."""
+    return np.array((u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]))
+
+
 def _init_from_acc_mag(acc, mag, mag_ok):
     """Sensor→world quaternions (D, 4) from accelerometer and magnetometer
     samples (D, 3): world Z along the specific force (up), world X along the
@@ -464,8 +469,7 @@ class OrientationFilter:
         e6 = (R6 * ea[None]).sum(axis=1)
         hp = h - (h * e6).sum(axis=0) * e6
         fp = f - (f * e6).sum(axis=0) * e6
-        crs = np.array((hp[1] * fp[2] - hp[2] * fp[1], hp[2] * fp[0] - hp[0] * fp[2],
-                        hp[0] * fp[1] - hp[1] * fp[0]))
+        crs = _cross_a(hp, fp)
         th = np.arctan2((e6 * crs).sum(axis=0), (hp * fp).sum(axis=0))
         # weight: how well the field observes a rotation about e (0 along it)
         wt = np.sqrt((hp * hp).sum(axis=0) * (fp * fp).sum(axis=0))
@@ -478,7 +482,7 @@ class OrientationFilter:
         # stage 2: minimal rotation
         R6 = _rmat_a(_qmul_a(qa, qI))
         h = (R6 * ms[None]).sum(axis=1)
-        n = np.array((h[1] * f[2] - h[2] * f[1], h[2] * f[0] - h[0] * f[2], h[0] * f[1] - h[1] * f[0]))
+        n = _cross_a(h, f)
         sn = np.sqrt((n * n).sum(axis=0))
         ang = np.arctan2(sn, (h * f).sum(axis=0))
         n = n / np.where(sn > 1e-12, sn, _ONE)
