@@ -59,18 +59,28 @@ def _rot(m):
     return Q.from_matrix(m)
 
 
-@pytest.fixture(scope="module")
-def source(tmp_path_factory):
-    out = tmp_path_factory.mktemp("export")
+def _keyed_body(action, edit_seg=None):
+    """A fresh empty scene with the built-in body (1.8 m) keyed on frames
+    1..N with :func:`_motion` (``edit_seg(seg)`` may change the segment
+    orientations first), scene range 1..N at FPS; returns the armature."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ctx = bpy.context
     body = BodyModel.builtin(1.8)
     seg, pel = _motion(body)
+    if edit_seg is not None:
+        seg = edit_seg(seg)
     obj = armature.create_body_armature(ctx, body)
-    frames = np.arange(1, N + 1, dtype=float)
-    keying.key_motion(obj, frames, seg, pel, bonemap.PRESETS["BUILTIN"], "roundtrip")
+    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], action)
     sc = ctx.scene
     sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+    return obj
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    obj = _keyed_body("roundtrip")
+    ctx, sc = bpy.context, bpy.context.scene
     mats, rest = _sample(obj, SEGMENTS, SAMPLE)
     heads_before = np.array([tuple(b.head_local) for b in obj.data.bones])
     files, how = {}, {}
@@ -282,14 +292,8 @@ def test_fast_and_baked_fbx_agree_and_constraints_fall_back(source, tmp_path):
         got[key], _ = _sample(obj, SEGMENTS, frames)
     assert np.abs(got["unity"][..., :3, 3] - got["unity_baked"][..., :3, 3]).max() < 1e-4
     assert np.degrees(Q.angle_between(_rot(got["unity"]), _rot(got["unity_baked"]))).max() < 0.01
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    body = BodyModel.builtin(1.8)
-    seg, pel = _motion(body)
-    obj = armature.create_body_armature(bpy.context, body)
-    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "c")
+    obj = _keyed_body("c")
     obj.pose.bones["head"].constraints.new("COPY_ROTATION").subtarget = ""
-    sc = bpy.context.scene
-    sc.frame_start, sc.frame_end = 1, N
     export.export_fbx(bpy.context, obj, str(tmp_path / "c.fbx"), "unity")
     assert export.LAST_FBX_ANIMATION.startswith("baked")
 
@@ -324,14 +328,8 @@ def test_own_animation_outside_the_pose_falls_back_to_the_bake(tmp_path, what):
     parsed from the file — Blender's importer does not bring back the
     animation of a mesh parented to an armature)."""
     _ensure_fbx_addon()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    ctx = bpy.context
-    body = BodyModel.builtin(1.8)
-    seg, pel = _motion(body)
-    obj = armature.create_body_armature(ctx, body)
-    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "own")
-    sc = ctx.scene
-    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+    obj = _keyed_body("own")
+    ctx, sc = bpy.context, bpy.context.scene
     if what == "child_mesh":
         me = bpy.data.meshes.new("prop")
         me.from_pydata([(0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.1, 0.0)], [], [(0, 1, 2)])
@@ -409,22 +407,20 @@ def test_fbx_bone_pitching_through_90_degrees_round_trip(tmp_path):
     (``to_euler`` with the previous frame's Euler: compatible branches) up
     to whole turns — not a branch flipped by 180° on two axes."""
     _ensure_fbx_addon()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    ctx = bpy.context
-    body = BodyModel.builtin(1.8)
-    seg, pel = _motion(body)
     # the head bone points up (+Z), its local Y: FBX's Euler y is a turn
     # about it relative to the chest; take it 40° → 140° → −100° with a nod
     t = np.linspace(0.0, 1.0, N)
     pitch = np.radians(np.where(t < 0.5, 40 + 200 * t, 140 - 480 * (t - 0.5)))
     nod = np.radians(20 * np.sin(2 * np.pi * t))
     turn = Q.mul(Q.from_axis_angle([1.0, 0.0, 0.0], nod), Q.from_axis_angle([0.0, 0.0, 1.0], pitch))
-    seg = seg.copy()
-    seg[:, SEGMENTS.index("head")] = Q.mul(turn, seg[:, SEGMENTS.index("head")])
-    obj = armature.create_body_armature(ctx, body)
-    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "pitch")
-    sc = ctx.scene
-    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
+
+    def head_turned(seg):
+        seg = seg.copy()
+        seg[:, SEGMENTS.index("head")] = Q.mul(turn, seg[:, SEGMENTS.index("head")])
+        return seg
+
+    obj = _keyed_body("pitch", head_turned)
+    ctx, sc = bpy.context, bpy.context.scene
     frames = list(range(1, N + 1))
     src, _ = _sample(obj, SEGMENTS, frames)
     path = str(tmp_path / "pitch.fbx")
@@ -451,14 +447,8 @@ def test_patched_fbx_bytes_equal_the_reencoded_file(tmp_path, monkeypatch, prese
     what re-encoding the parsed tree writes (``_write_patched_reencode``,
     the previous implementation), with the curves on every frame."""
     _ensure_fbx_addon()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = _keyed_body("bytes")
     ctx = bpy.context
-    body = BodyModel.builtin(1.8)
-    seg, pel = _motion(body)
-    obj = armature.create_body_armature(ctx, body)
-    keying.key_motion(obj, np.arange(1, N + 1, dtype=float), seg, pel, bonemap.PRESETS["BUILTIN"], "bytes")
-    sc = ctx.scene
-    sc.frame_start, sc.frame_end, sc.render.fps = 1, N, FPS
     real = export._write_patched
     out = {}
 
