@@ -828,30 +828,7 @@ def test_asf_axis_and_dof_convention_by_hand(tmp_path):
     Direction (1, 0, 0), length 2: end (2, 0, 0) → Ry90 (2, 0, 0) = (0, 0, −2)."""
     from core.mocap.asf_amc import amc_world, read_amc_values, read_asf
 
-    asf = write(tmp_path, "t.asf", """:version 1.10
-:units
-  mass 1.0
-  length 1.0
-  angle deg
-:root
-   order TX TY TZ RX RY RZ
-   axis XYZ
-   position 0 0 0
-   orientation 0 0 0
-:bonedata
-  begin
-     id 1
-     name b
-     direction 1 0 0
-     length 2
-     axis 0 0 90 XYZ
-    dof rx
-  end
-:hierarchy
-  begin
-    root b
-  end
-""")
+    asf = write(tmp_path, "t.asf", _ASF_ONE_BONE.format(**_ASF_ONE_BONE_FIELDS))
     skel = read_asf(asf)
     assert skel.length_unit_m == pytest.approx(0.0254)
     amc = write(tmp_path, "t.amc", ":FULLY-SPECIFIED\n:DEGREES\n1\nroot 1 2 3 0 0 0\nb 90\n2\nroot 1 2 3 0 90 0\nb 0\n")
@@ -930,6 +907,9 @@ _ASF_ONE_BONE = """:version 1.10
     root b
   end
 """
+#: The fields of _ASF_ONE_BONE for a bone whose frame is the global one
+#: turned 90° about z, with one dof (rx).
+_ASF_ONE_BONE_FIELDS = {"root_order": "TX TY TZ RX RY RZ", "root_axis": "XYZ", "axis": "0 0 90 XYZ", "dof": "rx"}
 
 
 @pytest.mark.parametrize("field, value, where, expected", [
@@ -943,7 +923,7 @@ def test_asf_euler_orders_scipy_cannot_take_are_input_errors(tmp_path, field, va
     refuses an axis twice in a row: such files are named, not a traceback."""
     from core.mocap.asf_amc import read_asf
 
-    fields = {"root_order": "TX TY TZ RX RY RZ", "root_axis": "XYZ", "axis": "0 0 90 XYZ", "dof": "rx"}
+    fields = dict(_ASF_ONE_BONE_FIELDS)
     if field == "root_order":
         fields["root_axis"] = "XYX"  # legal alone; without RY the used axes are X X
     fields[field] = value
