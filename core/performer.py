@@ -186,6 +186,7 @@ class Stance:
         self.W = [None] * len(self.pivots)
         self.t_on_nominal = self.pivots[0][0]
         self.pre_orient = 0.0
+        self.free_heel = False  # a foot's last (toe) pivot: the heel rises as the leg needs (IK)
 
     @property
     def t_on(self):
@@ -497,13 +498,118 @@ def _two_bone(root, target, L1, L2, hinge):
     return mid, reach
 
 
-def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
-    """Hold every stance pivot at its world position by two-bone IK; the
-    correction fades over ``fade`` s before touchdown and after lift-off.
+def _quintic(t, t0, t1, y0, y1):
+    """C² quintic Hermite on [t0, t1] (s): values at times t (n,) from the
+    end states ``y0``/``y1`` = (value, rate, second rate), each (3,)
+    (position m, m/s, m/s² or rotation vector rad, rad/s, rad/s²)."""
+    T = t1 - t0
+    s = np.clip((np.asarray(t, dtype=float) - t0) / T, 0.0, 1.0)[:, None]
+    s2, s3 = s * s, s * s * s
+    s4, s5 = s3 * s, s3 * s2
+    h00 = 1 - 10 * s3 + 15 * s4 - 6 * s5
+    h10 = s - 6 * s3 + 8 * s4 - 3 * s5
+    h20 = 0.5 * (s2 - 3 * s3 + 3 * s4 - s5)
+    h21 = 0.5 * (s3 - 2 * s4 + s5)
+    h11 = -4 * s3 + 7 * s4 - 3 * s5
+    h01 = 10 * s3 - 15 * s4 + 6 * s5
+    (p0, v0, a0), (p1, v1, a1) = y0, y1
+    return h00 * p0 + h10 * (T * v0) + h20 * (T * T * a0) + h21 * (T * T * a1) + h11 * (T * v1) + h01 * p1
+
+
+def _edge_state(y, h, last):
+    """(value, rate, second rate) of a frame series ``y`` (k, 3) at its last
+    (``last``) or first frame, by one-sided second-order differences over
+    frames ``h`` s apart (zero rates when the series is too short)."""
+    if not last:
+        y = y[::-1]
+        h = -h
+    p = y[-1]
+    if len(y) < 4:
+        return p, np.zeros(3), np.zeros(3)
+    v = (3 * y[-1] - 4 * y[-2] + y[-3]) / (2 * h)
+    a = (2 * y[-1] - 5 * y[-2] + 4 * y[-3] - y[-4]) / (h * h)
+    return p, v, a
+
+
+def _soft_reach(root, target, L1, L2, lo_deg, hi_deg):
+    """Swing targets pulled into reach: the cosine of the middle joint's
+    bend ``c`` (1 = straight) is limited smoothly (``tanh``, C²) to below
+    ``cos(lo_deg)``, starting at ``cos(hi_deg)``, and the target moved along
+    root→target to the distance that bend gives (m, world axes)."""
+    d = target - root
+    dist = np.linalg.norm(d, axis=1)
+    c = (dist ** 2 - L1 ** 2 - L2 ** 2) / (2 * L1 * L2)
+    c_s, c_m = np.cos(np.radians(hi_deg)), np.cos(np.radians(lo_deg))
+    cs = np.where(c > c_s, c_s + (c_m - c_s) * np.tanh((c - c_s) / (c_m - c_s)), c)
+    new = np.sqrt(L1 ** 2 + L2 ** 2 + 2 * L1 * L2 * cs)
+    return root + d * (new / dist)[:, None]
+
+
+def _heel_rise(st, t, piv, toe, q_end, target, root, d_auth, soft=0.005):
+    """The last pivot (a toe) of a foot's stance with the heel free: the foot
+    turns about the toe's lateral axis (world, the foot's local X) by the
+    angle that brings the hip–ankle distance down towards the authored one
+    ``d_auth`` (n,) m — by the smooth positive part (width ``soft`` m) of the
+    excess, weighted by a C² smootherstep from the toe pivot's start to
+    lift-off — so the planted trailing leg keeps its authored knee bend
+    instead of being stretched straight; the heel only rises.  ``toe``,
+    ``target``, ``root`` (n, 3) are rel. the pelvis (m, world axes).
+    Returns the new end orientations and end-joint targets."""
+    last = len(st.pivots) - 1
+    m = piv == last
+    if last == 0 or not np.any(m):
+        return q_end, target
+    t_a = st.pivots[last][0]
+    w = smootherstep((t[m] - t_a) / max(st.t_off - t_a, 1e-6))
+    d = np.linalg.norm(target[m] - root[m], axis=1)
+    x = d - d_auth[m]
+    d_des = d - w * 0.5 * (x + np.sqrt(x * x + soft * soft))
+    n = Q.rotate(q_end[m], np.array([1.0, 0.0, 0.0]))
+    a = target[m] - toe[m]
+    b = toe[m] - root[m]
+    a_par = np.sum(a * n, axis=1)[:, None] * n
+    a_perp = a - a_par
+    a_q = np.cross(n, a_perp)
+    # |b + a(φ)|² = d_des²: α cos φ + β sin φ = γ
+    alpha = np.sum(b * a_perp, axis=1)
+    beta = np.sum(b * a_q, axis=1)
+    gamma = 0.5 * (d_des ** 2 - np.sum(b * b, axis=1) - np.sum(a * a, axis=1)) - np.sum(b * a_par, axis=1)
+    rho = np.hypot(alpha, beta)
+    base = np.arctan2(beta, alpha)
+    dphi = np.arccos(np.clip(gamma / rho, -1.0, 1.0))
+    r1, r2 = base + dphi, base - dphi
+    r1 = (r1 + np.pi) % (2 * np.pi) - np.pi
+    r2 = (r2 + np.pi) % (2 * np.pi) - np.pi
+    phi = np.where(np.abs(r1) < np.abs(r2), r1, r2)
+    turn = Q.from_axis_angle(n, phi)
+    q_end, target = q_end.copy(), target.copy()
+    q_end[m] = Q.mul(turn, q_end[m])
+    target[m] = toe[m] + Q.rotate(turn, a)
+    return q_end, target
+
+
+def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2, fade_on=0.15, bend_lo=3.0, bend_hi=12.0):
+    """Hold every stance pivot at its world position by two-bone IK, and
+    make the limb's end leave and reach the floor smoothly.
+
+    During a stance the end joint (ankle, wrist) is where the pivot at ``W``
+    and the contact orientation put it.  Between stances its target is the
+    authored position plus an offset ``o(t)`` (m, world axes) and the end
+    segment's orientation the authored one turned by a rotation vector
+    ``r(t)`` (rad, world axes); both are quintic Hermite curves that take
+    the offset's value, rate and second rate at lift-off (one-sided
+    differences of the stance frames) to zero within ``fade`` s, and from
+    zero to those of the next touchdown — over the whole swing when it is
+    shorter than ``2 fade`` — so the end segment's world position and
+    orientation are C² through lift-off and touchdown (no velocity jump, a
+    foot decelerates into its footprint).  Out of the stances the target is
+    kept within reach (:func:`_soft_reach`: the bend between ``bend_hi``
+    and at least ``bend_lo`` degrees), so a limb never snaps straight.
     Returns the final world orientations (N, 15, 4) and the worst reach
-    shortfall (m)."""
+    shortfall during the stances (m)."""
     q = q_auth.copy()
     joints = body.joints(q_auth)
+    h = float(times[1] - times[0]) if len(times) > 1 else 1.0
     worst = 0.0
     by_limb = {}
     for st in solver.stances:
@@ -516,11 +622,18 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
         # hinge axes (upper segment frame), signed so that u × hinge points to
         # the knee's front / the elbow's back (see local_pose)
         hinge_local = {"foot_l": (1.0, 0, 0), "foot_r": (1.0, 0, 0), "hand_l": (0, 0, -1.0), "hand_r": (0, 0, 1.0)}[limb]
-        corr = np.tile(Q.IDENTITY, (len(times), 3, 1))
-        weight = np.zeros(len(times))
+
+        def solve(idx, target, q_end):
+            root = joints[idx, up]
+            mid, reach = _two_bone(root, target, L1, L2, Q.rotate(q_auth[idx, up], hinge_local))
+            q[idx, up] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[idx, up], e_up), mid - root), q_auth[idx, up])
+            q[idx, lo] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[idx, lo], e_lo), target - mid), q_auth[idx, lo])
+            q[idx, end] = q_end
+            return reach
+
         stance_mask = np.zeros(len(times), bool)
-        solved = {}
-        for st in stances:
+        held = []  # (first frame, last frame, offsets (k, 3), rotation offsets (k, 3))
+        for st in sorted(stances, key=lambda s: s.t_on):
             m = (times >= st.t_on) & (times <= st.t_off)
             if not np.any(m):
                 continue
@@ -530,52 +643,62 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2):
             W = np.stack([st.W[i] for i in piv])
             local = body.point_local[[body.point_index(st.pivots[i][1]) for i in piv]]
             target = W - Q.rotate(q_end, local) - pelvis[idx]  # end-joint position rel. pelvis
-            root = joints[idx, up]
-            mid, reach = _two_bone(root, target, L1, L2, Q.rotate(q_auth[idx, up], hinge_local))
+            if st.free_heel:
+                q_end, target = _heel_rise(st, times[idx], piv, W - pelvis[idx], q_end, target, joints[idx, up],
+                                           np.linalg.norm(joints[idx, end] - joints[idx, up], axis=1))
+            dist = np.linalg.norm(target - joints[idx, up], axis=1)
+            reach = dist <= L1 + L2 + 1e-6
             if not reach.all():
                 k = int(np.argmin(reach))
                 if k >= 0.7 * len(idx) and reach[:k].all():
                     # the leg is fully stretched: the limb lifts off here
                     st.t_off = float(times[idx[k]]) - 1e-9
-                    idx, piv, q_end, W, local, target, root, mid, reach = (
-                        x[:k] for x in (idx, piv, q_end, W, local, target, root, mid, reach))
-            dist = np.linalg.norm(target - root, axis=1)
+                    idx, q_end, target, dist = (x[:k] for x in (idx, q_end, target, dist))
             worst = max(worst, float(np.max(dist - (L1 + L2), initial=0.0)))
-            d_up = Q.rotate(q_auth[idx, up], e_up)
-            q_up = Q.mul(Q.from_two_vectors(d_up, mid - root), q_auth[idx, up])
-            d_lo = Q.rotate(q_auth[idx, lo], e_lo)
-            q_lo = Q.mul(Q.from_two_vectors(d_lo, target - mid), q_auth[idx, lo])
-            new = np.stack([q_up, q_lo, q_end], axis=1)
-            q[idx, up], q[idx, lo], q[idx, end] = q_up, q_lo, q_end
+            solve(idx, target, q_end)
             stance_mask[idx] = True
-            c = Q.mul(new, Q.conj(q_auth[idx][:, [up, lo, end]]))
-            J = pelvis[idx] + target  # end-joint world positions during the stance
-            solved[st] = (idx, c, J, q_end)
-        # fades: outside the stances the end joint's target moves from where
-        # the limb touched down / lifted off to where the authored motion has
-        # it (C² weight over `fade` s), solved by the same IK, so a lifting
-        # foot rises from its footprint instead of swinging through the floor
-        Jb = np.zeros((len(times), 3))
-        qb = np.tile(Q.IDENTITY, (len(times), 1))
-        for st, (idx, c, J, q_e) in solved.items():
-            for k, t_b, sign in ((0, st.t_on, -1.0), (-1, st.t_off, 1.0)):
-                w = 1.0 - smootherstep(sign * (times - t_b) / fade)
-                m = (~stance_mask) & (sign * (times - t_b) > 0) & (w > weight)
-                if np.any(m):
-                    weight[m] = w[m]
-                    Jb[m] = J[k]
-                    qb[m] = q_e[k]
-        m = np.flatnonzero((~stance_mask) & (weight > 0))
+            o = target - joints[idx, end]
+            r = Q.to_rotvec(Q.mul(q_end, Q.conj(q_auth[idx, end])))
+            held.append((idx[0], idx[-1], o, r, max(fade_on, st.pre_orient)))
+        # swings: authored end + C² offsets (lift-off state -> 0 -> touchdown state)
+        n = len(times)
+        O = np.zeros((n, 3))
+        Rv = np.zeros((n, 3))
+        zero = (np.zeros(3), np.zeros(3), np.zeros(3))
+        bounds = [(-1, None)] + [(a, b) for a, b, _, _, _ in held] + [(n, None)]
+        approach = [fo for *_, fo in held] + [fade_on]
+        edges = [(None, None)] + [((_edge_state(o, h, False), _edge_state(r, h, False)),
+                                   (_edge_state(o, h, True), _edge_state(r, h, True))) for _, _, o, r, _ in held]
+        edges.append((None, None))
+        for g in range(len(bounds) - 1):
+            k0 = bounds[g][1] if g > 0 else -1          # last frame of the stance before the swing
+            k1 = bounds[g + 1][0]                        # first frame of the stance after it
+            if k1 - k0 < 2:
+                continue
+            f = np.arange(k0 + 1, k1)
+            f = f[(f >= 0) & (f < n)]
+            if not len(f):
+                continue
+            tf = times[f]
+            after = edges[g][1] if g > 0 else None      # state at lift-off of the stance before
+            before = edges[g + 1][0] if g + 1 < len(edges) - 1 else None  # state at the next touchdown
+            t_a = times[k0] if g > 0 else None
+            t_b = times[k1] if k1 < n else None
+            for Y, j in ((O, 0), (Rv, 1)):
+                fo = approach[g]  # approach time of the stance after the swing
+                if after is not None and before is not None and t_b - t_a <= fade + fo:
+                    Y[f] = _quintic(tf, t_a, t_b, after[j], before[j])
+                    continue
+                if after is not None:
+                    mm = tf <= t_a + fade
+                    Y[f[mm]] += _quintic(tf[mm], t_a, t_a + fade, after[j], zero)
+                if before is not None:
+                    mm = tf >= t_b - fo
+                    Y[f[mm]] += _quintic(tf[mm], t_b - fo, t_b, zero, before[j])
+        m = np.flatnonzero(~stance_mask)
         if len(m):
-            w = weight[m]
-            J_auth = pelvis[m] + joints[m, end]
-            target = (1.0 - w)[:, None] * J_auth + w[:, None] * Jb[m] - pelvis[m]
-            q_end = Q.slerp(q_auth[m, end], qb[m], w)
-            root = joints[m, up]
-            mid, _ = _two_bone(root, target, L1, L2, Q.rotate(q_auth[m, up], hinge_local))
-            q[m, up] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[m, up], e_up), mid - root), q_auth[m, up])
-            q[m, lo] = Q.mul(Q.from_two_vectors(Q.rotate(q_auth[m, lo], e_lo), target - mid), q_auth[m, lo])
-            q[m, end] = q_end
+            target = _soft_reach(joints[m, up], joints[m, end] + O[m], L1, L2, bend_lo, bend_hi)
+            solve(m, target, Q.mul(Q.from_rotvec(Rv[m]), q_auth[m, end]))
     return q, worst
 
 
@@ -595,7 +718,7 @@ WALK = {  # percent of the right-leg cycle (0 = right heel strike) -> degrees
 
 RUN = {
     "hip_r": [(0, 22), (15, 10), (35, -14), (55, 5), (80, 45), (92, 36), (100, 22)],
-    "knee_r": [(0, 20), (14, 40), (30, 22), (35, 20), (42, 40), (55, 95), (70, 115), (88, 35), (100, 20)],
+    "knee_r": [(0, 28), (14, 42), (30, 22), (35, 20), (42, 40), (55, 95), (70, 115), (88, 38), (100, 28)],
     "ankle_r": [(0, 5), (35, -20), (60, 0), (85, 8), (100, 5)],
     "sh_r": [(0, -30), (50, 35), (100, -30)],
     "elbow_r": [(0, 85), (50, 100), (100, 85)],
@@ -639,6 +762,7 @@ def _gait(body, table, period, n_cycles, stance_frac, strike_deg, flat_frac, hee
             orient = foot_roll(ref, 0.0, strike_deg, flat_frac, heel_off_frac, toe_off_deg, push)
             t_sw = t_on + 0.5 * (flat_frac + heel_off_frac) * stance_frac * period
             st = Stance(f"foot_{side}", [(t_on, f"heel_{side}"), (t_sw, f"toe_{side}")], t_off, orient)
+            st.free_heel = True
             ref[0] = st
             stances.append(st)
     for k, st in enumerate(stances):
@@ -865,6 +989,10 @@ def _roll(body):
 
 
 BUILDERS = {"walk": _walk, "run": _run, "roll": _roll, "handstand": _handstand}
+#: per-motion options of :func:`_apply_ik`: the run's landing leg, nearly
+#: straight and descending at ~2 m/s, decelerates over 80 ms before
+#: touchdown with its knee kept bent (soft reach from 30° to at least 8°)
+IK_OPTIONS = {"run": dict(fade_on=0.08, bend_lo=8.0, bend_hi=30.0)}
 
 
 def perform(name, body=None) -> Clip:
@@ -892,7 +1020,7 @@ def perform(name, body=None) -> Clip:
     t = t0 + np.arange(n) / RATE
     pelvis = solver.pelvis(t)
     q_auth = solver.motion.world(t)
-    q, worst = _apply_ik(body, solver, t, pelvis, q_auth)
+    q, worst = _apply_ik(body, solver, t, pelvis, q_auth, **IK_OPTIONS.get(name, {}))
     stances = [
         {"limb": st.limb, "t_on": st.t_on - t0, "t_off": st.t_off - t0,
          "pivots": [[max(ts - t0, 0.0), p] for ts, p in st.pivots],

@@ -198,3 +198,33 @@ def test_local_pose_signs():
     assert j[S["hand_l"], 2] > j[S["upperarm_l"], 2] + 0.4
     j = body.joints(PF.chain(PF.local_pose(sh_r=90, elbow_r=90)))
     assert j[S["forearm_r"], 1] < -0.2 and j[S["hand_r"], 2] > j[S["forearm_r"], 2] + 0.2
+
+
+@pytest.mark.parametrize("motion", [m for m in ("walk", "run") if m in MOTIONS])
+def test_leg_accelerometers_read_realistic_forces(motion):
+    """The shank and foot units' true specific force (the simulator's own
+    rigid-body kinematics, core.sim, at the consumer part's 256 Hz raw
+    rate) stays in the range real legs produce: walking shanks peak at
+    about 5–10 g, running tibial shock at about 8–15 g, so 99 % of samples
+    stay below 16 g in magnitude and at most 0.5 % pass the consumer
+    accelerometer's ±16 g range on any axis (a contact transition that
+    stops a foot dead reads 50–200 g)."""
+    from core.body import SEGMENT_INDEX
+    from core.sim.mounting import default_mounting
+    from core.sim.trajectory import Trajectory
+
+    clip = PF.perform(motion)
+    traj = Trajectory(clip, None)
+    q_mount, lever = default_mounting(clip.body)
+    t = np.arange(0.0, clip.duration, 1.0 / 256.0)
+    cache = {}
+    f = []
+    for seg in ("shank_l", "shank_r", "foot_l", "foot_r"):
+        d = SEGMENT_INDEX[seg]
+        _, _, a, (_, R, _, _) = traj.point_kinematics(d, lever[d], t, cache)
+        Rs = R @ Q.to_matrix(q_mount[d])
+        f.append(np.einsum("mji,mj->mi", Rs, a - np.array([0.0, 0.0, -G])))
+    f = np.stack(f) / G  # (4, M, 3) in g, sensor frames
+    mag = np.linalg.norm(f, axis=-1)
+    assert np.percentile(mag, 99) < 16.0, np.percentile(mag, 99)
+    assert (np.abs(f).max(axis=-1) > 16.0).mean() < 0.005, (np.abs(f).max(axis=-1) > 16.0).mean()
