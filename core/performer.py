@@ -705,7 +705,7 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2, fade_on=0.15, bend_
 # ============================================================ the motions
 WALK = {  # percent of the right-leg cycle (0 = right heel strike) -> degrees
     "hip_r": [(0, 22), (15, 11.8), (30, 1.6), (50, -12), (60, -6), (72, 15), (86, 25), (100, 22)],
-    "knee_r": [(0, 4), (15, 15), (40, 8), (50, 22), (60, 40), (73, 64), (88, 25), (100, 4)],
+    "knee_r": [(0, 7), (15, 15), (40, 8), (50, 22), (60, 40), (73, 64), (88, 25), (100, 7)],  # ~5-7° at heel strike
     "ankle_r": [(0, 0), (60, -12), (70, 2), (82, 10), (92, 8)],
     "sh_r": [(0, -14), (50, 16), (100, -14)],
     "elbow_r": [(0, 12), (50, 28), (100, 12)],
@@ -937,8 +937,8 @@ def _roll(body):
     tuck = dict(pitch=150, chest=35, head=80, hip_l=125, hip_r=125, knee_l=130, knee_r=130, ankle_l=-20,
                 ankle_r=-20, sh_l=70, sh_r=70, sh_abd_l=10, sh_abd_r=10, elbow_l=100, elbow_r=100)
     keys = [
-        (0.0, dict(sh_abd_l=0, sh_abd_r=0, elbow_l=5, elbow_r=5)),
-        (0.5, dict()),
+        (0.0, dict(sh_abd_l=0, sh_abd_r=0, elbow_l=5, elbow_r=5, knee_l=8, knee_r=8)),
+        (0.5, dict()),  # (knees a little bent: the spline's dip before the squat stays a flexion)
         (1.0, dict(pitch=35, chest=10, hip_l=120, hip_r=120, knee_l=110, knee_r=110, sh_l=80, sh_r=80,
                    sh_abd_l=10, sh_abd_r=10, elbow_l=10, elbow_r=10, head=10)),
         (1.3, dict(pitch=55, chest=20, hip_l=145, hip_r=145, knee_l=125, knee_r=125, sh_l=95, sh_r=95,

@@ -200,15 +200,19 @@ def test_local_pose_signs():
     assert j[S["forearm_r"], 1] < -0.2 and j[S["hand_r"], 2] > j[S["forearm_r"], 2] + 0.2
 
 
-@pytest.mark.parametrize("motion", [m for m in ("walk", "run") if m in MOTIONS])
+#: peak specific force (g) real legs produce at the shank and foot: walking
+#: shanks read about 5–10 g at heel strike, running tibial shock about
+#: 8–15 g (skin- or strap-mounted IMUs); a contact transition that stops a
+#: foot dead, or a knee snapping straight, reads 50–200 g
+LEG_PEAK_G = {"walk": 12.0, "run": 16.0}
+
+
+@pytest.mark.parametrize("motion", [m for m in LEG_PEAK_G if m in MOTIONS])
 def test_leg_accelerometers_read_realistic_forces(motion):
-    """The shank and foot units' true specific force (the simulator's own
-    rigid-body kinematics, core.sim, at the consumer part's 256 Hz raw
-    rate) stays in the range real legs produce: walking shanks peak at
-    about 5–10 g, running tibial shock at about 8–15 g, so 99 % of samples
-    stay below 16 g in magnitude and at most 0.5 % pass the consumer
-    accelerometer's ±16 g range on any axis (a contact transition that
-    stops a foot dead reads 50–200 g)."""
+    """The shank and foot units' true specific force — from the simulator's
+    own rigid-body kinematics (core.sim, not the performer), at the
+    consumer part's 256 Hz raw rate — stays under what real legs produce
+    (LEG_PEAK_G), so no sample passes the consumer accelerometer's ±16 g."""
     from core.body import SEGMENT_INDEX
     from core.sim.mounting import default_mounting
     from core.sim.trajectory import Trajectory
@@ -222,9 +226,9 @@ def test_leg_accelerometers_read_realistic_forces(motion):
     for seg in ("shank_l", "shank_r", "foot_l", "foot_r"):
         d = SEGMENT_INDEX[seg]
         _, _, a, (_, R, _, _) = traj.point_kinematics(d, lever[d], t, cache)
-        Rs = R @ Q.to_matrix(q_mount[d])
+        Rs = R @ Q.to_matrix(q_mount[d])  # sensor -> world
         f.append(np.einsum("mji,mj->mi", Rs, a - np.array([0.0, 0.0, -G])))
-    f = np.stack(f) / G  # (4, M, 3) in g, sensor frames
-    mag = np.linalg.norm(f, axis=-1)
-    assert np.percentile(mag, 99) < 16.0, np.percentile(mag, 99)
-    assert (np.abs(f).max(axis=-1) > 16.0).mean() < 0.005, (np.abs(f).max(axis=-1) > 16.0).mean()
+    f = np.stack(f) / G  # (4, M, 3) g, sensor frames
+    peak = np.linalg.norm(f, axis=-1).max()
+    assert peak < LEG_PEAK_G[motion], peak
+    assert np.abs(f).max() < 16.0
