@@ -30,10 +30,22 @@ How a motion is made
    chest (``ċ = r ω × ẑ``).  A change of anchor is blended with a C²
    smootherstep over the double-support time, so the pelvis velocity is
    continuous.
-4. **Contacts held exactly** (two-bone IK).  During each stance the limb is
-   solved analytically (hip–knee–ankle or shoulder–elbow–wrist) so that its
-   pivot stays at ``W`` to machine precision whatever the blends did; the
-   IK correction fades out (and in) smoothly over the swing.
+4. **Contacts held exactly** (two-bone IK, :func:`_apply_ik`).  During
+   each stance the limb is solved analytically (hip–knee–ankle or
+   shoulder–elbow–wrist) so that its pivot stays at ``W`` to machine
+   precision whatever the blends did; on a gait's toe pivot the heel rises
+   about the toe as far as the planted leg needs to keep its authored knee
+   bend (:func:`_heel_rise`), so it is never stretched straight.
+5. **Physical transitions.**  Between stances the end joint's target is the
+   authored one plus a world offset, and the end segment's orientation the
+   authored one turned by a rotation vector; both are C² quintic Hermite
+   curves from their value, rate and second rate at lift-off to zero and
+   from zero to those at the next touchdown, so a foot or hand leaves and
+   reaches the floor without a jump in velocity or acceleration (it
+   decelerates into its footprint over ``fade_on`` s); the swing targets
+   are kept in reach by a C² limit on the knee/elbow bend.  The legs'
+   accelerometers then read what real legs do (walk shank ≲ 9 g, run
+   ≲ 13 g; :func:`core.sample_data.leg_forces`).
 
 Units: metres, seconds, degrees in the authoring tables only.  World Z-up;
 the performer faces −Y (the built-in body's front) and travels along −Y.

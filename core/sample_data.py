@@ -61,11 +61,73 @@ def write_samples(out_dir, names=None):
     return out
 
 
+#: the leg units :func:`leg_forces` reports
+LEG_UNITS = ("thigh_l", "thigh_r", "shank_l", "shank_r", "foot_l", "foot_r")
+
+
+def leg_forces(clip, rate=256.0, segments=LEG_UNITS):
+    """What the leg units' accelerometers would read for ``clip``: the true
+    specific force ``f = R_sᵀ (a − g)`` (m/s², each sensor's frame, before
+    any sensor error or saturation) from the simulator's own rigid-body
+    kinematics (:class:`core.sim.trajectory.Trajectory`, ``cutoff=None``,
+    default mounting), sampled at ``rate`` Hz (the consumer part's raw rate).
+
+    Returns ``{segment: (M, 3) array}``.
+    """
+    import numpy as np
+
+    from . import quat as Q
+    from .body import SEGMENT_INDEX
+    from .sim.mounting import default_mounting
+    from .sim.trajectory import Trajectory
+    from .take import GRAVITY
+
+    traj = Trajectory(clip, None)
+    q_mount, lever = default_mounting(clip.body)
+    t = np.arange(0.0, clip.duration, 1.0 / rate)
+    cache = {}
+    out = {}
+    for seg in segments:
+        d = SEGMENT_INDEX[seg]
+        _, _, a, (_, R, _, _) = traj.point_kinematics(d, lever[d], t, cache)
+        Rs = R @ Q.to_matrix(q_mount[d])  # sensor -> world
+        out[seg] = np.einsum("mji,mj->mi", Rs, a - GRAVITY)
+    return out
+
+
+def leg_report(names=None, range_g=16.0):
+    """One line per sample: per leg unit group (thigh, shank, foot) the
+    peak and 99th percentile of ``|f|`` (g) and the share of samples beyond
+    ``±range_g`` on any axis (the consumer part's range)."""
+    import numpy as np
+
+    from .performer import perform
+    from .sim.presets import G0
+
+    lines = []
+    for name in names or available():
+        f = leg_forces(perform(SAMPLES[name][0]))
+        parts = []
+        for grp in ("thigh", "shank", "foot"):
+            F = np.stack([f[f"{grp}_{s}"] for s in "lr"]) / G0
+            mag = np.linalg.norm(F, axis=-1)
+            over = (np.abs(F).max(axis=-1) > range_g).mean()
+            parts.append(f"{grp} peak {mag.max():5.1f} g p99 {np.percentile(mag, 99):4.1f} g "
+                         f"beyond ±{range_g:g} g {100 * over:4.1f} %")
+        lines.append(f"{name:10s} " + " | ".join(parts))
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m core.sample_data", description=__doc__.splitlines()[0])
     ap.add_argument("out", nargs="?", default="sample_data", help="output folder (default sample_data)")
     ap.add_argument("--only", nargs="*", help="sample names (default: all)")
+    ap.add_argument("--legs", action="store_true",
+                    help="print what the leg units' accelerometers read (true specific force), write nothing")
     a = ap.parse_args(argv)
+    if a.legs:
+        print("\n".join(leg_report(a.only)))
+        return 0
     for path, digest in write_samples(a.out, a.only).items():
         print(f"{path}  {os.path.getsize(path) / 1e6:.2f} MB  sha256 {digest[:16]}")
     return 0
