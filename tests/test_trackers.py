@@ -470,3 +470,84 @@ def test_peeling_toe_take_off_velocity(v_peel):
     assert ep < 0.01, ep
     ev0, ep0 = run(n_rollback=0)
     assert ev0 > 0.15 * v_peel and ep0 > 0.03, (ev0, ep0)
+
+
+@pytest.mark.parametrize("n_peel", [12, 16])
+def test_slide_detector_holds_reference_through_long_slide(n_peel):
+    """Opt-in slide detector (``slide_v``): a foot that slides at 0.6 m/s for
+    12–16 stance frames before a ballistic take-off — longer than the slip
+    test's 7-frame window.  The default slip test's reference slides with its
+    window, starts from a state the sliding lock has already dragged and
+    passes again, so the release undoes at most 6 frames and the bias
+    absorbs the drag: take-off velocity 0.13–0.28 m/s off, landing 7–67 cm
+    off, |bias| 0.36–0.5 m/s² (the cap).  With the reference held from the
+    start of the slide the whole slide is undone and the bias is not taught:
+    analytic take-off velocity and landing within 1 cm(/s), bias < 0.01."""
+    sc = S.peeling_take_off(v_peel=0.6, n_peel=n_peel)
+    k2 = sc["take_off"]
+
+    def run(**kw):
+        tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+        r = tr.run(sc["posture"], sc["acc"], sc["dt"])
+        ev = np.linalg.norm(r.info["vel"][k2:k2 + 3, :2] - sc["vel"][k2:k2 + 3, :2], axis=1).max()
+        ep = np.linalg.norm(r.pos[-1, :2] - sc["pos"][-1, :2])
+        return ev, ep, np.abs(r.info["bias"][k2 - 1, :2]).max()
+
+    ev, ep, b = run(slide_v=0.5)
+    assert ev < 0.01 and ep < 0.01 and b < 0.01, (ev, ep, b)
+    ev0, ep0, b0 = run()
+    assert ev0 > 0.1 and ep0 > 0.05 and b0 > 0.3, (ev0, ep0, b0)
+
+
+def _foot_down_sliding_heels(v_heel=0.3, dz=0.01, t0=0.3):
+    """:func:`trackers_synth.ballistic_jump` whose heel points sit ``dz``
+    below the rest of the foot (so Listing 1 prefers them) and slide forward
+    at ``v_heel`` m/s from ``t0`` s to the end of the first stance, while
+    ball and toe stay planted.  Returns the scenario and the first stance's
+    last frame."""
+    sc = S.ballistic_jump()
+    body = sc["body"]
+    k2 = int(np.flatnonzero(sc["flight"])[0])
+    heels = np.array([n.startswith("heel_") for n in body.point_names])
+    p = sc["posture"].copy()
+    t = np.arange(len(p)) * sc["dt"]
+    slide = np.clip(t - t0, 0.0, t[k2 - 1] - t0) * v_heel
+    p[:, heels, 2] -= dz
+    p[:, heels, 0] += slide[:, None]
+    sc["posture"] = p
+    return sc, k2
+
+
+def test_stationarity_switch_prefers_the_planted_point():
+    """Opt-in stationarity switch (``stat_switch``): the lowest points of
+    the foot (heels, 1 cm lower) slide at 0.3 m/s through a 0.9 s stance
+    while the toes stay planted.  Listing 1 keeps the lock on the lowest,
+    sliding heel and the pelvis is dragged with it (≈ 0.3 m/s × 0.9 s);
+    measured against the acceleration-only prediction the toe is the
+    stationary point and takes over, so the stance ends within 3 cm."""
+    sc, k2 = _foot_down_sliding_heels()
+
+    def err(**kw):
+        tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+        r = tr.run(sc["posture"], sc["acc"], sc["dt"])
+        return np.linalg.norm(r.pos[k2 - 1, :2] - sc["pos"][k2 - 1, :2])
+
+    assert err(stat_switch=0.05) < 0.01
+    assert err() > 0.1
+
+
+@pytest.mark.parametrize("kw", [dict(slide_v=0.5), dict(stat_switch=0.05), dict(slide_v=0.35, stat_switch=0.05)])
+def test_contact_opt_in_streaming_equals_batch(kw):
+    """The opt-in slide detector and stationarity switch keep streaming
+    ``step`` and batch ``run`` identical (with dropouts)."""
+    sc = S.peeling_take_off(v_peel=0.6, n_peel=16)
+    n = len(sc["pos"])
+    valid = np.ones(n, bool)
+    valid[[20, 21, 60, 90]] = False
+    tr = make_tracker("contact", sc["body"], 64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+    batch = tr.run(sc["posture"], sc["acc"], sc["dt"], valid=valid)
+    tr2 = make_tracker("contact", sc["body"], 64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+    for k in range(n):
+        r = tr2.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]))
+        np.testing.assert_allclose(r.pos, batch.pos[k], rtol=0, atol=1e-9, err_msg=f"frame {k}")
+        assert r.anchor == batch.anchor[k], f"frame {k}"

@@ -112,6 +112,24 @@ Parameters (units; defaults tuned on ``../shared/data`` clips only, see
 ``group_segments`` (bool, False)
     PDA: only the most likely point of each segment is a hypothesis, so
     several points of one segment (ring points) cannot outvote "none".
+``slide_v`` (m/s, None: off), ``n_slide`` (frames, 16)
+    opt-in slide detector (needs ``n_rollback`` > 0): the slip test's reference slides forward with
+    its window, so after ``n_rollback`` frames of a long slide it starts
+    from a state the lock has dragged and passes again.  Once the slip
+    statistic exceeds ``slide_v`` the reference is held (the state before
+    the slide, propagated with the acceleration alone) and the anchor —
+    across Listing-1 switches — is tested against it for up to ``n_slide``
+    frames; while it slides the anchor does not teach the bias, and the
+    release undoes the whole slide.  Fixes the ideal backflip/cartwheel
+    mechanism, meets fewer targets under noise (docs/trackers.md,
+    "Diagnosis of the acrobatic misses").
+``stat_switch`` (m/s, None: off), ``stat_min`` (m/s, 0.15), ``stat_dz`` (m, 0.03)
+    opt-in stationarity switch, replacing Listing 1 once a contact is
+    ``n_rollback`` frames old: a point with probability ≥ ``p_lock`` within
+    ``stat_dz`` of the lowest point whose horizontal candidate velocity is
+    closer to the lock-free prediction by ``stat_switch`` than the anchor's
+    (when that is over ``stat_min``) takes over.  Meets more targets, makes
+    walks and runs worse under noise (same section).
 """
 
 from __future__ import annotations
@@ -136,7 +154,13 @@ class ContactTracker(Tracker):
                  p_release=0.3, floor_tol=0.08, r_floor=0.01, floor_sigma=0.12, floor_eps=0.01,
                  t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, vertical="lowest",
                  r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, f_free=3.0, f_width=1.0, n_rollback=6,
-                 slip_v=0.25, b_max=0.5, pda_bias_min=0.9, group_segments=False, **kw):
+                 slip_v=0.25, b_max=0.5, pda_bias_min=0.9, group_segments=False, slide_v=None, n_slide=16,
+                 stat_switch=None, stat_min=0.15, stat_dz=0.03, **kw):
+        self.slide_v = None if slide_v is None else float(slide_v)
+        self.n_slide = int(n_slide)
+        self.stat_switch = None if stat_switch is None else float(stat_switch)
+        self.stat_min = float(stat_min)
+        self.stat_dz = float(stat_dz)
         self.group_segments = bool(group_segments)
         self.b_max = None if b_max is None else float(b_max)
         self.pda_bias_min = None if pda_bias_min is None else float(pda_bias_min)
@@ -204,10 +228,15 @@ class ContactTracker(Tracker):
         self._t_still = 0.0
         self._floors = []
         self._cache_dt = None
-        self._hist = []       # post states of the last n_rollback+1 frames
+        self._hist = []       # post states of the last n_rollback+1 frames (n_slide+1 with slide_v)
         self._uhist = []      # their prediction inputs
         self._n_locked = 0
         self._n_slip = 0
+        self._sref = None     # held slide-test reference [(v, b)_x, (v, b)_y, Σūx dt, Σūy dt, n] (slide_v)
+        self._n_sl = 0        # frames the locked point has slid against it
+        self._freeze_b = False
+        self._n_cont = 0      # frames of continuous locking, across switches (stat_switch)
+        self._n_hist = self.n_rollback + 1 if self.slide_v is None else max(self.n_rollback, self.n_slide) + 1
         self._usx = self._usy = 0.0
         self._uvh = []        # horizontal velocity inputs ā dt of those frames
         self._vbh = []        # horizontal (v, b) of the stored post states
@@ -279,6 +308,8 @@ class ContactTracker(Tracker):
         PhT = Ph.transpose(0, 2, 1)                   # (n, 1, 4)
         S = (PhT @ Hc) + r2                           # (n, 1, 1)
         K = Ph / S                                    # (n, 4, 1)
+        if self._freeze_b:
+            K[:, _B, 0] = 0.0     # a sliding anchor does not teach the bias (slide_v)
         s[:, :, None] += K * (z - s[:, None, :] @ Hc)
         KPh = K * PhT                                 # (n, 4, 4) K Phᵀ
         D = (S * K) * K.transpose(0, 2, 1)
@@ -308,6 +339,8 @@ class ContactTracker(Tracker):
         np.matmul(self._PhT, Hc, out=S)
         S += self._R_LOCK                             # S = H P Hᵀ + r
         np.divide(Ph, S, out=K)
+        if self._freeze_b:
+            K[:, _B, 0] = 0.0     # a sliding anchor does not teach the bias (slide_v)
         (x0, _, _, a0), (x1, _, _, a1), (x2, _, _, _) = self._s.tolist()
         inn = self._inn
         inn3 = self._inn3
@@ -398,10 +431,11 @@ class ContactTracker(Tracker):
             self._uvh.append(uv)
             self._usx += uv[0]
             self._usy += uv[1]
-            if len(uh) > self.n_rollback + 1:
+            if len(self._uvh) > self.n_rollback + 1:
                 ux, uy = self._uvh.pop(0)
                 self._usx -= ux
                 self._usy -= uy
+            if len(uh) > self._n_hist:
                 del uh[0]
         # ---- predict: x += v dt + (ā − b) dt²/2, v += (ā − b) dt
         np.matmul(s, self._FT, out=self._s_tmp)
@@ -463,7 +497,24 @@ class ContactTracker(Tracker):
                 lock = -1
                 released = True
             new_lock = False
-            if lock >= 0 and self.lp_switch is not None:
+            stat = (self.stat_switch is not None and lock >= 0 and self._n_cont > self.n_rollback
+                    and len(self._vbh) > self.n_rollback)
+            if stat:
+                # stationarity switch (opt-in, replaces Listing 1 once the
+                # lock-free prediction exists): against the state n_rollback
+                # frames back propagated with the acceleration alone, a
+                # plausible point near the lowest one that is clearly more
+                # stationary than a moving anchor takes over
+                hx, hy = self._vbh[0]
+                cb = (self.n_rollback + 1) * dt
+                ux, uy = self._uvh[-1]
+                dsv = np.hypot(vj[:, 0] - (hx[0] - cb * hx[1] + self._usx - 0.5 * ux),
+                               vj[:, 1] - (hy[0] - cb * hy[1] + self._usy - 0.5 * uy))
+                okj = (probs >= self.p_lock) & (pz < zmin + self.stat_dz)
+                i = int(np.argmin(np.where(okj, dsv, np.inf)))
+                if dsv[lock] > self.stat_min and dsv[i] < dsv[lock] - self.stat_switch:
+                    lock, new_lock = i, True
+            elif lock >= 0 and self.lp_switch is not None:
                 # Listing 1 inside the contact: a still-plausible point that
                 # is now clearly lower takes over (a rolling foot: heel → ball
                 # → toe), so the anchor is not dragged by a rising heel.
@@ -494,15 +545,28 @@ class ContactTracker(Tracker):
                     vx, vy = vj[lock, :2].tolist()
                     dvx = vx - (hx[0] - cb * hx[1] + self._usx - 0.5 * ux)   # mid-interval velocity
                     dvy = vy - (hy[0] - cb * hy[1] + self._usy - 0.5 * uy)
-                    if math.hypot(dvx, dvy) > self.slip_v:
+                    dsl = math.hypot(dvx, dvy)
+                    if dsl > self.slip_v:
                         self._n_slip += 1
                     else:
                         self._n_slip = 0
-                if released and self._n_slip:
-                    self._rollback(self._n_slip)
+                else:
+                    dsl = None
+                if self.slide_v is not None:
+                    self._slide_test(lock, released, dsl, vj, dt)
+                if released and (self._n_slip or self._n_sl):
+                    if self._n_sl:
+                        self._rollback(max(self._n_sl, self._n_slip), held=True)
+                    else:
+                        self._rollback(self._n_slip)
                 if released or lock < 0:
                     self._n_slip = 0
+                    self._n_sl = 0
+                    self._sref = None
+            if self.stat_switch is not None:
+                self._n_cont = 0 if lock < 0 else (1 if released or self._lock < 0 else self._n_cont + 1)
             self._lock = lock
+            self._freeze_b = self._n_sl > 0 and lock >= 0
             if lock >= 0:
                 self._n_locked = 1 if new_lock else self._n_locked + 1
             else:
@@ -572,9 +636,10 @@ class ContactTracker(Tracker):
         if self.n_rollback:
             self._hist.append(s.copy())
             self._vbh.append(self._svb.tolist())
-            if len(self._hist) > self.n_rollback + 1:
-                del self._hist[0]
+            if len(self._vbh) > self.n_rollback + 1:
                 del self._vbh[0]
+            if len(self._hist) > self._n_hist:
+                del self._hist[0]
         if rec is not None:
             rec.post(s, P, not used)
         return anchor
@@ -588,13 +653,49 @@ class ContactTracker(Tracker):
             r = r @ F.T + u
         return r
 
-    def _rollback(self, m):
+    def _slide_test(self, lock, released, dsl, vj, dt):
+        """Slide detector (opt-in, ``slide_v`` m/s).  The slip test's
+        reference slides forward with its window, so after ``n_rollback``
+        frames of a long slide it starts from a state the sliding lock has
+        already dragged and passes again.  Here, once the locked point's
+        candidate velocity differs from the lock-free prediction by more
+        than ``slide_v`` (dsl, m/s), that reference is *held*: every following
+        frame (across Listing-1 switches) the locked point is tested against
+        the state before the slide propagated with the acceleration alone,
+        for at most ``n_slide`` frames.  While it slides the anchor does not
+        teach the bias; at the release the slide is undone
+        (:meth:`_rollback`)."""
+        if lock < 0 or released:
+            return
+        sref = self._sref
+        if sref is not None:
+            ux, uy = self._uvh[-1]
+            sref[2] += ux
+            sref[3] += uy
+            sref[4] += 1
+            hx, hy, sx, sy, n = sref
+            cb = n * dt
+            vx, vy = vj[lock, :2].tolist()
+            d = math.hypot(vx - (hx[0] - cb * hx[1] + sx - 0.5 * ux), vy - (hy[0] - cb * hy[1] + sy - 0.5 * uy))
+            if d > self.slide_v and self._n_sl < self.n_slide:
+                self._n_sl += 1
+            else:
+                self._n_sl = 0
+                self._sref = None
+        elif dsl is not None and dsl > self.slide_v:
+            hx, hy = self._vbh[0]
+            self._sref = [hx, hy, self._usx, self._usy, self.n_rollback + 1]
+            self._n_sl = 1
+
+    def _rollback(self, m, held=False):
         """At a lock's release after m frames that failed the slip test: those
         frames are where the anchor peeled off (a toe rolling and lifting)
         and dragged the pelvis; the state from before them is propagated
         again with the acceleration alone, replacing the dragged position
-        and velocity (all three axes; bias, anchor and covariance kept)."""
-        m = min(m, self._n_locked - 1, len(self._hist) - 1)
+        and velocity (all three axes; bias, anchor and covariance kept).
+        At most ``n_rollback`` frames, or the whole held slide (``held``,
+        ``slide_v``: up to ``n_slide`` frames)."""
+        m = min(m, len(self._hist) - 1) if held else min(m, self._n_locked - 1, self.n_rollback, len(self._hist) - 1)
         if m <= 0:
             return
         r = self._propagate(m)
