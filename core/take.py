@@ -32,6 +32,13 @@ from .body import BodyModel, N_SEGMENTS, SEGMENT_INDEX
 GRAVITY = np.array([0.0, 0.0, -9.80665])
 PELVIS = SEGMENT_INDEX["pelvis"]
 
+#: Longest dropout (s) that :meth:`Take.segment_quat` and
+#: :meth:`Take.pelvis_acc_world` bridge by interpolation; longer ones are
+#: held.  0.1 s is 6 frames at 64 Hz: the gaps of random packet loss (1–3
+#: frames at 10–30 %) are bridged, a device silent for longer is not.
+#: Measured with ``bench/bench_loss.py`` (docs/trackers.md, the interface section).
+MAX_BRIDGED_GAP = 0.1
+
 
 def hold_last_valid(values, valid, fill):
     """Repeat the last valid sample along axis 0 ("held" dropouts).
@@ -54,6 +61,35 @@ def hold_last_valid(values, valid, fill):
         held = np.take_along_axis(values, safe.reshape(safe.shape + (1,) * (values.ndim - valid.ndim)), axis=0)
     have = (idx >= 0).reshape(idx.shape + (1,) * (values.ndim - valid.ndim))
     return np.where(have, held, fill)
+
+
+def bridge_gaps(frame_index, valid, max_frames):
+    """Where short dropouts can be interpolated, per stream.
+
+    ``frame_index`` (N,) increasing TDMA counter; ``valid`` (N,) or (N, D)
+    bool.  Returns ``(prev, nxt, t, bridged)``, each shaped like ``valid``:
+    the rows of the last valid sample before and the first valid sample
+    after each row, the fraction of the way from one to the other in frame
+    time (0..1), and ``bridged`` — True for an invalid row that lies in a gap
+    of at most ``max_frames`` missing TDMA frames with valid samples on both
+    sides.  Vectorised (running max / min of the valid rows' indices).
+    """
+    valid = np.asarray(valid, dtype=bool)
+    n = valid.shape[0]
+    rows = np.arange(n).reshape((n,) + (1,) * (valid.ndim - 1))
+    prev = np.maximum.accumulate(np.where(valid, rows, -1), axis=0)
+    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(valid, rows, n), axis=0), axis=0), axis=0)
+    fi = np.asarray(frame_index, dtype=np.int64).reshape((n,) + (1,) * (valid.ndim - 1))
+    fi_b = np.broadcast_to(fi, valid.shape)
+    have = (prev >= 0) & (nxt < n)
+    p = np.where(have, prev, 0)
+    q = np.where(have, nxt, 0)
+    f_prev = np.take_along_axis(fi_b, p, axis=0)
+    f_next = np.take_along_axis(fi_b, q, axis=0)
+    span = f_next - f_prev
+    bridged = ~valid & have & (span - 1 <= max_frames)
+    t = np.where(bridged, (fi_b - f_prev) / np.maximum(span, 1), 0.0)
+    return p, q, t, bridged
 
 
 @dataclass
@@ -165,20 +201,55 @@ class Take:
         return 1.0 - self.valid.mean(axis=0)
 
     # --------------------------------------------------- derived signals
+    def _max_gap_frames(self) -> int:
+        return int(round(MAX_BRIDGED_GAP * float(self.rate)))
+
+    def bridged(self) -> np.ndarray:
+        """(N, 15) bool: dropouts that :meth:`segment_quat` interpolates
+        (gaps of at most :data:`MAX_BRIDGED_GAP` s between valid samples)."""
+        return bridge_gaps(self.frame_index, self.valid, self._max_gap_frames())[3]
+
     def segment_quat(self) -> np.ndarray:
-        """Segment world orientations (N, 15, 4): ``q_dev ⊗ conj(q_mount)``."""
+        """Segment world orientations (N, 15, 4): ``q_dev ⊗ conj(q_mount)``.
+
+        Dropouts of at most :data:`MAX_BRIDGED_GAP` s between two received
+        samples are filled by slerp between them in frame time (a batch
+        conversion can look ahead; the live path holds the last sample).
+        Longer dropouts, and those at the start or end, stay held."""
         q = Q.mul(Q.normalize(self.quat), Q.conj(self.calibration["mount"])[None])
+        if not self.valid.all():
+            prev, nxt, t, br = bridge_gaps(self.frame_index, self.valid, self._max_gap_frames())
+            if br.any():
+                k, d = np.nonzero(br)
+                q = q.copy()
+                q[k, d] = Q.slerp(q[prev[k, d], d], q[nxt[k, d], d], t[k, d])
         return Q.make_continuous(q, axis=0)
 
     def posture(self) -> np.ndarray:
         """Contact points relative to the pelvis, world axes (N, P, 3), m."""
         return self.body.fk(self.segment_quat())
 
+    def pelvis_ok(self) -> np.ndarray:
+        """(N,) bool: frames whose pelvis quaternion and acceleration are
+        measured or bridged (see :meth:`segment_quat`) — what a tracker may
+        use as a measurement; the rest it predicts through."""
+        g = self._max_gap_frames()
+        q_ok = self.valid[:, PELVIS] | bridge_gaps(self.frame_index, self.valid[:, PELVIS], g)[3]
+        a_ok = self.acc_valid | bridge_gaps(self.frame_index, self.acc_valid, g)[3]
+        return q_ok & a_ok
+
     def pelvis_acc_world(self) -> np.ndarray:
         """Pelvis acceleration in the world frame, gravity removed (N, 3),
-        m/s²: ``a = R_dev f + g``.  Frames whose accelerometer sample is
-        missing hold the previous valid value (zero before the first)."""
+        m/s²: ``a = R_dev f + g``.  A frame whose accelerometer sample is
+        missing is interpolated linearly (in frame time, world frame) when the
+        gap is at most :data:`MAX_BRIDGED_GAP` s between valid samples, else
+        holds the previous valid value (zero before the first)."""
+        ok = self.acc_valid & self.valid[:, PELVIS]
+        if ok.all():
+            return Q.rotate(Q.normalize(self.quat[:, PELVIS]), self.acc) + GRAVITY
         a = Q.rotate(Q.normalize(self.quat[:, PELVIS]), self.acc) + GRAVITY
-        if not self.acc_valid.all():
-            a = hold_last_valid(a, self.acc_valid, 0.0)
+        a = hold_last_valid(a, ok, 0.0)
+        prev, nxt, t, br = bridge_gaps(self.frame_index, ok, self._max_gap_frames())
+        if br.any():
+            a[br] = (1.0 - t[br, None]) * a[prev[br]] + t[br, None] * a[nxt[br]]
         return a

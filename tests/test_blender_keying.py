@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy", reason="needs the bpy wheel (pip install bpy==5
 
 from core import quat as Q  # noqa: E402
 from core.body import N_SEGMENTS, SEGMENTS, SEGMENT_INDEX, BodyModel  # noqa: E402
-from core.take import Take  # noqa: E402
+from core.take import MAX_BRIDGED_GAP, Take, bridge_gaps  # noqa: E402
 from core.takefile import read_take  # noqa: E402
 from orient_addon import armature, bonemap, importer, keying, live  # noqa: E402
 
@@ -304,7 +304,10 @@ def wait_for(cond, timeout=10.0):
 def test_live_frame_signals_equal_take_batch():
     """live's per-frame segments, posture and pelvis acceleration equal
     Take.segment_quat()/posture()/pelvis_acc_world() on the same take, also
-    with missing accelerometer samples (held) and a calibration."""
+    with missing accelerometer samples and a calibration — except where the
+    batch path bridges a short dropout (core.take.MAX_BRIDGED_GAP: it can
+    look ahead): there live holds the last valid sample, batch interpolates
+    between its neighbours."""
     rng = np.random.default_rng(11)
     body = BodyModel.builtin()
     n = 96
@@ -324,7 +327,13 @@ def test_live_frame_signals_equal_take_batch():
     sign = np.sign(np.sum(s_live * s_take, axis=-1, keepdims=True))  # q and −q: the same rotation
     assert np.abs(s_live - sign * s_take).max() < 1e-12
     assert np.abs(p_live - take.posture()).max() < 1e-12
-    assert np.abs(a_live - take.pelvis_acc_world()).max() < 1e-12
+    a_take = take.pelvis_acc_world()
+    prev, nxt, t, bridged = bridge_gaps(take.frame_index, acc_valid, int(round(MAX_BRIDGED_GAP * 64.0)))
+    assert bridged.sum() > 5 and not bridged.all()
+    assert np.abs(a_live - a_take)[~bridged].max() < 1e-12
+    np.testing.assert_allclose(a_take[bridged], (1 - t[bridged, None]) * a_live[prev[bridged]]
+                               + t[bridged, None] * a_live[nxt[bridged]], atol=1e-12)
+    np.testing.assert_array_equal(a_live[bridged], a_live[prev[bridged]])  # live holds
     assert np.all(a_live[0] == 0.0) and np.abs(a_live[~acc_valid][1:]).max() > 0  # held, not zeroed
 
 

@@ -404,3 +404,53 @@ def test_take_format_doc_matches_the_record_dtypes():
     got = [(int(off), name, kinds[t], tuple(int(x) for x in (a, b) if x)) for off, name, t, a, b in rows]
     want = [(FRAME_DTYPE.fields[n][1], n, FRAME_DTYPE[n].base.str, FRAME_DTYPE[n].shape) for n in FRAME_DTYPE.names]
     assert got == want
+
+
+def test_short_dropouts_are_bridged_by_slerp_and_linear_acc_long_ones_held():
+    """Take.segment_quat / pelvis_acc_world / pelvis_ok (batch paths): a
+    constant-rate spin about a fixed axis and a linear acceleration ramp are
+    reproduced exactly across dropouts of up to MAX_BRIDGED_GAP, in frame
+    time (a gap in the TDMA counter counts); longer dropouts and one at the
+    end stay held and the pelvis is not usable there."""
+    from core import quat as Q
+    from core.body import BodyModel
+    from core.take import GRAVITY, MAX_BRIDGED_GAP, PELVIS, Take, hold_last_valid
+
+    rate = 64.0
+    fi = np.concatenate([np.arange(0, 40), np.arange(42, 100)])  # two TDMA frames never heard
+    t = fi / rate
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    w = 2.0  # rad/s about the fixed axis (analytic truth: angle = w t)
+    truth_q = Q.from_rotvec((w * t)[:, None] * axis)
+    n = len(fi)
+    quat = np.repeat(truth_q[:, None], 15, axis=1)
+    valid = np.ones((n, 15), bool)
+    short = int(round(MAX_BRIDGED_GAP * rate))      # 6 frames: bridged
+    valid[10:10 + short, 3] = False                  # a gap of exactly the limit
+    valid[50:50 + short + 1, 4] = False              # one frame longer: held
+    valid[38:40, 5] = False                          # 2 rows lost + 2 TDMA frames missing = 4 frames
+    valid[n - 3:, 6] = False                         # at the end: nothing to interpolate to
+    valid[20:22, PELVIS] = False
+    acc_world = np.stack([0.5 * t, -0.2 * t, 0.1 + 0 * t], axis=1)  # linear in time
+    f = Q.rotate(Q.conj(truth_q), acc_world - GRAVITY)                # what the pelvis unit measures
+    acc_valid = valid[:, PELVIS].copy()
+    held_q = hold_last_valid(quat, valid, np.array([1.0, 0, 0, 0]))
+    held_f = hold_last_valid(f, acc_valid, 0.0)
+    take = Take(rate=rate, frame_index=fi, quat=held_q, valid=valid, acc=held_f, acc_valid=acc_valid,
+                body=BodyModel.builtin())
+    seg = take.segment_quat()
+    err = np.degrees(Q.angle_between(seg, truth_q[:, None]))
+    assert err[:, [3, 5, PELVIS]].max() < 1e-6                                  # bridged: exact
+    assert err[50:50 + short + 1, 4].min() > np.degrees(w / rate) * 0.99       # held: off by ≥ one frame's turn
+    assert err[n - 1, 6] > np.degrees(2 * w / rate) * 0.99
+    np.testing.assert_allclose(take.pelvis_acc_world(), acc_world, atol=1e-9)
+    ok = take.pelvis_ok()
+    assert ok.all()
+    br = take.bridged()
+    assert br[10:10 + short, 3].all() and not br[50:50 + short + 1, 4].any() and not br[n - 3:, 6].any()
+    # a pelvis gap one frame too long is not usable: predicted through
+    v2 = valid.copy()
+    v2[60:60 + short + 1, PELVIS] = False
+    take2 = Take(rate=rate, frame_index=fi, quat=hold_last_valid(quat, v2, np.array([1.0, 0, 0, 0])), valid=v2,
+                 acc=hold_last_valid(f, v2[:, PELVIS], 0.0), acc_valid=v2[:, PELVIS], body=BodyModel.builtin())
+    assert not take2.pelvis_ok()[60:60 + short + 1].any() and take2.pelvis_ok()[:60].all()

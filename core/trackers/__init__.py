@@ -74,9 +74,12 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
     """Run a tracker over a :class:`core.take.Take`.
 
     Uses ``take.posture()`` (N, P, 3), ``take.pelvis_acc_world()`` (N, 3),
-    ``dt = 1 / take.rate`` and the frames' validity (a frame whose pelvis
-    unit — accelerometer or quaternion — is missing is predicted, not
-    measured; other devices' dropouts are held quaternions, used as they are).
+    ``dt = 1 / take.rate`` and the frames' validity: dropouts of at most
+    :data:`core.take.MAX_BRIDGED_GAP` s are interpolated by the take
+    (:meth:`core.take.Take.segment_quat`, ``pelvis_acc_world``) and used as
+    measurements; a frame whose pelvis unit — accelerometer or quaternion —
+    is missing for longer is predicted, not measured (other devices' longer
+    dropouts are held quaternions, used as they are).
     The first position is the truth start when present, else
     ``take.header["start_pos"]`` (default 0).  The integrating trackers —
     Int, CTKF and ``contact`` — get the true initial velocity when there is
@@ -113,7 +116,7 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
         trk.reset(start_pos=params["start_pos"], start_vel=params.get("start_vel"))
     if smooth and name != "contact":
         raise OrientInputError("--smooth", None, "the contact tracker (the only one with a smoother)", name)
-    valid = np.asarray(take.valid, bool)[:, 0] & np.asarray(take.acc_valid, bool)
+    valid = take.pelvis_ok()
     posture = take.posture()
     acc = take.pelvis_acc_world()
     # frames missing from the take (no device heard): fill the slots so the
