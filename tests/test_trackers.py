@@ -551,3 +551,58 @@ def test_contact_opt_in_streaming_equals_batch(kw):
         r = tr2.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]))
         np.testing.assert_allclose(r.pos, batch.pos[k], rtol=0, atol=1e-9, err_msg=f"frame {k}")
         assert r.anchor == batch.anchor[k], f"frame {k}"
+
+
+def test_two_pass_relabelling_no_early_touchdown(jump):
+    """Offline two-pass contact re-labelling (``two_pass=True``) on the
+    analytic ballistic jump: in the last frames of the flight the descending
+    feet's candidate velocities come close enough to the predicted pelvis
+    velocity that the causal filter's soft (PDA) update treats them as
+    planted 1–2 frames before the closed-form touchdown, and the pelvis
+    ends up 3–4 cm off after the landing.  The time-reversed pass reaches
+    those frames from the planted side and gives the still-falling feet
+    probability ≈ 0, so the final forward pass ignores them: within 1 cm of
+    the closed-form path throughout, and the causal result is unchanged
+    (``pos_causal``, the batch ``run`` without the option)."""
+    sc = jump
+    td = int(np.flatnonzero(sc["flight"])[-1]) + 1       # first stance frame after the flight
+
+    def run(**kw):
+        tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+        return tr.run(sc["posture"], sc["acc"], sc["dt"])
+
+    causal = run()
+    e0 = np.linalg.norm(causal.pos - sc["pos"], axis=1)
+    assert e0[td:td + 8].max() > 0.03, e0[td:td + 8]
+    two = run(two_pass=True)
+    e2 = np.linalg.norm(two.pos - sc["pos"], axis=1)
+    assert e2.max() < 0.01, (e2.argmax(), e2.max())
+    feet = S._foot_mask(sc["body"])
+    assert two.info["prob_backward"][td - 3:td - 1][:, feet].max() < 0.1
+    assert np.array_equal(two.info["pos_causal"], causal.pos)
+    smoothed = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0],
+                            start_vel=sc["vel"][0]).run(sc["posture"], sc["acc"], sc["dt"], smooth=True, two_pass=True)
+    assert np.linalg.norm(smoothed.pos - sc["pos"], axis=1).max() < 0.01
+
+
+def test_two_pass_with_dropouts_and_step_stays_causal(jump):
+    """``two_pass`` over a take with dropouts: the backward pass's missing
+    intervals get weight 1 (no veto), the output has the take's shape, and
+    a tracker constructed with ``two_pass=True`` still streams the causal
+    filter (``step`` equals the plain tracker's)."""
+    sc = jump
+    n = len(sc["pos"])
+    valid = np.ones(n, bool)
+    valid[[20, 21, 60, 90]] = False
+    kw = dict(start_pos=sc["pos"][0], start_vel=sc["vel"][0])
+    r = make_tracker("contact", sc["body"], 64.0, two_pass=True, **kw).run(sc["posture"], sc["acc"], sc["dt"],
+                                                                           valid=valid)
+    assert r.pos.shape == (n, 3) and np.isfinite(r.pos).all()
+    assert np.all(r.info["prob_backward"][[21, 22, 61, 91]] == 1.0)
+    assert np.linalg.norm(r.pos[-1] - sc["pos"][-1]) < 0.02
+    a = make_tracker("contact", sc["body"], 64.0, two_pass=True, **kw)
+    b = make_tracker("contact", sc["body"], 64.0, **kw)
+    for k in range(n):
+        ra = a.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]))
+        rb = b.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]))
+        assert np.array_equal(ra.pos, rb.pos) and ra.anchor == rb.anchor

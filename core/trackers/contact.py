@@ -130,6 +130,14 @@ Parameters (units; defaults tuned on ``../shared/data`` clips only, see
     closer to the lock-free prediction by ``stat_switch`` than the anchor's
     (when that is over ``stat_min``) takes over.  Meets more targets, makes
     walks and runs worse under noise (same section).
+``two_pass`` (bool, False), ``tp_tau`` (probability, 0.5), ``tp_w_min`` (0.01), ``tp_vertical`` (True)
+    opt-in offline contact re-labelling for batch runs (:meth:`ContactTracker.run`
+    ``two_pass=True``; ``step`` stays causal): the filter is run forwards,
+    then on the time-reversed take, and a final forward pass weights each
+    point's contact likelihood by ``max(min(q_j / tp_tau, 1), tp_w_min)``,
+    q_j the backward pass's contact probability (see ``_run_two_pass``).
+    Fewer misses by 1–3 per seed set, not adopted (docs/trackers.md,
+    "Offline two-pass contact re-labelling").
 """
 
 from __future__ import annotations
@@ -155,7 +163,12 @@ class ContactTracker(Tracker):
                  t_newfloor=0.25, t_lockout=0.4, sigma_reacq=5.0, max_floors=16, vertical="lowest",
                  r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, f_free=3.0, f_width=1.0, n_rollback=6,
                  slip_v=0.25, b_max=0.5, pda_bias_min=0.9, group_segments=False, slide_v=None, n_slide=16,
-                 stat_switch=None, stat_min=0.15, stat_dz=0.03, **kw):
+                 stat_switch=None, stat_min=0.15, stat_dz=0.03, two_pass=False, tp_tau=0.5, tp_w_min=0.01,
+                 tp_vertical=True, **kw):
+        self.two_pass = bool(two_pass)
+        self.tp_tau = float(tp_tau)
+        self.tp_w_min = float(tp_w_min)
+        self.tp_vertical = bool(tp_vertical)
         self.slide_v = None if slide_v is None else float(slide_v)
         self.n_slide = int(n_slide)
         self.stat_switch = None if stat_switch is None else float(stat_switch)
@@ -390,7 +403,7 @@ class ContactTracker(Tracker):
         fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
         return 1.0 / (1.0 + math.exp(-(fmag - self.f_free) / self.f_width))
 
-    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin, probs, u=None, ff=None, uv=None):
+    def _advance(self, posture, a, dt, valid, vj, prior, ilow, zmin, probs, u=None, ff=None, uv=None, w=None):
         """One frame of the filter, from precomputed candidate velocities
         ``vj`` (P, 4) — columns 0–2 the candidate velocities, column 3 the
         posture heights ``posture[:, 2]`` — (None on the first or an invalid frame) and posture
@@ -400,7 +413,9 @@ class ContactTracker(Tracker):
         ``u`` (3, 4): the prediction's input ``ā [dt²/2, dt, 0, 0]`` per axis
         and ``ff``: the free-fall factor, when the caller has them
         precomputed (batch); computed here otherwise (``uv``: ``u[:2, V]`` as
-        a list, likewise).  Shared by
+        a list, likewise).  ``w`` (P,): optional per-point weights of the
+        contact likelihoods (the two-pass re-labelling, :meth:`run`
+        ``two_pass=True``; None: none).  Shared by
         :meth:`step` and :meth:`run`."""
         rec = self._record
         s, P = self._s, self._P
@@ -488,6 +503,9 @@ class ContactTracker(Tracker):
                 # free fall: the pelvis's specific force |a − g| ≈ 0 means no
                 # ground reaction — nothing can be planted (run, jump flights)
                 L *= self._free_factor(a) if ff is None else ff
+            if w is not None:
+                Lu = L.copy() if self.tp_vertical else None
+                L *= w        # the backward pass's contact labels (two_pass)
             np.divide(L, L + self._c_L0, out=probs)
             self._new_floor(ilow, zmin, Lv, dh, dt)
             # ---- lock management
@@ -621,6 +639,15 @@ class ContactTracker(Tracker):
                             zl = self._lowest_z(zmin)
                             if zl is not None:
                                 self._scalar_update(self._H_Z, np.array([zl]), self.r_lowz ** 2, axes=slice(2, 3))
+                if w is not None and Lu is not None and b_contact < 0.5 and self.vertical == "lowest":
+                    # two_pass: the vertical (lowest point on the floor) as
+                    # the causal filter would have measured it — the labels
+                    # veto horizontal anchors, not the floor contact
+                    Lus = float(Lu.sum())
+                    if Lus / (self._L0 + Lus) >= 0.5 and prior[int(np.argmax(Lu))] > 0.5:
+                        zl = self._lowest_z(zmin)
+                        if zl is not None:
+                            self._scalar_update(self._H_Z, np.array([zl]), self.r_lowz ** 2, axes=slice(2, 3))
         elif rec is not None:
             rec.append(Ftot, s, P)
         self._nsym += 1
@@ -761,14 +788,22 @@ class ContactTracker(Tracker):
                 self._scalar_update(self._H_FLOOR, np.array([floors[i]]), self.r_floor ** 2, axes=slice(2, 3))
 
     # -------------------------------------------------------------- run
-    def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None, smooth=False) -> TrackResult:
+    def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None, smooth=False, two_pass=None,
+            lock_w=None) -> TrackResult:
         """Batch: the recursion of :meth:`step` over precomputed candidate
         velocities and priors.  ``smooth=True`` adds the RTS backward pass
-        (offline; ``info["pos_filtered"]`` keeps the causal path)."""
+        (offline; ``info["pos_filtered"]`` keeps the causal path).
+        ``two_pass=True`` (None: the constructor's ``two_pass``): the offline
+        contact re-labelling of :meth:`_run_two_pass` (uses the future; not
+        causal; :meth:`step` is always causal).  ``lock_w``
+        (N, P): optional per-frame, per-point weights of the contact
+        likelihoods (1: as the causal filter; 0: never a contact)."""
         dt = self.dt if dt is None else float(dt)
         p, acc = _check_arrays(posture, acc_world, self.n_points, valid, self.dt)
         n, npts = p.shape[:2]
         valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+        if self.two_pass if two_pass is None else two_pass:
+            return self._run_two_pass(p, acc, dt, valid, smooth)
         self.reset()
         if n == 0:
             return TrackResult(np.zeros((0, 3)), np.zeros((0, npts)), np.zeros(0, np.int64), {})
@@ -815,12 +850,21 @@ class ContactTracker(Tracker):
             adv = self._advance
             p_l, acc_l, vj_l, prior_l, probs_l, u_l = list(p), list(acc), list(vj), list(prior), list(probs), list(u)
             vj_l[0] = None
-            for k in range(n):
-                v_k = vj_l[k] if valid_l[k] else None
-                anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k], probs_l[k],
-                                  u_l[k], ff_l[k], uv_l[k])
-                states[k] = st
-                locked_l[k] = self._lock >= 0
+            if lock_w is None:
+                for k in range(n):
+                    v_k = vj_l[k] if valid_l[k] else None
+                    anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k],
+                                      probs_l[k], u_l[k], ff_l[k], uv_l[k])
+                    states[k] = st
+                    locked_l[k] = self._lock >= 0
+            else:
+                w_l = list(np.ascontiguousarray(np.broadcast_to(np.asarray(lock_w, float), (n, npts))))
+                for k in range(n):
+                    v_k = vj_l[k] if valid_l[k] else None
+                    anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k],
+                                      probs_l[k], u_l[k], ff_l[k], uv_l[k], w_l[k])
+                    states[k] = st
+                    locked_l[k] = self._lock >= 0
         finally:
             self._record = None
         anchor = np.array(anchor_l, np.int64)
@@ -844,6 +888,64 @@ class ContactTracker(Tracker):
             info["vel_filtered"] = vel
             info["vel"] = xs[:, :, _V].copy()
         return TrackResult(pos, probs, anchor, info)
+
+    def _run_two_pass(self, p, acc, dt, valid, smooth):
+        """Offline contact re-labelling with the future (batch only).
+
+        1. The causal filter forwards (:meth:`run`), for its end state.
+        2. The same filter on the time-reversed take, started at the forward
+           pass's end: posture ``p[::-1]`` (so every candidate velocity
+           ``v_j = −Δp_j/dt`` negates, as the pelvis velocity does),
+           acceleration ``a[::-1]`` (a second derivative keeps its sign under
+           t → −t; the trapezoid input ``ā = (a_{k−1} + a_k)/2`` is
+           symmetric), start ``x = x_N``, ``v = −v_N`` with the forward
+           pass's final velocity uncertainty.  Its contact probability of
+           point j at reversed frame m is about the forward interval
+           (k, k+1), k = N−1−m, so it is shifted one frame to the forward
+           pass's interval (k−1, k).
+        3. A final forward pass in which each point's contact likelihood
+           (``L_j`` of :meth:`_advance`) is multiplied by
+           ``w_j = max(min(q_j / tp_tau, 1), tp_w_min)``, q_j the backward
+           pass's probability: a point the future agrees on (q ≥ tp_tau)
+           keeps the causal weight, one it rejects is vetoed — a point
+           locks only where the past *and* the future say it is stationary
+           (the backward pass enters a landing from the planted side, a
+           slide from its other end).  The vertical is exempt
+           (``tp_vertical``): where the vetoed PDA mass falls under ½ the
+           lowest point is still put on the floor when the unweighted
+           likelihoods would have done it (without this a vetoed stance
+           lets x_z drift, and the world-height prior then rejects every
+           later contact).  Frames whose backward interval had no
+           candidates (a dropout) get weight 1.  ``smooth`` then adds the
+           RTS pass over this pass.
+
+        ``info``: as :meth:`run`, plus ``pos_causal`` (N, 3) the causal
+        forward path, ``prob_forward`` / ``prob_backward`` (N, P) the two
+        passes' contact probabilities on the forward frames.  Costs three
+        filter passes (the RTS smoother a fourth, vectorised)."""
+        n = len(p)
+        fwd = self.run(p, acc, dt, valid=valid, two_pass=False)
+        if n < 3:
+            return self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False)
+        sp, sv, sv0 = self.start_pos.copy(), self.start_vel.copy(), self.sigma_vel0
+        try:
+            self.sigma_vel0 = max(sv0, math.sqrt(float(self._P[:, _V, _V].max())))
+            self.start_pos = fwd.pos[-1].copy()
+            self.start_vel = -fwd.info["vel"][-1]
+            bwd = self.run(p[::-1], acc[::-1], dt, valid=valid[::-1], two_pass=False)
+        finally:
+            self.start_pos, self.start_vel, self.sigma_vel0 = sp, sv, sv0
+        q_rev = bwd.contact_prob[::-1]             # q_rev[k]: forward interval (k, k+1)
+        q = np.ones_like(q_rev)
+        q[1:] = q_rev[:-1]
+        q[1:][~valid[:-1]] = 1.0                   # no backward candidates there (dropout)
+        w = np.minimum(q / self.tp_tau, 1.0) if self.tp_tau > 0 else q
+        w = np.maximum(w, self.tp_w_min) if self.tp_w_min > 0 else w
+        res = self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False, lock_w=w)
+        res.info["pos_causal"] = fwd.pos
+        res.info["prob_forward"] = fwd.contact_prob
+        res.info["prob_backward"] = q
+        return res
 
 
 class _Record:
