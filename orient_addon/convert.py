@@ -726,22 +726,10 @@ def add_arguments(p):
     return core_module("commands.convert").add_arguments(p)
 
 
-def _param_value(text):
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return {"true": True, "false": False}.get(text.lower(), text)
-
-
 def options_from_args(args) -> ConvertOptions:
-    params = {}
-    for item in args.tracker_param or []:
-        k, sep, v = item.partition("=")
-        if not sep or not k:
-            raise OrientInputError("--tracker-param", None, "NAME=VALUE", item)
-        params[k.strip()] = _param_value(v.strip())
+    trackers = core_module("trackers")
+    params = trackers.parse_tracker_params(args.tracker_param)
+    trackers.check_tracker_params(args.tracker or trackers.DEFAULT_TRACKER, params)
     if args.jobs < 1:
         raise OrientInputError("--jobs", None, "a positive number of processes", args.jobs)
     return ConvertOptions(outdir=args.outdir, formats=args.format, tracker=args.tracker, tracker_params=params,

@@ -50,3 +50,35 @@ def test_orient_track_ict_without_truth_is_a_clear_error(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert "truth" in err and "Traceback" not in err
+
+
+def test_orient_track_tracker_param_reaches_the_tracker(tmp_path):
+    """--tracker-param NAME=VALUE is the tracker's own keyword: the CSV
+    equals the Python API's result with that parameter (two_pass=true) and
+    differs from the default where the parameter changes the path."""
+    from core.takefile import read_take
+    from core.trackers import track_take
+
+    path, sc = _write(tmp_path)
+    take = read_take(path)
+    for extra, kw in (([], {}), (["--tracker-param", "two_pass=true"], {"two_pass": True}),
+                      (["--tracker-param", "r_pos=0.2", "--tracker-param", "gate=2"], {"r_pos": 0.2, "gate": 2})):
+        out = tmp_path / "t.csv"
+        assert main(["track", str(path), "-o", str(out)] + extra) == 0
+        data = np.loadtxt(out, delimiter=",", skiprows=1)
+        np.testing.assert_allclose(data[:, 1:], track_take(take, "contact", **kw).pos, atol=1e-6)
+    default = track_take(take, "contact").pos
+    assert np.abs(track_take(take, "contact", r_pos=0.2, gate=2).pos - default).max() > 1e-4
+
+
+def test_orient_track_unknown_or_malformed_tracker_param_is_one_clear_error(tmp_path, capsys):
+    path, _ = _write(tmp_path)
+    for bad, words in ((["--tracker-param", "no_such=1"], ("no_such", "parameter of the contact tracker", "two_pass")),
+                       (["--tracker", "ctkf", "--tracker-param", "two_pass=1"], ("two_pass", "ctkf")),
+                       (["--tracker-param", "gate"], ("NAME=VALUE", "gate"))):
+        rc = main(["track", str(path), "-o", str(tmp_path / "t.csv")] + bad)
+        assert rc == 2
+        err = capsys.readouterr().err
+        assert err.count("error") == 1 and "Traceback" not in err, err
+        for w in words:
+            assert w in err, (w, err)

@@ -26,6 +26,9 @@ def add_parser(subparsers):
     p.add_argument("--contacts", metavar="FILE", help="also write per-point contact probabilities (CSV)")
     p.add_argument("--smooth", action="store_true",
                    help="offline forward-backward smoothing (contact tracker only)")
+    p.add_argument("--tracker-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a tracker parameter (repeatable; names and units in docs/trackers.md), "
+                        "e.g. two_pass=true")
     p.set_defaults(func=run)
     return p
 
@@ -46,13 +49,15 @@ def write_contacts_csv(path, times, names, probs):
 
 def run(args) -> int:
     from ..takefile import read_take
-    from ..trackers import track_take
+    from ..trackers import check_tracker_params, parse_tracker_params, track_take
 
+    params = parse_tracker_params(args.tracker_param)
+    check_tracker_params(args.tracker, params)
     take = read_take(args.take)
     if take.n_frames == 0:
         raise OrientInputError(args.take, None, "a take with at least one frame", "no frames")
     take.header.setdefault("path", str(args.take))
-    res = track_take(take, args.tracker, smooth=args.smooth)
+    res = track_take(take, args.tracker, smooth=args.smooth, **params)
     times = take.times
     write_track_csv(args.output, times, res.pos)
     if args.contacts:

@@ -42,7 +42,60 @@ TRACKERS = {
 DEFAULT_TRACKER = "contact"
 
 __all__ = ["TRACKERS", "DEFAULT_TRACKER", "make_tracker", "track_take", "start_state", "Tracker",
-           "StepResult", "TrackResult", "candidate_velocities"]
+           "StepResult", "TrackResult", "candidate_velocities", "parse_tracker_params",
+           "tracker_parameter_names", "check_tracker_params"]
+
+
+def parse_tracker_params(items, option="--tracker-param") -> dict:
+    """``["NAME=VALUE", ...]`` (the command lines' ``--tracker-param``) →
+    ``{name: value}``; a value reads as int, then float, then true/false,
+    else stays text.  An item without ``=`` is an ``OrientInputError``."""
+    params = {}
+    for item in items or []:
+        k, sep, v = str(item).partition("=")
+        if not sep or not k.strip():
+            raise OrientInputError(option, None, "NAME=VALUE", item)
+        params[k.strip()] = _param_value(v.strip())
+    return params
+
+
+def _param_value(text):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def tracker_parameter_names(name) -> list:
+    """The keyword parameters a tracker's constructor accepts (its own and
+    ``start_pos``/``start_vel``), for error messages and the UI."""
+    import inspect
+
+    cls = TRACKERS[str(name).lower()]
+    names = []
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.name not in ("self", "body", "rate") and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) \
+                    and p.name not in names:
+                names.append(p.name)
+    return names
+
+
+def check_tracker_params(name, params, option="--tracker-param"):
+    """One clear ``OrientInputError`` for a tracker name or parameter name
+    the tracker does not have (before any take is read)."""
+    key = str(name).lower()
+    if key not in TRACKERS:
+        raise OrientInputError("--tracker", None, "one of " + ", ".join(TRACKERS), name)
+    known = tracker_parameter_names(key)
+    for k in params:
+        if k not in known:
+            raise OrientInputError(option, None, f"a parameter of the {key} tracker ({', '.join(known)})", k)
 
 
 def make_tracker(name, body, rate, **params) -> Tracker:
