@@ -72,7 +72,9 @@ def bridge_gaps(frame_index, valid, max_frames):
     after each row, the fraction of the way from one to the other in frame
     time (0..1), and ``bridged`` — True for an invalid row that lies in a gap
     of at most ``max_frames`` missing TDMA frames with valid samples on both
-    sides.  Vectorised (running max / min of the valid rows' indices).
+    sides.  ``prev``/``nxt``/``t`` are 0 where ``bridged`` is False.  A
+    non-increasing ``frame_index`` bridges nothing.  Vectorised (running
+    max / min of the valid rows' indices).
     """
     valid = np.asarray(valid, dtype=bool)
     n = valid.shape[0]
@@ -87,7 +89,7 @@ def bridge_gaps(frame_index, valid, max_frames):
     f_prev = np.take_along_axis(fi_b, p, axis=0)
     f_next = np.take_along_axis(fi_b, q, axis=0)
     span = f_next - f_prev
-    bridged = ~valid & have & (span - 1 <= max_frames)
+    bridged = ~valid & have & (span > 0) & (span - 1 <= max_frames)
     t = np.where(bridged, (fi_b - f_prev) / np.maximum(span, 1), 0.0)
     return p, q, t, bridged
 
@@ -200,56 +202,92 @@ class Take:
             return np.zeros(N_SEGMENTS)
         return 1.0 - self.valid.mean(axis=0)
 
+    def on_frame_grid(self):
+        """``(take, rows)``: this take with one row for every TDMA frame from
+        its first to its last — frames never heard become rows in which
+        every device is invalid (values held, contact bits unknown) — and
+        ``rows`` (N,), where this take's frames are in it; ``rows`` is None
+        when the take already has no gaps (then ``take`` is ``self``).  The
+        frame index must be strictly increasing.  Raw samples and truth are
+        not carried over."""
+        fi = self.frame_index
+        if len(fi) < 2 or np.all(np.diff(fi) == 1):
+            return self, None
+        rows = fi - fi[0]
+        slot_src = np.searchsorted(rows, np.arange(rows[-1] + 1), side="right") - 1
+        m = len(slot_src)
+        valid = np.zeros((m, N_SEGMENTS), bool)
+        valid[rows] = self.valid
+        acc_valid = np.zeros(m, bool)
+        acc_valid[rows] = self.acc_valid
+        bits = None
+        if self.contact_bits is not None:
+            bits = np.full((m, N_SEGMENTS), -1, np.int8)
+            bits[rows] = self.contact_bits
+        grid = Take(self.rate, fi[0] + np.arange(m), self.quat[slot_src], valid, self.acc[slot_src], acc_valid,
+                    self.body, calibration=self.calibration, header=self.header, contact_bits=bits)
+        return grid, rows
+
     # --------------------------------------------------- derived signals
     def _max_gap_frames(self) -> int:
+        """:data:`MAX_BRIDGED_GAP` in frames at this take's rate."""
         return int(round(MAX_BRIDGED_GAP * float(self.rate)))
 
-    def bridged(self) -> np.ndarray:
-        """(N, 15) bool: dropouts that :meth:`segment_quat` interpolates
-        (gaps of at most :data:`MAX_BRIDGED_GAP` s between valid samples)."""
-        return bridge_gaps(self.frame_index, self.valid, self._max_gap_frames())[3]
+    def _bridged_device_quat(self):
+        """Device quaternions (N, 15, 4) with short dropouts slerped between
+        their neighbours, and the (N, 15) mask of rows measured or bridged."""
+        q = Q.normalize(self.quat)
+        if self.valid.all():
+            return q, self.valid.copy()
+        prev, nxt, t, br = bridge_gaps(self.frame_index, self.valid, self._max_gap_frames())
+        if br.any():
+            k, d = np.nonzero(br)
+            q = q.copy()
+            q[k, d] = Q.slerp(q[prev[k, d], d], q[nxt[k, d], d], t[k, d])
+        return q, self.valid | br
 
     def segment_quat(self) -> np.ndarray:
         """Segment world orientations (N, 15, 4): ``q_dev ⊗ conj(q_mount)``.
 
-        Dropouts of at most :data:`MAX_BRIDGED_GAP` s between two received
-        samples are filled by slerp between them in frame time (a batch
-        conversion can look ahead; the live path holds the last sample).
-        Longer dropouts, and those at the start or end, stay held."""
-        q = Q.mul(Q.normalize(self.quat), Q.conj(self.calibration["mount"])[None])
-        if not self.valid.all():
-            prev, nxt, t, br = bridge_gaps(self.frame_index, self.valid, self._max_gap_frames())
-            if br.any():
-                k, d = np.nonzero(br)
-                q = q.copy()
-                q[k, d] = Q.slerp(q[prev[k, d], d], q[nxt[k, d], d], t[k, d])
+        Dropouts of at most :data:`MAX_BRIDGED_GAP` s (that many missing
+        frames) between two received samples are filled by slerp between
+        them in frame time (a batch conversion can look ahead; the live path
+        holds the last sample).  Longer dropouts, and those at the start or
+        end, stay held."""
+        q, _ = self._bridged_device_quat()
+        q = Q.mul(q, Q.conj(self.calibration["mount"])[None])
         return Q.make_continuous(q, axis=0)
 
     def posture(self) -> np.ndarray:
         """Contact points relative to the pelvis, world axes (N, P, 3), m."""
         return self.body.fk(self.segment_quat())
 
+    def _pelvis_acc(self):
+        """(a (N, 3), ok (N,)): the world acceleration of :meth:`pelvis_acc_world`
+        and the rows where it is measured or bridged."""
+        q, q_ok = self._bridged_device_quat()
+        a = Q.rotate(q[:, PELVIS], self.acc) + GRAVITY
+        meas = self.acc_valid & q_ok[:, PELVIS]      # a received sample, rotated by a measured/bridged quaternion
+        if meas.all():
+            return a, meas
+        a = hold_last_valid(a, meas, 0.0)
+        prev, nxt, t, br = bridge_gaps(self.frame_index, meas, self._max_gap_frames())
+        if br.any():
+            a[br] = (1.0 - t[br, None]) * a[prev[br]] + t[br, None] * a[nxt[br]]
+        return a, meas | br
+
     def pelvis_ok(self) -> np.ndarray:
-        """(N,) bool: frames whose pelvis quaternion and acceleration are
-        measured or bridged (see :meth:`segment_quat`) — what a tracker may
-        use as a measurement; the rest it predicts through."""
-        g = self._max_gap_frames()
-        q_ok = self.valid[:, PELVIS] | bridge_gaps(self.frame_index, self.valid[:, PELVIS], g)[3]
-        a_ok = self.acc_valid | bridge_gaps(self.frame_index, self.acc_valid, g)[3]
-        return q_ok & a_ok
+        """(N,) bool: frames whose pelvis acceleration (and so its
+        quaternion) is measured or bridged (see :meth:`pelvis_acc_world`) —
+        what a tracker may use as a measurement; the rest it predicts
+        through."""
+        return self._pelvis_acc()[1]
 
     def pelvis_acc_world(self) -> np.ndarray:
         """Pelvis acceleration in the world frame, gravity removed (N, 3),
-        m/s²: ``a = R_dev f + g``.  A frame whose accelerometer sample is
-        missing is interpolated linearly (in frame time, world frame) when the
-        gap is at most :data:`MAX_BRIDGED_GAP` s between valid samples, else
-        holds the previous valid value (zero before the first)."""
-        ok = self.acc_valid & self.valid[:, PELVIS]
-        if ok.all():
-            return Q.rotate(Q.normalize(self.quat[:, PELVIS]), self.acc) + GRAVITY
-        a = Q.rotate(Q.normalize(self.quat[:, PELVIS]), self.acc) + GRAVITY
-        a = hold_last_valid(a, ok, 0.0)
-        prev, nxt, t, br = bridge_gaps(self.frame_index, ok, self._max_gap_frames())
-        if br.any():
-            a[br] = (1.0 - t[br, None]) * a[prev[br]] + t[br, None] * a[nxt[br]]
-        return a
+        m/s²: ``a = R_dev f + g``, ``R_dev`` the pelvis quaternion of
+        :meth:`segment_quat`'s bridging.  Where no accelerometer sample (or
+        no usable quaternion) is at hand, it is interpolated linearly (frame
+        time, world frame) across gaps of at most :data:`MAX_BRIDGED_GAP` s,
+        else the previous value is held (zero before the first)."""
+        return self._pelvis_acc()[0]

@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy", reason="needs the bpy wheel (pip install bpy==5
 
 from core import quat as Q  # noqa: E402
 from core.body import N_SEGMENTS, SEGMENTS, SEGMENT_INDEX, BodyModel  # noqa: E402
-from core.take import MAX_BRIDGED_GAP, Take, bridge_gaps  # noqa: E402
+from core.take import MAX_BRIDGED_GAP, Take  # noqa: E402
 from core.takefile import read_take  # noqa: E402
 from orient_addon import armature, bonemap, importer, keying, live  # noqa: E402
 
@@ -328,12 +328,22 @@ def test_live_frame_signals_equal_take_batch():
     assert np.abs(s_live - sign * s_take).max() < 1e-12
     assert np.abs(p_live - take.posture()).max() < 1e-12
     a_take = take.pelvis_acc_world()
-    prev, nxt, t, bridged = bridge_gaps(take.frame_index, acc_valid, int(round(MAX_BRIDGED_GAP * 64.0)))
+    # batch's bridged rows, by hand: an invalid row with valid rows on both
+    # sides at most MAX_BRIDGED_GAP · rate rows apart (no TDMA gaps here)
+    max_gap = int(round(MAX_BRIDGED_GAP * 64.0))
+    ok = np.flatnonzero(acc_valid)
+    bridged = np.zeros(n, bool)
+    expect = a_live.copy()
+    for p0, p1 in zip(ok[:-1], ok[1:]):
+        if 1 < p1 - p0 <= max_gap + 1:
+            for k in range(p0 + 1, p1):
+                bridged[k] = True
+                u = (k - p0) / (p1 - p0)
+                expect[k] = (1 - u) * a_live[p0] + u * a_live[p1]
     assert bridged.sum() > 5 and not bridged.all()
-    assert np.abs(a_live - a_take)[~bridged].max() < 1e-12
-    np.testing.assert_allclose(a_take[bridged], (1 - t[bridged, None]) * a_live[prev[bridged]]
-                               + t[bridged, None] * a_live[nxt[bridged]], atol=1e-12)
-    np.testing.assert_array_equal(a_live[bridged], a_live[prev[bridged]])  # live holds
+    np.testing.assert_allclose(a_take, expect, atol=1e-12)            # equal where not bridged, interpolated where
+    held = np.maximum.accumulate(np.where(acc_valid, np.arange(n), 0))
+    np.testing.assert_array_equal(a_live[bridged], a_live[held[bridged]])  # live holds
     assert np.all(a_live[0] == 0.0) and np.abs(a_live[~acc_valid][1:]).max() > 0  # held, not zeroed
 
 

@@ -414,7 +414,7 @@ def test_short_dropouts_are_bridged_by_slerp_and_linear_acc_long_ones_held():
     end stay held and the pelvis is not usable there."""
     from core import quat as Q
     from core.body import BodyModel
-    from core.take import GRAVITY, MAX_BRIDGED_GAP, PELVIS, Take, hold_last_valid
+    from core.take import GRAVITY, MAX_BRIDGED_GAP, PELVIS, Take, bridge_gaps, hold_last_valid
 
     rate = 64.0
     fi = np.concatenate([np.arange(0, 40), np.arange(42, 100)])  # two TDMA frames never heard
@@ -446,7 +446,7 @@ def test_short_dropouts_are_bridged_by_slerp_and_linear_acc_long_ones_held():
     np.testing.assert_allclose(take.pelvis_acc_world(), acc_world, atol=1e-9)
     ok = take.pelvis_ok()
     assert ok.all()
-    br = take.bridged()
+    br = bridge_gaps(take.frame_index, take.valid, short)[3]
     assert br[10:10 + short, 3].all() and not br[50:50 + short + 1, 4].any() and not br[n - 3:, 6].any()
     # a pelvis gap one frame too long is not usable: predicted through
     v2 = valid.copy()
@@ -454,3 +454,31 @@ def test_short_dropouts_are_bridged_by_slerp_and_linear_acc_long_ones_held():
     take2 = Take(rate=rate, frame_index=fi, quat=hold_last_valid(quat, v2, np.array([1.0, 0, 0, 0])), valid=v2,
                  acc=hold_last_valid(f, v2[:, PELVIS], 0.0), acc_valid=v2[:, PELVIS], body=BodyModel.builtin())
     assert not take2.pelvis_ok()[60:60 + short + 1].any() and take2.pelvis_ok()[:60].all()
+    # two short gaps back to back — accelerometer, then quaternion: each is
+    # bridged (the received samples after the first gap are rotated by the
+    # slerped quaternion), so the acceleration is exact, not held
+    def with_gaps(acc_lost, quat_lost):
+        v = valid.copy()
+        av = acc_valid.copy()
+        av[acc_lost] = False
+        v[quat_lost, PELVIS] = False
+        return Take(rate=rate, frame_index=fi, quat=hold_last_valid(quat, v, np.array([1.0, 0, 0, 0])), valid=v,
+                    acc=hold_last_valid(f, av, 0.0), acc_valid=av, body=BodyModel.builtin())
+
+    take3 = with_gaps(slice(60, 64), slice(64, 68))
+    assert take3.pelvis_ok().all()
+    np.testing.assert_allclose(take3.pelvis_acc_world(), acc_world, atol=1e-9)
+    # ... but a quaternion gap too long to bridge right after an accelerometer
+    # gap leaves both unusable: predicted through, the acceleration held
+    take5 = with_gaps(slice(60, 64), slice(64, 64 + short + 1))
+    ok5 = take5.pelvis_ok()
+    assert not ok5[60:64 + short + 1].any() and ok5[:60].all() and ok5[64 + short + 1:].all()
+    np.testing.assert_allclose(take5.pelvis_acc_world()[60:64 + short + 1], np.repeat(acc_world[[59]], 4 + short + 1, axis=0), atol=1e-9)
+    # a quaternion gap alone, with the accelerometer received: the sample is
+    # kept and rotated by the slerped quaternion (exact here)
+    v4 = valid.copy()
+    v4[70:73, PELVIS] = False
+    take4 = Take(rate=rate, frame_index=fi, quat=hold_last_valid(quat, v4, np.array([1.0, 0, 0, 0])), valid=v4,
+                 acc=f, acc_valid=np.ones(n, bool), body=BodyModel.builtin())
+    assert take4.pelvis_ok().all()
+    np.testing.assert_allclose(take4.pelvis_acc_world(), acc_world, atol=1e-9)
