@@ -53,19 +53,15 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import bench_tune_contact as TUNE  # noqa: E402
 from core import evaluate as E  # noqa: E402
-from core.trackers import track_take  # noqa: E402
+from core.trackers import parse_tracker_params, track_take  # noqa: E402
 
 CATS = ("still", "slow", "fast", "pda", "flight", "missed")
-N_REF = 7   # the slip test's window: ContactTracker n_rollback + 1 (default)
+N_REF = 7   # the slip test's window: ContactTracker n_rollback + 1 (its default 6)
 
 
 def _params(s):
-    out = {}
-    for kv in (s or "").split(","):
-        if kv:
-            k, v = kv.split("=")
-            out[k] = None if v == "None" else (v == "True" if v in ("True", "False") else float(v))
-    return out
+    """``'k=v,k=v'`` → the tracker's keyword parameters (core's parser)."""
+    return parse_tracker_params([kv for kv in (s or "").split(",") if kv], option="--params")
 
 
 def anchor_speed(take, ideal_take):
@@ -75,7 +71,7 @@ def anchor_speed(take, ideal_take):
     return np.linalg.norm(np.gradient(world, dt, axis=0)[:, :, :2], axis=2)
 
 
-def analyse(take, ideal_take, r):
+def analyse(take, ideal_take, r, n_ref=N_REF):
     """(categories {name: (n, metres)}, slip statistics [(dsl, true speed)])."""
     tr = take.truth
     n = len(tr.pelvis_pos)
@@ -101,12 +97,12 @@ def analyse(take, ideal_take, r):
     ubar[1:] = 0.5 * (acc[:-1, :2] + acc[1:, :2]) * dt
     vel, bias = np.asarray(r.info["vel"]), np.asarray(r.info["bias"])
     stats = []
-    for k in range(N_REF + 1, n):
+    for k in range(n_ref + 1, n):
         j = anc[k]
-        if j < 0 or not locked[k - N_REF:k + 1].all() or (anc[k - N_REF:k + 1] != j).any():
+        if j < 0 or not locked[k - n_ref:k + 1].all() or (anc[k - n_ref:k + 1] != j).any():
             continue
         vj = -(p[k, j, :2] - p[k - 1, j, :2]) / dt
-        ref = vel[k - N_REF, :2] - N_REF * dt * bias[k - N_REF, :2] + ubar[k - N_REF + 1:k + 1].sum(axis=0) \
+        ref = vel[k - n_ref, :2] - n_ref * dt * bias[k - n_ref, :2] + ubar[k - n_ref + 1:k + 1].sum(axis=0) \
             - 0.5 * ubar[k]
         stats.append((float(np.linalg.norm(vj - ref)), float(spa[k])))
     return cats, stats
@@ -160,7 +156,7 @@ def main(argv=None):
                 take = takes[(c, nz, sd)][0]
                 r = track_take(take, "contact", **params)
                 m = E.track_metrics(r, take.truth, take.posture())
-                cats, stats = analyse(take, takes[(c, "ideal", sd)][0], r)
+                cats, stats = analyse(take, takes[(c, "ideal", sd)][0], r, n_ref=int(params.get("n_rollback", 6)) + 1)
                 allstats.setdefault(nz, []).extend(stats)
                 print(f"| {c} | {nz} | {sd} | {m['pct']:.1f} | {m['final_h']:.3f} | "
                       + " | ".join(f"{cats[k][0]} / {cats[k][1]:+.3f}" for k in CATS) + " |")

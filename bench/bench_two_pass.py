@@ -35,19 +35,15 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import bench_tune_contact as TUNE  # noqa: E402
 from core import evaluate as E  # noqa: E402
-from core.trackers import track_take  # noqa: E402
+from core.trackers import parse_tracker_params, track_take  # noqa: E402
 
 _key = TUNE._source_key
 TUNE._source_key = lambda: os.environ.get("ORIENT_TUNE_KEY") or _key()
 
 
 def _params(s):
-    out = {}
-    for kv in (s or "").split(","):
-        if kv:
-            k, v = kv.split("=")
-            out[k] = None if v == "None" else (v == "True" if v in ("True", "False") else float(v))
-    return out
+    """``'k=v,k=v'`` → the tracker's keyword parameters (core's parser)."""
+    return parse_tracker_params([kv for kv in (s or "").split(",") if kv], option="--params")
 
 
 def variants(params):

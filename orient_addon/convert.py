@@ -729,7 +729,7 @@ def add_arguments(p):
 def options_from_args(args) -> ConvertOptions:
     trackers = core_module("trackers")
     params = trackers.parse_tracker_params(args.tracker_param)
-    trackers.check_tracker_params(args.tracker or trackers.DEFAULT_TRACKER, params)
+    params = trackers.check_tracker_params(args.tracker or trackers.DEFAULT_TRACKER, params)
     if args.jobs < 1:
         raise OrientInputError("--jobs", None, "a positive number of processes", args.jobs)
     return ConvertOptions(outdir=args.outdir, formats=args.format, tracker=args.tracker, tracker_params=params,

@@ -8,7 +8,6 @@
   .blend.
 """
 
-import inspect
 
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
@@ -58,33 +57,25 @@ def _tracker_items(self, context):
     return items
 
 
-TRACKER_SKIP = {"self", "body", "rate", "start_pos", "start_vel", "kw", "kwargs", "params"}
-
-
 def tracker_defaults(name):
     """[(param, default, kind)] of a tracker's numeric/boolean parameters
-    (from its constructor signature; ``kind`` in 'FLOAT', 'INT', 'BOOL')."""
+    (``core.trackers.tracker_parameters``; ``kind`` in 'FLOAT', 'INT',
+    'BOOL').  Parameters whose default is ``None`` (an option that is off)
+    or text have no sidebar field; the command line's ``--tracker-param``
+    reaches them."""
     if not has_core_module("trackers"):
         return []
-    reg = getattr(core_module("trackers"), "TRACKERS", {})
-    cls = reg.get(name) if isinstance(reg, dict) else None
-    if cls is None:
-        return []
-    try:
-        sig = inspect.signature(cls.__init__ if inspect.isclass(cls) else cls)
-    except (TypeError, ValueError):
+    trackers = core_module("trackers")
+    if str(name).lower() not in getattr(trackers, "TRACKERS", {}):
         return []
     out = []
-    for p in sig.parameters.values():
-        if p.name in TRACKER_SKIP or p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
-            continue
-        d = p.default
+    for pname, d in trackers.tracker_parameters(name).items():
         if isinstance(d, bool):
-            out.append((p.name, float(d), "BOOL"))
+            out.append((pname, float(d), "BOOL"))
         elif isinstance(d, int):
-            out.append((p.name, float(d), "INT"))
+            out.append((pname, float(d), "INT"))
         elif isinstance(d, float):
-            out.append((p.name, d, "FLOAT"))
+            out.append((pname, d, "FLOAT"))
     return out
 
 

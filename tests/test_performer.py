@@ -207,28 +207,18 @@ def test_local_pose_signs():
 LEG_PEAK_G = {"walk": 12.0, "run": 16.0}
 
 
-@pytest.mark.parametrize("motion", [m for m in LEG_PEAK_G if m in MOTIONS])
+@pytest.mark.parametrize("motion", sorted(LEG_PEAK_G))
 def test_leg_accelerometers_read_realistic_forces(motion):
     """The shank and foot units' true specific force — from the simulator's
-    own rigid-body kinematics (core.sim, not the performer), at the
-    consumer part's 256 Hz raw rate — stays under what real legs produce
-    (LEG_PEAK_G), so no sample passes the consumer accelerometer's ±16 g."""
-    from core.body import SEGMENT_INDEX
-    from core.sim.mounting import default_mounting
-    from core.sim.trajectory import Trajectory
+    own rigid-body kinematics (core.sim via core.sample_data.leg_forces, not
+    the performer), at the consumer part's 256 Hz raw rate — stays under
+    what real legs produce (LEG_PEAK_G), so no sample passes the consumer
+    accelerometer's ±16 g."""
+    from core.sample_data import leg_forces
 
-    clip = PF.perform(motion)
-    traj = Trajectory(clip, None)
-    q_mount, lever = default_mounting(clip.body)
-    t = np.arange(0.0, clip.duration, 1.0 / 256.0)
-    cache = {}
-    f = []
-    for seg in ("shank_l", "shank_r", "foot_l", "foot_r"):
-        d = SEGMENT_INDEX[seg]
-        _, _, a, (_, R, _, _) = traj.point_kinematics(d, lever[d], t, cache)
-        Rs = R @ Q.to_matrix(q_mount[d])  # sensor -> world
-        f.append(np.einsum("mji,mj->mi", Rs, a - np.array([0.0, 0.0, -G])))
-    f = np.stack(f) / G  # (4, M, 3) g, sensor frames
+    assert motion in MOTIONS
+    forces = leg_forces(PF.perform(motion), segments=("shank_l", "shank_r", "foot_l", "foot_r"))
+    f = np.stack(list(forces.values())) / G  # (4, M, 3) g, sensor frames
     peak = np.linalg.norm(f, axis=-1).max()
     assert peak < LEG_PEAK_G[motion], peak
     assert np.abs(f).max() < 16.0

@@ -331,8 +331,10 @@ def test_free_fall_cue_releases_contacts_at_take_off(jump):
 
 def test_track_take_fills_missing_frames(walk):
     """A take with frames missing from the file (no device heard for 5
-    frames): the trackers see the held slots as invalid frames at constant
-    dt, and the result has one row per frame of the take."""
+    frames): the missing frames get rows of their own (every device
+    invalid) at constant dt — exactly as if they had been received invalid,
+    so a gap this short is bridged like any dropout — and the result has
+    one row per frame of the take."""
     sc = {k: (v[:320] if isinstance(v, np.ndarray) and len(v) == len(walk["pos"]) else v)
           for k, v in walk.items()}
     full = _take_from(sc)
@@ -348,10 +350,16 @@ def test_track_take_fills_missing_frames(walk):
         assert r.pos.shape == (keep.sum(), 3) and r.anchor.shape == (keep.sum(),)
         ref = track_take(full, name).pos[keep]
         np.testing.assert_allclose(r.pos[:100], ref[:100], atol=1e-12)   # identical before the gap
+    # missing from the file == present but invalid (the same rows, bridged)
+    lost = Take(rate=64.0, frame_index=full.frame_index, quat=full.quat, valid=full.valid & keep[:, None],
+                acc=full.acc, acc_valid=full.acc_valid & keep, body=full.body, header={}, truth=full.truth)
+    for name in ("int", "contact"):
+        np.testing.assert_allclose(track_take(gap, name).pos, track_take(lost, name).pos[keep], atol=1e-12)
     # the contact tracker re-anchors after the gap (its time axis was kept):
-    # within 2 cm of the uninterrupted run, while Int, which has nothing to
-    # re-anchor on, keeps what the gap cost it (it coasts through the gap on
-    # the fading last acceleration: 4.1 cm here)
+    # within 2 cm of the uninterrupted run (0.9 mm), while Int, which has
+    # nothing to re-anchor on, keeps what the gap cost it: the bridged
+    # acceleration's interpolation error (up to 0.2 m/s² over the 5 frames)
+    # stays in its velocity, 4.2 cm after 3 s
     assert np.abs(track_take(gap, "contact").pos - track_take(full, "contact").pos[keep]).max() < 0.02
     assert np.abs(track_take(gap, "int").pos - track_take(full, "int").pos[keep]).max() > 0.02
 

@@ -69,13 +69,19 @@ def test_orient_track_tracker_param_reaches_the_tracker(tmp_path):
         np.testing.assert_allclose(data[:, 1:], track_take(take, "contact", **kw).pos, atol=1e-6)
     default = track_take(take, "contact").pos
     assert np.abs(track_take(take, "contact", r_pos=0.2, gate=2).pos - default).max() > 1e-4
+    # the jump's early touchdown, which the two-pass re-labelling removes, changes the path
+    assert np.abs(track_take(take, "contact", two_pass=True).pos - default).max() > 1e-3
 
 
 def test_orient_track_unknown_or_malformed_tracker_param_is_one_clear_error(tmp_path, capsys):
     path, _ = _write(tmp_path)
     for bad, words in ((["--tracker-param", "no_such=1"], ("no_such", "parameter of the contact tracker", "two_pass")),
                        (["--tracker", "ctkf", "--tracker-param", "two_pass=1"], ("two_pass", "ctkf")),
-                       (["--tracker-param", "gate"], ("NAME=VALUE", "gate"))):
+                       (["--tracker-param", "gate"], ("NAME=VALUE", "gate")),
+                       (["--tracker-param", "gate=abc"], ("gate", "abc", "accepts")),
+                       (["--tracker-param", "vertical=sideways"], ("vertical", "sideways", "'lowest' or 'lock'")),
+                       (["--tracker-param", "two_pass=maybe"], ("two_pass", "true or false", "maybe")),
+                       (["--tracker-param", "start_pos=1"], ("start_pos", "parameter of the contact tracker"))):
         rc = main(["track", str(path), "-o", str(tmp_path / "t.csv")] + bad)
         assert rc == 2
         err = capsys.readouterr().err

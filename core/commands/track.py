@@ -52,7 +52,7 @@ def run(args) -> int:
     from ..trackers import check_tracker_params, parse_tracker_params, track_take
 
     params = parse_tracker_params(args.tracker_param)
-    check_tracker_params(args.tracker, params)
+    params = check_tracker_params(args.tracker, params)
     take = read_take(args.take)
     if take.n_frames == 0:
         raise OrientInputError(args.take, None, "a take with at least one frame", "no frames")

@@ -43,13 +43,13 @@ DEFAULT_TRACKER = "contact"
 
 __all__ = ["TRACKERS", "DEFAULT_TRACKER", "make_tracker", "track_take", "start_state", "Tracker",
            "StepResult", "TrackResult", "candidate_velocities", "parse_tracker_params",
-           "tracker_parameter_names", "check_tracker_params"]
+           "tracker_parameters", "check_tracker_params"]
 
 
 def parse_tracker_params(items, option="--tracker-param") -> dict:
     """``["NAME=VALUE", ...]`` (the command lines' ``--tracker-param``) →
-    ``{name: value}``; a value reads as int, then float, then true/false,
-    else stays text.  An item without ``=`` is an ``OrientInputError``."""
+    ``{name: value}``; a value reads as int, then float, then true/false/none
+    (``None``: an option off), else stays text.  An item without ``=`` is an ``OrientInputError``."""
     params = {}
     for item in items or []:
         k, sep, v = str(item).partition("=")
@@ -65,37 +65,62 @@ def _param_value(text):
             return conv(text)
         except ValueError:
             pass
-    return {"true": True, "false": False}.get(text.lower(), text)
+    return {"true": True, "false": False, "none": None}.get(text.lower(), text)
 
 
-def tracker_parameter_names(name) -> list:
-    """The keyword parameters a tracker's constructor accepts (its own and
-    ``start_pos``/``start_vel``), for error messages and the UI."""
+#: Parameters a command line cannot set: the take sets them (its start).
+_SET_BY_TAKE = ("start_pos", "start_vel")
+
+
+def tracker_parameters(name) -> dict:
+    """``{parameter: default}`` of a tracker's constructor — its own and its
+    bases' as far as they are forwarded (``**kw``) — without ``body``,
+    ``rate`` and the start state the take sets."""
     import inspect
 
-    cls = TRACKERS[str(name).lower()]
-    names = []
-    for klass in cls.__mro__:
+    out = {}
+    for klass in TRACKERS[str(name).lower()].__mro__:
         init = klass.__dict__.get("__init__")
         if init is None:
             continue
+        forwards = False
         for p in inspect.signature(init).parameters.values():
-            if p.name not in ("self", "body", "rate") and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) \
-                    and p.name not in names:
-                names.append(p.name)
-    return names
+            if p.kind == p.VAR_KEYWORD:
+                forwards = True
+            elif p.name not in ("self", "body", "rate") + _SET_BY_TAKE and p.kind != p.VAR_POSITIONAL:
+                out.setdefault(p.name, p.default)
+        if not forwards:
+            break
+    return out
 
 
-def check_tracker_params(name, params, option="--tracker-param"):
-    """One clear ``OrientInputError`` for a tracker name or parameter name
-    the tracker does not have (before any take is read)."""
+def check_tracker_params(name, params, option="--tracker-param") -> dict:
+    """The command line's tracker parameters, checked before any take is
+    read: an unknown tracker or parameter name, a boolean parameter given
+    anything but true/false/1/0, or a value the tracker refuses is one
+    ``OrientInputError`` naming it.  Returns the parameters with booleans
+    as ``bool``."""
+    from ..body import BodyModel
+
     key = str(name).lower()
     if key not in TRACKERS:
         raise OrientInputError("--tracker", None, "one of " + ", ".join(TRACKERS), name)
-    known = tracker_parameter_names(key)
-    for k in params:
+    known = tracker_parameters(key)
+    out = {}
+    for k, v in params.items():
         if k not in known:
             raise OrientInputError(option, None, f"a parameter of the {key} tracker ({', '.join(known)})", k)
+        if isinstance(known[k], bool):
+            if v not in (True, False, 0, 1):
+                raise OrientInputError(option, k, "true or false", v)
+            v = bool(v)
+        out[k] = v
+    for k, v in out.items():
+        try:
+            TRACKERS[key](BodyModel.builtin(), 64.0, **{k: v})
+        except (TypeError, ValueError) as exc:
+            raise OrientInputError(option, k, f"a value the {key} tracker accepts ({exc})", v) from None
+    return out
 
 
 def make_tracker(name, body, rate, **params) -> Tracker:
@@ -132,7 +157,11 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
     (:meth:`core.take.Take.segment_quat`, ``pelvis_acc_world``) and used as
     measurements; a frame whose pelvis unit — accelerometer or quaternion —
     is missing for longer is predicted, not measured (other devices' longer
-    dropouts are held quaternions, used as they are).
+    dropouts are held quaternions, used as they are).  Frames missing from
+    the take altogether get rows of their own (every device invalid,
+    :meth:`core.take.Take.on_frame_grid`), so they are bridged the same way
+    and the trackers see a constant dt; the result has one row per frame of
+    the take.
     The first position is the truth start when present, else
     ``take.header["start_pos"]`` (default 0).  The integrating trackers —
     Int, CTKF and ``contact`` — get the true initial velocity when there is
@@ -169,29 +198,24 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
         trk.reset(start_pos=params["start_pos"], start_vel=params.get("start_vel"))
     if smooth and name != "contact":
         raise OrientInputError("--smooth", None, "the contact tracker (the only one with a smoother)", name)
-    valid = take.pelvis_ok()
-    posture = take.posture()
-    acc = take.pelvis_acc_world()
-    # frames missing from the take (no device heard): fill the slots so the
-    # trackers see a constant dt — held data, flagged invalid — and map back
+    # frames missing from the take (no device heard) get rows of their own —
+    # every device invalid — so the trackers see a constant dt and short
+    # gaps are bridged like any other dropout; the result maps back
     fi = np.asarray(take.frame_index, np.int64)
-    rows = None
-    if len(fi) > 1 and np.any(np.diff(fi) != 1):
-        if np.any(np.diff(fi) <= 0):
-            raise OrientInputError(take.header.get("path", "<take>") if take.header else "<take>", None,
-                                   "strictly increasing frame indices", "a repeated or decreasing index")
-        rows = fi - fi[0]
-        slot_src = np.searchsorted(rows, np.arange(rows[-1] + 1), side="right") - 1
-        posture, acc = posture[slot_src], acc[slot_src]
-        filled = np.zeros(rows[-1] + 1, bool)
-        filled[rows] = valid
-        valid = filled
-        if truth_vel is not None:
-            truth_vel = truth_vel[slot_src]
+    if len(fi) > 1 and np.any(np.diff(fi) <= 0):
+        raise OrientInputError(take.header.get("path", "<take>") if take.header else "<take>", None,
+                               "strictly increasing frame indices", "a repeated or decreasing index")
+    grid, rows = take.on_frame_grid()
+    valid = grid.pelvis_ok()
+    posture = grid.posture()
+    acc = grid.pelvis_acc_world()
+    if rows is not None and truth_vel is not None:
+        truth_vel = truth_vel[np.searchsorted(rows, np.arange(rows[-1] + 1), side="right") - 1]
     kw = {"smooth": True} if smooth else {}
     res = trk.run(posture, acc, 1.0 / take.rate, truth_vel=truth_vel, valid=valid, **kw)
     if rows is not None:
+        m = grid.n_frames
         res = TrackResult(res.pos[rows], None if res.contact_prob is None else res.contact_prob[rows],
-                          res.anchor[rows], {k: (v[rows] if isinstance(v, np.ndarray) and len(v) == len(slot_src)
-                                                 else v) for k, v in res.info.items()})
+                          res.anchor[rows], {k: (v[rows] if isinstance(v, np.ndarray) and len(v) == m else v)
+                                             for k, v in res.info.items()})
     return res

@@ -924,9 +924,9 @@ class ContactTracker(Tracker):
         passes' contact probabilities on the forward frames.  Costs three
         filter passes (the RTS smoother a fourth, vectorised)."""
         n = len(p)
-        fwd = self.run(p, acc, dt, valid=valid, two_pass=False)
         if n < 3:
             return self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False)
+        fwd = self.run(p, acc, dt, valid=valid, two_pass=False)
         sp, sv, sv0 = self.start_pos.copy(), self.start_vel.copy(), self.sigma_vel0
         try:
             self.sigma_vel0 = max(sv0, math.sqrt(float(self._P[:, _V, _V].max())))
