@@ -611,8 +611,9 @@ def _apply_ik(body, solver, times, pelvis, q_auth, fade=0.2, fade_on=0.15, bend_
     ``r(t)`` (rad, world axes); both are quintic Hermite curves that take
     the offset's value, rate and second rate at lift-off (one-sided
     differences of the stance frames) to zero within ``fade`` s, and from
-    zero to those of the next touchdown — over the whole swing when it is
-    shorter than ``2 fade`` — so the end segment's world position and
+    zero to those of the next touchdown within ``fade_on`` s (a hand: its
+    pre-orientation time if longer) — over the whole swing when it is
+    shorter — so the end segment's world position and
     orientation are C² through lift-off and touchdown (no velocity jump, a
     foot decelerates into its footprint).  Out of the stances the target is
     kept within reach (:func:`_soft_reach`: the bend between ``bend_hi``
