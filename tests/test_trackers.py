@@ -614,3 +614,106 @@ def test_two_pass_with_dropouts_and_step_stays_causal(jump):
         ra = a.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]))
         rb = b.step(sc["posture"][k], sc["acc"][k], sc["dt"], valid=bool(valid[k]))
         assert np.array_equal(ra.pos, rb.pos) and ra.anchor == rb.anchor
+
+
+# ---------------------------------------------------- fixed-label smoother
+def _fl_tracker(sc, **kw):
+    return make_tracker("contact", sc["body"], 64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+
+
+def test_fixed_label_integrates_flights_exactly():
+    """No label anywhere: the smoother is double integration of the measured
+    acceleration (bias prior 0, nothing to learn it from), exact for a
+    constant acceleration: ``x0 + v0 t + a t²/2`` (closed form)."""
+    from core.trackers.fixed_label import fixed_label_run
+
+    body = BodyModel.builtin()
+    n = 200
+    t = np.arange(n) / 64.0
+    a, x0, v0 = np.array([0.3, -0.2, 0.1]), np.array([1.0, 2.0, 1.0]), np.array([0.5, 0.0, -0.1])
+    tr = make_tracker("contact", body, 64.0, start_pos=x0, start_vel=v0)
+    post = np.repeat(body.rest_points()[None], n, axis=0)
+    r = fixed_label_run(tr, post, np.repeat(a[None], n, axis=0), 1 / 64.0, labels=np.full(n, -1))
+    truth = x0 + v0 * t[:, None] + 0.5 * a * t[:, None] ** 2
+    assert np.abs(r.pos - truth).max() < 1e-5
+    assert np.abs(r.info["vel"] - (v0 + a * t[:, None])).max() < 1e-5
+
+
+def test_fixed_label_jump_true_and_agreed_labels(jump):
+    """The closed-form ballistic jump: with the true contact labels (the
+    lowest truly planted point per frame, none in the flight) the solved
+    path is within 3 mm of the closed form (the anchors constant, the flight
+    integrated, the vertical from the lowest point on the floor); with the
+    labels agreed by the two filter passes it is within 1 cm throughout —
+    no flight frame is labelled (the causal pass's 1–2 early touchdown
+    frames are not agreed) — where the causal filter is 3–4 cm off after
+    the landing."""
+    from core.trackers.fixed_label import fixed_label_run
+
+    sc = jump
+    z = sc["posture"][:, :, 2]
+    c = sc["contacts"]
+    lab = np.where(c.any(axis=1), np.where(c, z, np.inf).argmin(axis=1), -1)
+    r = fixed_label_run(_fl_tracker(sc), sc["posture"], sc["acc"], sc["dt"], labels=lab)
+    assert _err(r, sc).max() < 0.003
+    r = fixed_label_run(_fl_tracker(sc), sc["posture"], sc["acc"], sc["dt"])
+    assert _err(r, sc).max() < 0.01, _err(r, sc).max()
+    assert np.all(r.anchor[sc["flight"]] < 0)
+    assert np.array_equal(r.info["pos_causal"], _fl_tracker(sc).run(sc["posture"], sc["acc"], sc["dt"]).pos)
+
+
+def test_fixed_label_learns_a_constant_bias():
+    """Standing still with a constant accelerometer bias (0.08, −0.05,
+    0.04) m/s² (double integration: 4 m off after 10 s): the labelled feet
+    hold the pelvis within 1 mm and the bias states recover the bias within
+    0.005 m/s² after the first 1.5 s."""
+    from core.trackers.fixed_label import fixed_label_run
+
+    sc = S.biased_stand()
+    r = fixed_label_run(_fl_tracker(sc), sc["posture"], sc["acc"], sc["dt"])
+    assert (r.anchor >= 0).mean() > 0.99
+    assert np.abs(r.pos - sc["pos"]).max() < 0.001
+    assert np.abs(r.info["bias"][96:] - sc["bias"]).max() < 0.005
+
+
+def test_fixed_label_follows_a_labelled_slide():
+    """The limitation by design: labels are not gated again, so a foot that
+    slides while both passes keep it planted drags the pelvis.  The peeling
+    take-off (feet sliding 0.5 m/s through the last 6 stance frames, 4.7 cm):
+    the peeling frames are labelled and the pelvis ends 0.5–1.1 × the slide
+    off, where the causal filter's peel-off undo + RTS ends within 1 cm."""
+    from core.trackers.fixed_label import fixed_label_run
+
+    sc = S.peeling_take_off(v_peel=0.5, n_peel=6)
+    k2 = sc["take_off"]
+    slide = 6 / 64.0 * 0.5
+    r = fixed_label_run(_fl_tracker(sc), sc["posture"], sc["acc"], sc["dt"])
+    assert np.all(r.anchor[k2 - 6:k2 - 1] >= 0)
+    assert 0.5 * slide < _err(r, sc)[-1] < 1.1 * slide
+    rts = _fl_tracker(sc).run(sc["posture"], sc["acc"], sc["dt"], smooth=True)
+    assert _err(rts, sc)[-1] < 0.01
+
+
+def test_fixed_label_leaves_the_tracker_and_dropouts(jump):
+    """``fixed_label_run`` restores the tracker it borrows (its batch ``run``
+    is ``np.array_equal`` before and after, start state unchanged), and a
+    take with dropouts keeps its shape with no label on an invalid frame."""
+    from core.trackers.fixed_label import fixed_label_run, segments
+
+    sc = jump
+    tr = _fl_tracker(sc)
+    before = tr.run(sc["posture"], sc["acc"], sc["dt"], smooth=True)
+    sp, sv = tr.start_pos.copy(), tr.start_vel.copy()
+    n = len(sc["pos"])
+    valid = np.ones(n, bool)
+    valid[[20, 21, 60, 90]] = False
+    r = fixed_label_run(tr, sc["posture"], sc["acc"], sc["dt"], valid=valid)
+    assert r.pos.shape == (n, 3) and np.isfinite(r.pos).all()
+    assert np.all(r.anchor[~valid] < 0)
+    assert np.linalg.norm(r.pos[-1] - sc["pos"][-1]) < 0.02
+    after = tr.run(sc["posture"], sc["acc"], sc["dt"], smooth=True)
+    assert np.array_equal(before.pos, after.pos) and np.array_equal(before.anchor, after.anchor)
+    assert np.array_equal(tr.start_pos, sp) and np.array_equal(tr.start_vel, sv)
+    segs, sid = segments(np.array([-1, 2, 2, 3, -1, -1, 3, 3]))
+    assert segs.tolist() == [[1, 3, 2], [3, 4, 3], [6, 8, 3]]
+    assert sid.tolist() == [-1, 0, 0, 1, -1, -1, 2, 2]

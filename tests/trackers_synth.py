@@ -269,3 +269,25 @@ def peeling_take_off(v_peel=0.5, n_peel=6, **kw):
     sc["posture"][:, feet] += d[:, None]
     sc["take_off"] = k2
     return sc
+
+
+def biased_stand(rate=64.0, duration=10.0, bias=(0.08, -0.05, 0.04)):
+    """Standing still with a constant accelerometer bias (a gravity leak).
+
+    The pelvis stays at ``x0`` (lowest point on z = 0) with the rest
+    posture; the *measured* world acceleration is the constant ``bias``
+    (m/s²) while the true one is 0, so plain double integration drifts by
+    ``bias t²/2`` (4 m horizontally over 10 s at 0.08 m/s²).  ``acc`` is the
+    measured (biased) acceleration; ``true_acc`` is zero."""
+    body = BodyModel.builtin()
+    rest = body.rest_points()
+    n = int(round(duration * rate)) + 1
+    t = np.arange(n) / rate
+    x0 = np.array([0.4, -0.3, -rest[:, 2].min()])
+    pos = np.repeat(x0[None], n, axis=0)
+    posture = np.repeat(rest[None], n, axis=0)
+    contacts = np.zeros(posture.shape[:2], bool)
+    contacts[:] = _foot_mask(body)
+    return dict(posture=posture, acc=np.repeat(np.asarray(bias, float)[None], n, axis=0), true_acc=np.zeros((n, 3)),
+                pos=pos, vel=np.zeros((n, 3)), dt=1.0 / rate, body=body, contacts=contacts, times=t,
+                bias=np.asarray(bias, float))

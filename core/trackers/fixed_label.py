@@ -1,0 +1,372 @@
+"""Fixed-label smoother: the pelvis path given offline contact labels (batch only).
+
+An opt-in, offline alternative to the ``contact`` tracker's two-pass
+re-labelling (``docs/trackers.md``, "Fixed-label smoother").  The two-pass
+final forward pass gates against its own prediction, so once it drifts off
+both passes' paths it rejects the points both passes agreed on.  Here the
+labels are decided once and then *not* gated again:
+
+1. **Labels from both passes.**  The ``contact`` filter runs forwards (the
+   causal pass) and on the time-reversed take from the forward pass's end
+   state (as :meth:`ContactTracker._run_two_pass` does); ``pf`` and ``q``
+   (N, P) are the two passes' contact probabilities on the forward frames.
+   Point j is *agreed* at frame k when ``min(pf, q) > tau`` (0.5); with
+   ``multi`` (default) every agreed point is anchored, each run of frames
+   of one point a segment s with its own constant anchor.  A frame with no
+   agreed point takes the point with the largest ``max(pf, q)`` when that
+   exceeds ``tau_one`` (0.8) in a run of ≥ ``min_one`` (8) such frames —
+   one pass is confident while the other is lost (a pass that drifted
+   rejects every point for a second or more; a pass's 1–2 early frames at
+   a touchdown stay unlabelled).  The reported per-frame anchor is the
+   lowest labelled point (``lowest``).  No label: a flight.
+2. **One linear-Gaussian problem per world axis** (Z-up, metres, seconds),
+   state per frame ``[x_k, v_k, b_k]`` (pelvis position m, velocity m/s,
+   accelerometer bias m/s²) and one constant unknown ``A_s`` (m) per
+   segment, solved as a sparse weighted least-squares over the whole take
+   (the normal equations, :func:`scipy.sparse.linalg.spsolve`):
+
+   * motion (the acceleration integrated, Young 2010 Section 4.1's double
+     integration with the bias of the ``contact`` tracker), k → k+1 with
+     the trapezoid input ``ā_k = (a_k + a_{k+1})/2``::
+
+         x_{k+1} = x_k + v_k dt + (ā_k − b_k) dt²/2 + w_x
+         v_{k+1} = v_k + (ā_k − b_k) dt + w_v,   b_{k+1} = b_k + w_b
+
+     ``(w_x, w_v)`` white acceleration noise of density ``σ_acc² dt``
+     (covariance ``σ_acc² dt [[dt³/3, dt²/2], [dt²/2, dt]]``, the
+     continuous-time form, full rank; its velocity variance equals the
+     ``contact`` filter's ``σ_acc² dt²``), ``w_b`` of variance
+     ``σ_bias² dt``;
+   * start: ``x_0 = start_pos`` (1 mm), ``v_0 = start_vel`` (``σ_vel0``),
+     ``b_0 = 0`` (``σ_bias0``);
+   * contact (horizontal axes): on every valid frame k of segment s with
+     anchor j, ``p_j(k) = A_s − x_k`` (noise ``r_pos``) — the anchor's world
+     position ``A = x + p_j`` constant (Young 2010 Section 4.3: a stationary
+     point's world position does not move; the ``contact`` tracker's lock,
+     item 2 of its docstring);
+   * vertical: on every valid frame that is labelled or where either pass
+     has a point over ``tau_v`` (0.5), the body's lowest point on the floor,
+     ``x_z(k) = L − min_i p_iz(k)`` (noise ``r_lowz``; Listing 1's
+     ``aPos.height = floor`` as a measurement, item 3 of the ``contact``
+     docstring), L the forward pass's learned floor level nearest to the
+     lowest point's height on the forward path.
+
+   Unlabelled frames (flights) carry the motion model only: the
+   acceleration is integrated between the labelled ends.  This is the
+   maximum-a-posteriori path of the linear-Gaussian model, i.e. what a
+   Kalman filter + RTS smoother with the same fixed labels and no gating
+   would give (up to the process-noise form).
+
+``pos`` (N, 3) the pelvis path, ``contact_prob`` ``min(pf, q)``,
+``anchor`` the per-frame label; ``info``: ``vel``, ``bias`` (N, 3), ``locked``,
+``rejected`` (= no label), ``pos_causal`` (the causal forward path),
+``prob_forward``, ``prob_backward``, ``segments`` (S, 3) ``[start, stop,
+anchor]`` frame ranges of the per-frame label, ``anchor_world`` (S, 3) their
+solved ``A_s`` (single-anchor mode, ``multi=False``; otherwise and in z
+``nan``, the vertical is the floor's).
+
+Measured (``bench/bench_fixed_label.py``, docs/trackers.md "Fixed-label
+smoother"): fewer target misses than ``contact+rts`` and two-pass + RTS on
+all three seed sets, but some walks and runs clearly worse — opt-in, not
+used by conversion.
+
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from .base import TrackResult, _check_arrays
+
+__all__ = ["agreed_labels", "segments", "solve_axis", "fixed_label_run"]
+
+
+def agreed_labels(pf, q, tau=0.5, valid=None, tau_one=None, min_one=8, height=None):
+    """Per-frame anchor from two passes' contact probabilities.
+
+    pf, q: (N, P) forward and backward contact probabilities on the forward
+    frames.  A frame's anchor is the point with the largest ``min(pf, q)``
+    when that exceeds ``tau`` (both passes agree).  With ``tau_one``, a
+    frame where they do not agree takes the point with the largest
+    ``max(pf, q)`` when that exceeds ``tau_one`` (one pass is confident, the
+    other is lost or late), but only in runs of at least ``min_one`` such
+    frames (a pass's 1–2 early frames at a touchdown stay unlabelled).
+    ``height`` (N, P) m: choose the *lowest* qualifying point instead of the
+    most probable (Listing 1's lowest point among the agreed ones).
+    Returns (anchor (N,) int, -1: no label; score (N,) the chosen point's
+    ``min`` or ``max`` probability; one_sided (N,) bool).  Invalid frames
+    (``valid`` False) get -1."""
+    pf = np.asarray(pf, float)
+    q = np.asarray(q, float)
+    m = np.minimum(pf, q)
+    n = len(m)
+    if n == 0 or m.shape[1] == 0:
+        return np.full(n, -1, np.int64), np.zeros(n), np.zeros(n, bool)
+    ar = np.arange(n)
+    j = m.argmax(axis=1)
+    best = m[ar, j]
+    agreed = best > tau
+    if height is not None:
+        hz = np.where(m > tau, np.asarray(height, float), np.inf)
+        jl = hz.argmin(axis=1)
+        j = np.where(agreed, jl, j)
+        best = m[ar, j]
+    anchor = np.where(agreed, j, -1).astype(np.int64)
+    one = np.zeros(n, bool)
+    if tau_one is not None:
+        mx = np.maximum(pf, q)
+        j1 = mx.argmax(axis=1)
+        b1 = mx[ar, j1]
+        one = ~agreed & (b1 > tau_one)
+        if height is not None:
+            hz = np.where(mx > tau_one, np.asarray(height, float), np.inf)
+            j1 = np.where(one, hz.argmin(axis=1), j1)
+            b1 = mx[ar, j1]
+        if min_one > 1 and one.any():
+            d = np.diff(np.concatenate([[0], one.astype(np.int8), [0]]))
+            st, sp = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+            for a, b in zip(st[(sp - st) < min_one], sp[(sp - st) < min_one]):
+                one[a:b] = False
+        anchor[one] = j1[one]
+        best = np.where(one, b1, best)
+    if valid is not None:
+        bad = ~np.asarray(valid, bool)
+        anchor[bad] = -1
+        one &= ~bad
+    return anchor, best, one
+
+
+def segments(anchor):
+    """Runs of a constant anchor ≥ 0: (S, 3) int ``[start, stop, j]``
+    (frames ``start .. stop-1``) and the per-frame segment id (N,), -1
+    outside."""
+    anchor = np.asarray(anchor, np.int64)
+    n = len(anchor)
+    if n == 0:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    change = np.ones(n, bool)
+    change[1:] = anchor[1:] != anchor[:-1]
+    starts = np.flatnonzero(change)
+    stops = np.append(starts[1:], n)
+    keep = anchor[starts] >= 0
+    segs = np.stack([starts[keep], stops[keep], anchor[starts[keep]]], axis=1)
+    sid = np.full(n, -1, np.int64)
+    run_id = np.cumsum(change) - 1                       # run index per frame
+    seg_of_run = np.full(len(starts), -1, np.int64)
+    seg_of_run[keep] = np.arange(keep.sum())
+    sid = seg_of_run[run_id]
+    return segs, sid
+
+
+def solve_axis(acc, dt, x0, v0, sigma_acc, sigma_bias, sigma_bias0, sigma_vel0, meas_k=None, meas_s=None,
+               meas_z=None, r_meas=0.02, n_seg=0, abs_k=None, abs_z=None, r_abs=0.02, sigma_x0=1e-3,
+               chain=None, r_chain=None):
+    """MAP path of one world axis (see the module docstring).
+
+    acc (N,) measured pelvis acceleration on this axis, gravity removed
+    (m/s²); ``dt`` (s); start ``x0`` (m), ``v0`` (m/s).  Anchor
+    measurements ``meas_z[i] = A_{meas_s[i]} − x_{meas_k[i]}`` (m, noise
+    ``r_meas``) over ``n_seg`` segment unknowns; absolute measurements
+    ``abs_z[i] = x_{abs_k[i]}`` (m, noise ``r_abs``); ``chain`` (C, 2) pairs
+    of anchor unknowns tied by ``A_{c1} − A_{c0} = 0`` (noise ``r_chain``
+    (C,), m: a slipping anchor's random walk).  Returns (x, v, b)
+    (N,) each and A (n_seg,).  One sparse solve of the normal equations
+    (unknowns ``3N + n_seg``)."""
+    acc = np.asarray(acc, float)
+    n = len(acc)
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(n_seg)
+    nu = 3 * n + n_seg
+    X, V, B = 0, n, 2 * n
+    rows, cols, vals, rhs = [], [], [], []
+    nr = 0
+
+    def add(r_idx, c_idx, v):
+        rows.append(r_idx)
+        cols.append(c_idx)
+        vals.append(v)
+
+    # priors on frame 0
+    r0 = np.arange(3) + nr
+    add(r0, np.array([X, V, B]), np.array([1 / sigma_x0, 1 / sigma_vel0, 1 / sigma_bias0]))
+    rhs.append(np.array([x0 / sigma_x0, v0 / sigma_vel0, 0.0]))
+    nr += 3
+    m = n - 1
+    if m > 0:
+        k = np.arange(m)
+        ua = 0.5 * (acc[:-1] + acc[1:])
+        # whitening of the (x, v) process noise: W = chol(Q)^-1
+        qc = sigma_acc ** 2 * dt
+        Q = qc * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+        W = np.linalg.inv(np.linalg.cholesky(Q))
+        # raw residuals e = [x_{k+1} − x_k − v_k dt + b_k dt²/2,  v_{k+1} − v_k + b_k dt] − [ū dt²/2, ū dt]
+        # coefficient rows (columns x_k, x_{k+1}, v_k, v_{k+1}, b_k)
+        Ex = np.array([-1.0, 1.0, -dt, 0.0, 0.5 * dt * dt])
+        Ev = np.array([0.0, 0.0, -1.0, 1.0, dt])
+        cidx = np.stack([X + k, X + k + 1, V + k, V + k + 1, B + k], axis=1)      # (m, 5)
+        for i in range(2):
+            coef = W[i, 0] * Ex + W[i, 1] * Ev
+            ri = nr + 2 * k + i
+            add(np.repeat(ri, 5), cidx.ravel(), np.tile(coef, m))
+        zx, zv = ua * (0.5 * dt * dt), ua * dt
+        wz = np.stack([W[0, 0] * zx + W[0, 1] * zv, W[1, 0] * zx + W[1, 1] * zv], axis=1)
+        rhs.append(wz.ravel())
+        nr += 2 * m
+        # bias random walk
+        sb = 1.0 / (sigma_bias * math.sqrt(dt))
+        rb = nr + k
+        add(np.concatenate([rb, rb]), np.concatenate([B + k + 1, B + k]), np.concatenate([np.full(m, sb), np.full(m, -sb)]))
+        rhs.append(np.zeros(m))
+        nr += m
+    if meas_k is not None and len(meas_k):
+        meas_k = np.asarray(meas_k, np.int64)
+        c = len(meas_k)
+        rr = nr + np.arange(c)
+        w = 1.0 / r_meas
+        add(np.concatenate([rr, rr]), np.concatenate([3 * n + np.asarray(meas_s, np.int64), X + meas_k]),
+            np.concatenate([np.full(c, w), np.full(c, -w)]))
+        rhs.append(np.asarray(meas_z, float) * w)
+        nr += c
+    if chain is not None and len(chain):
+        chain = np.asarray(chain, np.int64)
+        c = len(chain)
+        rr = nr + np.arange(c)
+        w = 1.0 / np.asarray(r_chain, float)
+        add(np.concatenate([rr, rr]), 3 * n + np.concatenate([chain[:, 1], chain[:, 0]]), np.concatenate([w, -w]))
+        rhs.append(np.zeros(c))
+        nr += c
+    if abs_k is not None and len(abs_k):
+        abs_k = np.asarray(abs_k, np.int64)
+        c = len(abs_k)
+        w = 1.0 / r_abs
+        add(nr + np.arange(c), X + abs_k, np.full(c, w))
+        rhs.append(np.asarray(abs_z, float) * w)
+        nr += c
+    J = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nr, nu))
+    r = np.concatenate(rhs)
+    N = (J.T @ J).tocsc()
+    # a segment unknown without measurements (cannot happen from fixed_label_run) stays 0
+    N = N + sp.diags(np.full(nu, 1e-12), format="csc")
+    z = spsolve(N, J.T @ r)
+    return z[X:X + n], z[V:V + n], z[B:B + n], z[3 * n:]
+
+
+def fixed_label_run(tracker, posture, acc_world, dt=None, valid=None, tau=0.5, labels=None, tau_one=0.8,
+                    min_one=8, sigma_slip=None, lowest=True, tau_v=0.5, multi=True):
+    """The fixed-label smoother over a take (batch only; not causal).
+
+    tracker: a :class:`~core.trackers.contact.ContactTracker` (its
+    parameters, start state and passes give the labels and the noise
+    levels; it is run, not changed).  posture (N, P, 3) the body points
+    relative to the pelvis, world frame (m); acc_world (N, 3) pelvis
+    acceleration, world frame, gravity removed (m/s²); ``dt`` (s, default
+    the tracker's); ``valid`` (N,) bool.  ``tau``: agreement threshold on
+    ``min(pf, q)``; ``tau_one``, ``min_one``: one-sided labels (see
+    :func:`agreed_labels`).  ``sigma_slip`` (m/√s, None: each segment's
+    anchor is one constant): the anchor a random walk within a segment
+    (one unknown per labelled frame).  ``lowest``: the anchor is the lowest
+    qualifying point, not the most probable.  ``tau_v`` (None: the labelled
+    frames): the floor measurement on every valid frame where either pass
+    has a point over ``tau_v`` (as the ``contact`` filter's vertical, which
+    the two-pass veto exempts too).  ``multi``: every agreed point is
+    anchored (each run of each point its own constant ``A``), not only the
+    frame's chosen one (``sigma_slip`` is then ignored).  ``labels``: optional (N,) anchors to use instead of the
+    passes' (tests).  Returns a :class:`TrackResult` (module docstring)."""
+    trk = tracker
+    dt = trk.dt if dt is None else float(dt)
+    p, acc = _check_arrays(posture, acc_world, trk.n_points, valid, trk.dt)
+    n, npts = p.shape[:2]
+    valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
+    if n < 3:
+        return trk.run(p, acc, dt, valid=valid, smooth=True, two_pass=False)
+    fwd = trk.run(p, acc, dt, valid=valid, two_pass=False)
+    floors = list(fwd.info.get("floors", [])) or [float(trk.start_pos[2] + p[0, :, 2].min())]
+    if labels is None:
+        # the backward pass exactly as ContactTracker._run_two_pass starts it
+        spos, svel, sv0 = trk.start_pos.copy(), trk.start_vel.copy(), trk.sigma_vel0
+        try:
+            trk.sigma_vel0 = max(sv0, math.sqrt(float(trk._P[:, 1, 1].max())))
+            trk.start_pos = fwd.pos[-1].copy()
+            trk.start_vel = -fwd.info["vel"][-1]
+            bwd = trk.run(p[::-1], acc[::-1], dt, valid=valid[::-1], two_pass=False)
+        finally:
+            trk.start_pos, trk.start_vel, trk.sigma_vel0 = spos, svel, sv0
+        q_rev = bwd.contact_prob[::-1]
+        q = np.ones_like(q_rev)
+        q[1:] = q_rev[:-1]
+        q[1:][~valid[:-1]] = 1.0
+        pf = fwd.contact_prob
+        anchor, agree, _one = agreed_labels(pf, q, tau, valid, tau_one, min_one,
+                                             p[:, :, 2] if lowest else None)
+    else:
+        pf = fwd.contact_prob
+        q = np.full_like(pf, np.nan)
+        anchor = np.asarray(labels, np.int64).copy()
+        anchor[~valid] = -1
+        agree = (anchor >= 0).astype(float)
+    segs, sid = segments(anchor)
+    ns = len(segs)
+    lab = np.flatnonzero(sid >= 0)
+    jk = anchor[lab]
+    zmin = p[:, :, 2].min(axis=1)
+    if tau_v is None or labels is not None:
+        vlab = lab
+    else:
+        vlab = np.flatnonzero(((pf.max(axis=1) > tau_v) | (q.max(axis=1) > tau_v) | (anchor >= 0)) & valid)
+    # floor level per vertically labelled frame: the forward pass's learned
+    # level nearest to the lowest point's height on its path (one level:
+    # that one)
+    fl = np.asarray(floors, float)
+    if len(fl) > 1:
+        h = fwd.pos[vlab, 2] + zmin[vlab]
+        Lk = fl[np.abs(h[:, None] - fl[None, :]).argmin(axis=1)]
+    else:
+        Lk = np.full(len(vlab), fl[0])
+    x0, v0 = np.asarray(trk.start_pos, float), np.asarray(trk.start_vel, float)
+    out = np.empty((3, 3, n))
+    Aw = np.full((ns, 3), np.nan)
+    if multi and labels is None:
+        M = (np.minimum(pf, q) > tau) & valid[:, None]
+        M[np.flatnonzero(_one), anchor[_one]] = True
+        pad = np.zeros((npts, n + 1), bool)
+        pad[:, :n] = M.T
+        flat = pad.ravel()                                  # point-major, a False between points
+        start = flat & ~np.concatenate([[False], flat[:-1]])
+        run = np.cumsum(start) - 1
+        idx = np.flatnonzero(flat)
+        jj, kk = np.divmod(idx, n + 1)
+        lab, jk, a_idx, n_a = kk, jj, run[idx], int(start.sum())
+        chain = r_chain = None
+    elif sigma_slip is None:
+        a_idx, n_a, chain, r_chain = sid[lab], ns, None, None
+    else:
+        a_idx, n_a = np.arange(len(lab)), len(lab)
+        same = sid[lab][1:] == sid[lab][:-1]
+        chain = np.stack([np.arange(len(lab) - 1), np.arange(1, len(lab))], axis=1)[same]
+        r_chain = sigma_slip * np.sqrt(np.diff(lab)[same] * dt)
+    for a in range(3):
+        kw = dict(sigma_acc=trk.sigma_acc, sigma_bias=trk.sigma_bias, sigma_bias0=trk.sigma_bias0,
+                  sigma_vel0=trk.sigma_vel0)
+        if a < 2:
+            x, v, b, A = solve_axis(acc[:, a], dt, x0[a], v0[a], meas_k=lab, meas_s=a_idx,
+                                    meas_z=p[lab, jk, a], r_meas=trk.r_pos, n_seg=n_a, chain=chain,
+                                    r_chain=r_chain, **kw)
+            if not (multi and labels is None):
+                Aw[:, a] = A if sigma_slip is None else A[np.searchsorted(lab, segs[:, 0])]
+        else:
+            x, v, b, _ = solve_axis(acc[:, a], dt, x0[a], v0[a], abs_k=vlab, abs_z=Lk - zmin[vlab],
+                                    r_abs=trk.r_lowz, **kw)
+        out[a] = (x, v, b)
+    pos = out[:, 0].T.copy()
+    info = {"vel": out[:, 1].T.copy(), "bias": out[:, 2].T.copy(), "locked": anchor >= 0,
+            "rejected": anchor < 0, "floors": floors, "pos_causal": fwd.pos, "prob_forward": pf,
+            "prob_backward": q, "segments": segs, "anchor_world": Aw}
+    info["rejected"][0] = False
+    prob = np.zeros((n, npts))
+    hit = anchor >= 0
+    prob[np.flatnonzero(hit), anchor[hit]] = agree[hit]
+    return TrackResult(pos, np.minimum(pf, q) if labels is None else prob, anchor, info)
