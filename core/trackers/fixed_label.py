@@ -256,7 +256,7 @@ def solve_axis(acc, dt, x0, v0, sigma_acc, sigma_bias, sigma_bias0, sigma_vel0, 
 
 
 def fixed_label_run(tracker, posture, acc_world, dt=None, valid=None, tau=0.5, labels=None, tau_one=0.8,
-                    min_one=8, sigma_slip=None, lowest=True, tau_v=0.5, multi=True):
+                    min_one=8, sigma_slip=None, lowest=True, tau_v=0.5, multi=True, huber=None, n_irls=3):
     """The fixed-label smoother over a take (batch only; not causal).
 
     tracker: a :class:`~core.trackers.contact.ContactTracker` (its
@@ -272,7 +272,10 @@ def fixed_label_run(tracker, posture, acc_world, dt=None, valid=None, tau=0.5, l
     qualifying point, not the most probable.  ``tau_v`` (None: the labelled
     frames): the floor measurement on every valid frame where either pass
     has a point over ``tau_v`` (as the ``contact`` filter's vertical, which
-    the two-pass veto exempts too).  ``multi``: every agreed point is
+    the two-pass veto exempts too).  ``huber`` (m, None: off), ``n_irls``:
+    re-weight the horizontal anchor measurements by Huber's
+    ``min(1, huber/|e|)``, e the residual against the solved path, and
+    re-solve ``n_irls`` times.  ``multi``: every agreed point is
     anchored (each run of each point its own constant ``A``), not only the
     frame's chosen one (``sigma_slip`` is then ignored).  ``labels``: optional (N,) anchors to use instead of the
     passes' (tests).  Returns a :class:`TrackResult` (module docstring)."""
@@ -348,19 +351,27 @@ def fixed_label_run(tracker, posture, acc_world, dt=None, valid=None, tau=0.5, l
         same = sid[lab][1:] == sid[lab][:-1]
         chain = np.stack([np.arange(len(lab) - 1), np.arange(1, len(lab))], axis=1)[same]
         r_chain = sigma_slip * np.sqrt(np.diff(lab)[same] * dt)
-    for a in range(3):
-        kw = dict(sigma_acc=trk.sigma_acc, sigma_bias=trk.sigma_bias, sigma_bias0=trk.sigma_bias0,
-                  sigma_vel0=trk.sigma_vel0)
-        if a < 2:
+    kw = dict(sigma_acc=trk.sigma_acc, sigma_bias=trk.sigma_bias, sigma_bias0=trk.sigma_bias0,
+              sigma_vel0=trk.sigma_vel0)
+    r_m = np.full(len(lab), trk.r_pos)
+    for it in range(1 + (int(n_irls) if huber else 0)):
+        hz = []
+        for a in range(2):
             x, v, b, A = solve_axis(acc[:, a], dt, x0[a], v0[a], meas_k=lab, meas_s=a_idx,
-                                    meas_z=p[lab, jk, a], r_meas=trk.r_pos, n_seg=n_a, chain=chain,
+                                    meas_z=p[lab, jk, a], r_meas=r_m, n_seg=n_a, chain=chain,
                                     r_chain=r_chain, **kw)
+            out[a] = (x, v, b)
+            hz.append(A[a_idx] - x[lab] - p[lab, jk, a] if len(lab) else np.zeros(0))
             if not (multi and labels is None):
                 Aw[:, a] = A if sigma_slip is None else A[np.searchsorted(lab, segs[:, 0])]
-        else:
-            x, v, b, _ = solve_axis(acc[:, a], dt, x0[a], v0[a], abs_k=vlab, abs_z=Lk - zmin[vlab],
-                                    r_abs=trk.r_lowz, **kw)
-        out[a] = (x, v, b)
+        if huber:
+            # Huber IRLS on the horizontal anchor residual against the
+            # smoothed path (not a gate on a prediction): weight
+            # min(1, huber/|e|), i.e. the noise scaled by sqrt(max(1, |e|/huber))
+            e = np.hypot(hz[0], hz[1])
+            r_m = trk.r_pos * np.sqrt(np.maximum(1.0, e / huber))
+    x, v, b, _ = solve_axis(acc[:, 2], dt, x0[2], v0[2], abs_k=vlab, abs_z=Lk - zmin[vlab], r_abs=trk.r_lowz, **kw)
+    out[2] = (x, v, b)
     pos = out[:, 0].T.copy()
     info = {"vel": out[:, 1].T.copy(), "bias": out[:, 2].T.copy(), "locked": anchor >= 0,
             "rejected": anchor < 0, "floors": floors, "pos_causal": fwd.pos, "prob_forward": pf,
