@@ -88,3 +88,28 @@ def test_orient_track_unknown_or_malformed_tracker_param_is_one_clear_error(tmp_
         assert err.count("error") == 1 and "Traceback" not in err, err
         for w in words:
             assert w in err, (w, err)
+
+
+def test_fixed_label_is_reachable_as_a_tracker_param(tmp_path):
+    """The opt-in offline trackers are ContactTracker parameters, so the
+    command lines and the sidebar reach them: fixed_label=true equals
+    core.trackers.fixed_label.fixed_label_run on the same take and differs
+    from the default's path (two_pass: test above)."""
+    from core.takefile import read_take
+    from core.trackers import track_take
+    from core.trackers.contact import ContactTracker
+    from core.trackers.fixed_label import fixed_label_run
+    from core.trackers import start_state
+
+    path, sc = _write(tmp_path)
+    take = read_take(path)
+    out = tmp_path / "fl.csv"
+    assert main(["track", str(path), "-o", str(out), "--tracker-param", "fixed_label=true"]) == 0
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    sp, sv = start_state(take)
+    trk = ContactTracker(take.body, take.rate, start_pos=sp, start_vel=sv, sigma_vel0=0.1)
+    ref = fixed_label_run(trk, take.posture(), take.pelvis_acc_world(), 1.0 / take.rate, take.pelvis_ok())
+    np.testing.assert_allclose(data[:, 1:], ref.pos, atol=1e-6)
+    assert np.abs(ref.pos - track_take(take, "contact").pos).max() > 1e-3
+    # (this file's take keeps every segment at identity, so its posture is not the
+    # jump's: the smoother's accuracy is tested in test_trackers.py on real scenarios)

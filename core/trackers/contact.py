@@ -138,6 +138,14 @@ Parameters (units; defaults tuned on ``../shared/data`` clips only, see
     q_j the backward pass's contact probability (see ``_run_two_pass``).
     Fewer misses by 1–3 per seed set, not adopted (docs/trackers.md,
     "Offline two-pass contact re-labelling").
+``fixed_label`` (bool, False)
+    opt-in offline fixed-label smoother for batch runs
+    (:func:`core.trackers.fixed_label.fixed_label_run` with its defaults:
+    labels from the forward and time-reversed passes, then the path as one
+    least-squares problem, no gating; takes precedence over ``two_pass`` and
+    ``smooth``; ``step`` stays causal).  Fewer misses by 5–7 per seed set,
+    worse on the CMU walk/run under noise; not adopted (docs/trackers.md,
+    "Fixed-label smoother").
 """
 
 from __future__ import annotations
@@ -164,7 +172,8 @@ class ContactTracker(Tracker):
                  r_lowz=0.02, lp_switch=0.005, floor_gate=5.0, f_free=3.0, f_width=1.0, n_rollback=6,
                  slip_v=0.25, b_max=0.5, pda_bias_min=0.9, group_segments=False, slide_v=None, n_slide=16,
                  stat_switch=None, stat_min=0.15, stat_dz=0.03, two_pass=False, tp_tau=0.5, tp_w_min=0.01,
-                 tp_vertical=True, **kw):
+                 tp_vertical=True, fixed_label=False, **kw):
+        self.fixed_label = bool(fixed_label)
         self.two_pass = bool(two_pass)
         self.tp_tau = float(tp_tau)
         self.tp_w_min = float(tp_w_min)
@@ -789,15 +798,22 @@ class ContactTracker(Tracker):
 
     # -------------------------------------------------------------- run
     def run(self, posture, acc_world, dt=None, truth_vel=None, valid=None, smooth=False, two_pass=None,
-            lock_w=None) -> TrackResult:
+            lock_w=None, fixed_label=None) -> TrackResult:
         """Batch: the recursion of :meth:`step` over precomputed candidate
         velocities and priors.  ``smooth=True`` adds the RTS backward pass
         (offline; ``info["pos_filtered"]`` keeps the causal path).
         ``two_pass=True`` (None: the constructor's ``two_pass``): the offline
         contact re-labelling of :meth:`_run_two_pass` (uses the future; not
-        causal; :meth:`step` is always causal).  ``lock_w``
+        causal; :meth:`step` is always causal).  ``fixed_label=True`` (None:
+        the constructor's): the fixed-label smoother instead
+        (:func:`core.trackers.fixed_label.fixed_label_run`; offline, before
+        ``two_pass`` and ``smooth``).  ``lock_w``
         (N, P): optional per-frame, per-point weights of the contact
         likelihoods (1: as the causal filter; 0: never a contact)."""
+        if self.fixed_label if fixed_label is None else fixed_label:
+            from .fixed_label import fixed_label_run
+
+            return fixed_label_run(self, posture, acc_world, dt, valid)
         dt = self.dt if dt is None else float(dt)
         p, acc = _check_arrays(posture, acc_world, self.n_points, valid, self.dt)
         n, npts = p.shape[:2]
@@ -925,14 +941,14 @@ class ContactTracker(Tracker):
         filter passes (the RTS smoother a fourth, vectorised)."""
         n = len(p)
         if n < 3:
-            return self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False)
-        fwd = self.run(p, acc, dt, valid=valid, two_pass=False)
+            return self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False, fixed_label=False)
+        fwd = self.run(p, acc, dt, valid=valid, two_pass=False, fixed_label=False)
         sp, sv, sv0 = self.start_pos.copy(), self.start_vel.copy(), self.sigma_vel0
         try:
             self.sigma_vel0 = max(sv0, math.sqrt(float(self._P[:, _V, _V].max())))
             self.start_pos = fwd.pos[-1].copy()
             self.start_vel = -fwd.info["vel"][-1]
-            bwd = self.run(p[::-1], acc[::-1], dt, valid=valid[::-1], two_pass=False)
+            bwd = self.run(p[::-1], acc[::-1], dt, valid=valid[::-1], two_pass=False, fixed_label=False)
         finally:
             self.start_pos, self.start_vel, self.sigma_vel0 = sp, sv, sv0
         q_rev = bwd.contact_prob[::-1]             # q_rev[k]: forward interval (k, k+1)
@@ -941,7 +957,7 @@ class ContactTracker(Tracker):
         q[1:][~valid[:-1]] = 1.0                   # no backward candidates there (dropout)
         w = np.minimum(q / self.tp_tau, 1.0) if self.tp_tau > 0 else q
         w = np.maximum(w, self.tp_w_min) if self.tp_w_min > 0 else w
-        res = self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False, lock_w=w)
+        res = self.run(p, acc, dt, valid=valid, smooth=smooth, two_pass=False, lock_w=w, fixed_label=False)
         res.info["pos_causal"] = fwd.pos
         res.info["prob_forward"] = fwd.contact_prob
         res.info["prob_backward"] = q

@@ -285,8 +285,8 @@ def fixed_label_run(tracker, posture, acc_world, dt=None, valid=None, tau=0.5, l
     n, npts = p.shape[:2]
     valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
     if n < 3:
-        return trk.run(p, acc, dt, valid=valid, smooth=True, two_pass=False)
-    fwd = trk.run(p, acc, dt, valid=valid, two_pass=False)
+        return trk.run(p, acc, dt, valid=valid, smooth=True, two_pass=False, fixed_label=False)
+    fwd = trk.run(p, acc, dt, valid=valid, two_pass=False, fixed_label=False)
     floors = list(fwd.info.get("floors", [])) or [float(trk.start_pos[2] + p[0, :, 2].min())]
     if labels is None:
         # the backward pass exactly as ContactTracker._run_two_pass starts it
@@ -295,7 +295,7 @@ def fixed_label_run(tracker, posture, acc_world, dt=None, valid=None, tau=0.5, l
             trk.sigma_vel0 = max(sv0, math.sqrt(float(trk._P[:, 1, 1].max())))
             trk.start_pos = fwd.pos[-1].copy()
             trk.start_vel = -fwd.info["vel"][-1]
-            bwd = trk.run(p[::-1], acc[::-1], dt, valid=valid[::-1], two_pass=False)
+            bwd = trk.run(p[::-1], acc[::-1], dt, valid=valid[::-1], two_pass=False, fixed_label=False)
         finally:
             trk.start_pos, trk.start_vel, trk.sigma_vel0 = spos, svel, sv0
         q_rev = bwd.contact_prob[::-1]
