@@ -358,3 +358,25 @@ def test_assembler_survives_any_packet_sequence(seed, n, mode):
         nrm = np.linalg.norm(b.quat, axis=-1)
         assert (np.abs(nrm - 1) <= 0.021).all()  # only checked values are ever held
         assert set(np.unique(b.contact_bits)) <= {-1, 0, 1}
+
+
+def test_a_pass_cut_at_every_packet_logs_exactly_the_frames_the_host_assembles():
+    """basestation._truncate (the stop / rate-change log): for a pass cut
+    after each of its first packets in turn — a frame's STATUS packet (the
+    first of its slots), a device's, a FRAME_END — the logged frames and
+    deliveries are exactly what the host's assembler emits from the bytes
+    sent so far (what the SIGTERM capture test compares through the pty).
+    Not from packet 1: a stream's very first packet starts the assembler's
+    frame clock whatever it is, so a stop right after a lone first STATUS
+    packet gives the host one empty frame the log does not list (nothing
+    lost)."""
+    from core.net.basestation import _truncate
+
+    tk = make_take(6)
+    s, _ = build_schedule(tk)
+    assert s.pk_status[17]          # frame 1 opens with its STATUS packet (the case that was wrong)
+    for sent in range(2, min(s.n_packets, 70)):
+        truth, k = _truncate(s, sent)
+        b, _ = assemble(s.data[:s.offsets[sent]], chunk=5)
+        np.testing.assert_array_equal(b.frame_index, truth.frame, err_msg=f"cut after packet {sent}")
+        np.testing.assert_array_equal(b.valid, truth.delivered, err_msg=f"cut after packet {sent}")

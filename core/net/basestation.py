@@ -209,6 +209,7 @@ class Schedule:
     seq: np.ndarray | None = None  # (n_frames, 15) sequence number of each frame's sample
     pk_row: np.ndarray | None = None  # (n_packets,) frame row of each packet (data, FRAME_END, STATUS)
     pk_dev: np.ndarray | None = None  # (n_packets,) device of each intact data packet, −1 for the others
+    pk_status: np.ndarray | None = None  # (n_packets,) True for a STATUS packet (it names no frame to the host)
 
 
 def _seq_counters(send):
@@ -337,7 +338,8 @@ def build_schedule(take, start_frame=0, loss=0.0, corrupt=0.0, dup=0.0, jitter_m
     delivered[cat["row"][intact], cat["dev"][intact]] = True
     damaged = recv & ~delivered
     pk_dev = np.where(intact, cat["dev"], -1)
-    return (Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk, rate, seq, cat["frow"], pk_dev),
+    return (Schedule(data, offsets, cat["t"], all_frames, dropped, damaged, delivered, npk, rate, seq, cat["frow"], pk_dev,
+                     cat["types"] == int(PacketType.STATUS)),
             seq[-1] + 1 if span else seq0)
 
 
@@ -346,8 +348,15 @@ def _truncate(s: Schedule, sent: int):
     ``(truth, k)`` — the truth of its first k frames, every frame of which
     at least one packet went out (the last ones possibly partial: their
     unsent samples are not delivered, counted damaged), and k, the frame
-    row to go on from."""
-    k = int(s.pk_row[:sent].max()) + 1 if sent else 0
+    row to go on from.  A STATUS packet does not count: it opens its frame's
+    slots but the host's assembler does not start a frame from it, so a
+    pass cut right after it has not begun that frame (the next pass sends
+    it whole; the SIGTERM capture test found the log one frame longer than
+    the take about 1 run in 15)."""
+    rows_sent = s.pk_row[:sent]
+    if s.pk_status is not None:
+        rows_sent = rows_sent[~s.pk_status[:sent]]
+    k = int(rows_sent.max()) + 1 if len(rows_sent) else 0
     delivered = np.zeros((k, s.delivered.shape[1]), bool)
     rows, devs = s.pk_row[:sent], s.pk_dev[:sent]
     ok = devs >= 0
