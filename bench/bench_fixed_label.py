@@ -113,7 +113,7 @@ def main(argv=None):
     cdir.mkdir(parents=True, exist_ok=True)
     base = {"contact+rts": dict(smooth=True), "2p+rts": dict(two_pass=True, smooth=True)}
     params = TP._params(a.params)
-    fl = {k: (None if v == "none" else float(v)) for k, v in (kv.split("=") for kv in a.fl.split(",") if kv)}
+    fl = TP._params(a.fl)
     if "min_one" in fl:
         fl["min_one"] = int(fl["min_one"])
     rows, secs = [], {"contact+rts": 0.0, "2p+rts": 0.0, "fixed": 0.0}
@@ -143,14 +143,7 @@ def main(argv=None):
     print(f"seeds {seeds}, fixed-label {a.fl or 'defaults'}, params {a.params or 'defaults'}: % of distance "
           "(skate cm / |vertical| cm)\n")
     print(TP.table(summ, names, noises, clips))
-    tn = tuple(x for x in noises if x in ("orient3", "consumer"))
-    print()
-    for t in names:
-        m = E.target_check(summ, t, noises=tn) if tn else []
-        print(f"{t}: {len(m)} misses ({'+'.join(tn)}), CPU {secs[t]:.1f} s")
-        if a.v:
-            for c, nz, why in sorted(m):
-                print(f"    {c} / {nz}: {why}")
+    TP.print_misses(summ, names, noises, secs, verbose=a.v)
     if a.v:
         import math
         per = {}

@@ -41,6 +41,19 @@ _key = TUNE._source_key
 TUNE._source_key = lambda: os.environ.get("ORIENT_TUNE_KEY") or _key()
 
 
+def print_misses(summ, names, noises, secs, verbose=False):
+    """Per variant the issue-4 target misses over orient3 + consumer (those
+    of ``noises``) and its CPU seconds; ``verbose``: every miss."""
+    tn = tuple(n for n in noises if n in ("orient3", "consumer"))
+    print()
+    for t in names:
+        m = E.target_check(summ, t, noises=tn) if tn else []
+        print(f"{t}: {len(m)} misses ({'+'.join(tn)}), CPU {secs[t]:.1f} s")
+        if verbose:
+            for c, nz, why in sorted(m):
+                print(f"    {c} / {nz}: {why}")
+
+
 def _params(s):
     """``'k=v,k=v'`` → the tracker's keyword parameters (core's parser)."""
     return parse_tracker_params([kv for kv in (s or "").split(",") if kv], option="--params")
@@ -112,14 +125,7 @@ def main(argv=None):
     names = list(vs)
     print(f"seeds {seeds}, params {a.params or 'defaults'}: % of distance (skate cm / |vertical| cm)\n")
     print(table(summ, names, noises, clips))
-    tn = tuple(n for n in noises if n in ("orient3", "consumer"))
-    print()
-    for t in names:
-        m = E.target_check(summ, t, noises=tn) if tn else []
-        print(f"{t}: {len(m)} misses ({'+'.join(tn)}), CPU {secs[t]:.1f} s")
-        if a.v:
-            for c, nz, why in sorted(m):
-                print(f"    {c} / {nz}: {why}")
+    print_misses(summ, names, noises, secs, verbose=a.v)
     print(f"\n{time.perf_counter() - t0:.0f} s wall")
     return 0
 

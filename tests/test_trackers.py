@@ -457,6 +457,18 @@ def test_body_rolling_rings_geometry():
             assert np.degrees(ph) == pytest.approx(deg, abs=1e-6)
 
 
+def _peel_errors(sc, **kw):
+    """The contact tracker on a peeling take-off scenario: (worst horizontal
+    take-off velocity error over the first 3 flight frames, m/s; final
+    horizontal position error, m; |bias| just before take-off, m/s²)."""
+    k2 = sc["take_off"]
+    tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
+    r = tr.run(sc["posture"], sc["acc"], sc["dt"])
+    ev = np.linalg.norm(r.info["vel"][k2:k2 + 3, :2] - sc["vel"][k2:k2 + 3, :2], axis=1).max()
+    ep = np.linalg.norm(r.pos[-1, :2] - sc["pos"][-1, :2])
+    return ev, ep, np.abs(r.info["bias"][k2 - 1, :2]).max()
+
+
 @pytest.mark.parametrize("v_peel", [0.3, 0.8])
 def test_peeling_toe_take_off_velocity(v_peel):
     """A foot that slides through the last 6 stance frames before a ballistic
@@ -466,17 +478,10 @@ def test_peeling_toe_take_off_velocity(v_peel):
     (``n_rollback=0``) the lock follows the point and the flight starts
     0.05–0.2 m/s off and lands 3–8 cm off."""
     sc = S.peeling_take_off(v_peel=v_peel)
-    k2 = sc["take_off"]
-    def run(**kw):
-        tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
-        r = tr.run(sc["posture"], sc["acc"], sc["dt"])
-        ev = np.linalg.norm(r.info["vel"][k2:k2 + 3, :2] - sc["vel"][k2:k2 + 3, :2], axis=1).max()
-        ep = np.linalg.norm(r.pos[-1, :2] - sc["pos"][-1, :2])
-        return ev, ep
-    ev, ep = run()
+    ev, ep, _ = _peel_errors(sc)
     assert ev < 0.03, ev            # analytic take-off velocity within 3 cm/s
     assert ep < 0.01, ep
-    ev0, ep0 = run(n_rollback=0)
+    ev0, ep0, _ = _peel_errors(sc, n_rollback=0)
     assert ev0 > 0.15 * v_peel and ep0 > 0.03, (ev0, ep0)
 
 
@@ -492,18 +497,9 @@ def test_slide_detector_holds_reference_through_long_slide(n_peel):
     start of the slide the whole slide is undone and the bias is not taught:
     analytic take-off velocity and landing within 1 cm(/s), bias < 0.01."""
     sc = S.peeling_take_off(v_peel=0.6, n_peel=n_peel)
-    k2 = sc["take_off"]
-
-    def run(**kw):
-        tr = make_tracker("contact", sc["body"], rate=64.0, start_pos=sc["pos"][0], start_vel=sc["vel"][0], **kw)
-        r = tr.run(sc["posture"], sc["acc"], sc["dt"])
-        ev = np.linalg.norm(r.info["vel"][k2:k2 + 3, :2] - sc["vel"][k2:k2 + 3, :2], axis=1).max()
-        ep = np.linalg.norm(r.pos[-1, :2] - sc["pos"][-1, :2])
-        return ev, ep, np.abs(r.info["bias"][k2 - 1, :2]).max()
-
-    ev, ep, b = run(slide_v=0.5)
+    ev, ep, b = _peel_errors(sc, slide_v=0.5)
     assert ev < 0.01 and ep < 0.01 and b < 0.01, (ev, ep, b)
-    ev0, ep0, b0 = run()
+    ev0, ep0, b0 = _peel_errors(sc)
     assert ev0 > 0.1 and ep0 > 0.05 and b0 > 0.3, (ev0, ep0, b0)
 
 
