@@ -254,18 +254,21 @@ class Take:
         them in frame time (a batch conversion can look ahead; the live path
         holds the last sample).  Longer dropouts, and those at the start or
         end, stay held."""
-        q, _ = self._bridged_device_quat()
-        q = Q.mul(q, Q.conj(self.calibration["mount"])[None])
+        return self._segments(self._bridged_device_quat()[0])
+
+    def _segments(self, q_dev):
+        q = Q.mul(q_dev, Q.conj(self.calibration["mount"])[None])
         return Q.make_continuous(q, axis=0)
 
     def posture(self) -> np.ndarray:
         """Contact points relative to the pelvis, world axes (N, P, 3), m."""
         return self.body.fk(self.segment_quat())
 
-    def _pelvis_acc(self):
+    def _pelvis_acc(self, bridged=None):
         """(a (N, 3), ok (N,)): the world acceleration of :meth:`pelvis_acc_world`
-        and the rows where it is measured or bridged."""
-        q, q_ok = self._bridged_device_quat()
+        and the rows where it is measured or bridged (``bridged``: the
+        result of :meth:`_bridged_device_quat`, if already at hand)."""
+        q, q_ok = self._bridged_device_quat() if bridged is None else bridged
         a = Q.rotate(q[:, PELVIS], self.acc) + GRAVITY
         meas = self.acc_valid & q_ok[:, PELVIS]      # a received sample, rotated by a measured/bridged quaternion
         if meas.all():
@@ -291,3 +294,12 @@ class Take:
         time, world frame) across gaps of at most :data:`MAX_BRIDGED_GAP` s,
         else the previous value is held (zero before the first)."""
         return self._pelvis_acc()[0]
+
+    def tracker_inputs(self):
+        """``(posture (N, P, 3) m, pelvis acceleration (N, 3) m/s², pelvis_ok
+        (N,))`` — :meth:`posture`, :meth:`pelvis_acc_world` and
+        :meth:`pelvis_ok` from one bridging of the dropouts (what
+        :func:`core.trackers.track_take` feeds a tracker)."""
+        bridged = self._bridged_device_quat()
+        acc, ok = self._pelvis_acc(bridged)
+        return self.body.fk(self._segments(bridged[0])), acc, ok

@@ -446,6 +446,10 @@ def test_short_dropouts_are_bridged_by_slerp_and_linear_acc_long_ones_held():
     np.testing.assert_allclose(take.pelvis_acc_world(), acc_world, atol=1e-9)
     ok = take.pelvis_ok()
     assert ok.all()
+    p_in, a_in, ok_in = take.tracker_inputs()   # the trackers' one-pass version of the three
+    np.testing.assert_array_equal(p_in, take.posture())
+    np.testing.assert_array_equal(a_in, take.pelvis_acc_world())
+    np.testing.assert_array_equal(ok_in, ok)
     br = bridge_gaps(take.frame_index, take.valid, short)[3]
     assert br[10:10 + short, 3].all() and not br[50:50 + short + 1, 4].any() and not br[n - 3:, 6].any()
     # a pelvis gap one frame too long is not usable: predicted through

@@ -206,9 +206,7 @@ def track_take(take, tracker=DEFAULT_TRACKER, smooth=False, **params) -> TrackRe
         raise OrientInputError(take.header.get("path", "<take>") if take.header else "<take>", None,
                                "strictly increasing frame indices", "a repeated or decreasing index")
     grid, rows = take.on_frame_grid()
-    valid = grid.pelvis_ok()
-    posture = grid.posture()
-    acc = grid.pelvis_acc_world()
+    posture, acc, valid = grid.tracker_inputs()
     if rows is not None and truth_vel is not None:
         truth_vel = truth_vel[np.searchsorted(rows, np.arange(rows[-1] + 1), side="right") - 1]
     kw = {"smooth": True} if smooth else {}
