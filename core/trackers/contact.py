@@ -866,21 +866,14 @@ class ContactTracker(Tracker):
             adv = self._advance
             p_l, acc_l, vj_l, prior_l, probs_l, u_l = list(p), list(acc), list(vj), list(prior), list(probs), list(u)
             vj_l[0] = None
-            if lock_w is None:
-                for k in range(n):
-                    v_k = vj_l[k] if valid_l[k] else None
-                    anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k],
-                                      probs_l[k], u_l[k], ff_l[k], uv_l[k])
-                    states[k] = st
-                    locked_l[k] = self._lock >= 0
-            else:
-                w_l = list(np.ascontiguousarray(np.broadcast_to(np.asarray(lock_w, float), (n, npts))))
-                for k in range(n):
-                    v_k = vj_l[k] if valid_l[k] else None
-                    anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k],
-                                      probs_l[k], u_l[k], ff_l[k], uv_l[k], w_l[k])
-                    states[k] = st
-                    locked_l[k] = self._lock >= 0
+            w_l = [None] * n if lock_w is None else \
+                list(np.ascontiguousarray(np.broadcast_to(np.asarray(lock_w, float), (n, npts))))
+            for k in range(n):
+                v_k = vj_l[k] if valid_l[k] else None
+                anchor_l[k] = adv(p_l[k], acc_l[k], dt, valid_l[k], v_k, prior_l[k], ilow_l[k], zmin_l[k],
+                                  probs_l[k], u_l[k], ff_l[k], uv_l[k], w_l[k])
+                states[k] = st
+                locked_l[k] = self._lock >= 0
         finally:
             self._record = None
         anchor = np.array(anchor_l, np.int64)
