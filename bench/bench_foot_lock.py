@@ -15,7 +15,8 @@ simulation's truth labels (``take.truth.contacts``) have the foot down,
 the planted point being the lowest truly-in-contact foot point — a check
 that does not come from the tracker the lock uses.
 
-    PYTHONPATH=$PWD .venv/bin/python bench/bench_foot_lock.py [--takes walk,run] [--scale 0.9]
+    PYTHONPATH=$PWD .venv/bin/python bench/bench_foot_lock.py [--takes walk,run] [--scale 0.9] \
+        [--tracker contact|body]
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--takes", default="walk,run,handstand,roll")
     ap.add_argument("--scale", type=float, default=0.9, help="Mixamo rig size / performer size (default 0.9)")
+    ap.add_argument("--tracker", default=None, help="tracker whose contacts the lock uses (default: the add-on's)")
     args = ap.parse_args(argv)
     import bpy
 
@@ -74,7 +76,8 @@ def main(argv=None):
                 target = None if rig == "orient" else scaled_mixamo(bpy, take.body, args.scale, "mixamo")
                 t0 = time.perf_counter()
                 r = importer.import_take(bpy.context, str(path), target=target, frame_rate_mode="TAKE",
-                                         key_contacts=True, foot_lock=lock)
+                                         key_contacts=True, foot_lock=lock,
+                                         tracker=args.tracker)
                 dt = time.perf_counter() - t0
                 m = importer.target_bone_map(r.obj)
                 feet = {s: m[f"foot_{s}"] for s in "lr"}

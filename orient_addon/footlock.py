@@ -19,20 +19,28 @@ Method (numpy, vectorised over frames; world Z-up, metres):
    (``p_on`` / ``p_off``).  The *anchor* is the foot point most likely in
    contact; while it stays the same it holds its world position (heel at
    touchdown, then the ball at heel-off: the foot rolls over its ball
-   instead of the ankle being nailed down); after lift-off the offset fades
+   instead of the ankle being nailed down).  When the anchor changes within
+   a contact, the new point is held where the *locked* foot has it, so the
+   offset gathered since touchdown carries over (re-planting it where the
+   free foot has it would jump the foot back by the free foot's slide,
+   2–4 cm per change on the sample walk).  After lift-off the offset fades
    out over ``release_s`` seconds (no pop).
-3. Two-bone IK per frame (:func:`two_bone_ik`): bend the knee about its
+3. Pelvis drop (:func:`pelvis_drop`): where a goal is farther from the hip
+   than 99.8 % of the leg (a smaller rig's straight stance leg plus the
+   held offset), the root goes down just enough, smoothed over 0.15 s and
+   capped at 5 % of the leg (≤ 11 mm on the sample walk on a 0.9× rig).
+   Two-bone IK per frame (:func:`two_bone_ik`): bend the knee about its
    current bend axis to the law-of-cosines angle for the hip–target
    distance, then swing the leg about the hip onto the target.  The foot
-   bone keeps its world rotation.  Targets beyond reach stop at 99.9 % of
-   the leg's length.
+   bone keeps its world rotation.  Targets still beyond reach stop at
+   99.9 % of the leg's length.
 4. The new thigh and shank world rotations go back into segment rotations
    (``q_s = W_b ⊗ a_b* ⊗ q_s0``, the inverse of the retarget's
    ``W_b = D_s ⊗ a_b``), so the keys come from the one keying path.
 
 :func:`anchor_skate` measures the slide: the horizontal path length of
-the planted (anchor) point while the foot is in contact, in total (m) and
-per second of contact (m/s).
+the planted (anchor) point while the foot is in contact, the step where
+the anchor changes included, in total (m) and per second of contact (m/s).
 """
 
 from __future__ import annotations
@@ -90,12 +98,15 @@ def lock_targets(ankle, points, anchor, contact, rate, release_s=0.15):
     """Ankle goals (N, 3).  A contact is split into runs of one anchor
     point (the foot point most likely in contact: heel at touchdown, ball
     at heel-off, so the foot rolls over instead of the ankle being nailed
-    down); during a run the anchor point holds its position at the run's
-    start and the ankle goal is ``ankle + (held − point)``.  For
+    down); during a run the anchor point holds one position and the ankle
+    goal is ``ankle + (held − point)``.  ``held`` is the point's position at
+    the run's start on the free foot at touchdown, and on the *locked* foot
+    (the previous frame's goal) where the anchor changes within a contact,
+    so the foot rolls onto the new point without jumping.  For
     ``release_s`` s after lift-off the last offset fades linearly to zero
     (no pop).  Elsewhere the free ankle.  ``points`` (N, K, 3) the foot's
-    points on the rig, ``anchor`` (N,) index into K.  The loop runs over
-    runs (a few per second), not frames."""
+    points on the rig (free foot), ``anchor`` (N,) index into K, world m.
+    The loop runs over runs (a few per second), not frames."""
     ankle = np.asarray(ankle, dtype=float)
     n = len(ankle)
     goal = ankle.copy()
@@ -109,7 +120,13 @@ def lock_targets(ankle, points, anchor, contact, rate, release_s=0.15):
     for s, e_max in zip(starts, run_end):
         stop = np.flatnonzero(~c[s:e_max + 1])          # the run ends at lift-off or at the next anchor
         e = s + (stop[0] - 1 if len(stop) else e_max - s)
-        held = pt[s]
+        if s > 0 and c[s - 1]:
+            # the anchor changes within a contact (the foot rolls onto another point): the new
+            # point is held where the locked foot had it, not where the free foot has it — else
+            # the offset gathered so far snaps back and the foot jumps by the free foot's slide
+            held = points[s - 1, anchor[s]] + (goal[s - 1] - ankle[s - 1])
+        else:
+            held = pt[s]
         goal[s:e + 1] = ankle[s:e + 1] + (held - pt[s:e + 1])
         if e + 1 < n and not c[e + 1]:                     # lift-off: fade the offset out
             off = goal[e] - ankle[e]
@@ -142,11 +159,45 @@ def two_bone_ik(hip, knee, ankle, target):
     return r_hip, r_knee
 
 
+def pelvis_drop(hips, goals, lengths, locked, rate, reach=0.998, smooth_s=0.15, max_frac=0.05):
+    """(N,) how far (m, ≥ 0) the pelvis goes down so that every locked
+    ankle goal is within ``reach`` × the leg's length of its hip.
+
+    A planted foot's goal can end up farther from the hip than the leg is
+    long (a smaller rig's straight stance leg plus the offset the lock has
+    gathered); a two-bone IK would then stop short and the foot slide.
+    Per leg the drop ``d`` solves ``|g − h + d·ẑ| = reach·L`` (its smaller
+    root), ``hips``/``goals`` lists of (N, 3) world m, ``lengths`` of (N,)
+    m, ``locked`` of (N,) bool (frames whose goal is not the free ankle).
+    The largest drop of the legs is capped at ``max_frac`` × the shortest
+    leg and smoothed so the pelvis does not jerk: a running maximum then a
+    running mean, both ``smooth_s`` s wide, which never falls below the
+    drop a frame needs."""
+    n = len(hips[0])
+    need = np.zeros(n)
+    for h, g, L, on in zip(hips, goals, lengths, locked):
+        v = np.asarray(g, dtype=float) - np.asarray(h, dtype=float)
+        r = reach * np.asarray(L, dtype=float)
+        vv, vz = np.einsum("ni,ni->n", v, v), v[:, 2]
+        disc = vz ** 2 - (vv - r ** 2)
+        d = np.where(disc >= 0, -vz - np.sqrt(np.maximum(disc, 0.0)), -vz)
+        need = np.maximum(need, np.where(on & (vv > r ** 2), np.clip(d, 0.0, None), 0.0))
+    need = np.minimum(need, max_frac * np.min(lengths, axis=0))
+    if not need.any():
+        return need
+    half = max(int(round(0.5 * smooth_s * rate)), 1)
+    win = 2 * half + 1
+    swv = np.lib.stride_tricks.sliding_window_view
+    peak = swv(np.pad(need, half, mode="edge"), win).max(axis=1)
+    return swv(np.pad(peak, half, mode="edge"), win).mean(axis=1)
+
+
 def apply_foot_lock(rig, rm, body, seg_quat, root_world, contact_prob, rate, p_on=0.6, p_off=0.4,
                     release_s=0.15):
-    """Segment rotations (N, 15, 4) with both legs IK-locked where their
-    foot is in contact (see the module docstring); returns
-    ``(seg_quat, info)`` with the masks and the ankle goals per side.
+    """Segment rotations (N, 15, 4) and root path (N, 3) with both legs
+    IK-locked where their foot is in contact (see the module docstring);
+    returns ``(seg_quat, root_world, info)`` with the masks, the ankle goals
+    per side and the pelvis drop (m).
 
     The foot's points on the rig are the source's (``body.fk``) about the
     source ankle, scaled by the retarget's ``k``, about the rig's ankle."""
@@ -155,19 +206,34 @@ def apply_foot_lock(rig, rm, body, seg_quat, root_world, contact_prob, rate, p_o
     names = list(body.point_names)
     posture = body.fk(seg)                                   # (N, P, 3) source points about the pelvis
     prob = np.asarray(contact_prob, dtype=float)
-    info = {}
+    info, legs = {}, {}
     for side in "lr":
         segs = [f"thigh_{side}", f"shank_{side}", f"foot_{side}"]
         if any(s not in rm.mapping for s in segs):
             continue
         bt, bs, bf = (rig.index[rm.mapping[s]] for s in segs)
-        hip, knee, ankle = heads[:, bt], heads[:, bs], heads[:, bf]
+        ankle = heads[:, bf]
         idx = [names.index(p) for p in FOOT_POINTS[side] if p in names]
         src_ankle = posture[:, names.index(f"joint:foot_{side}")]
         pts = ankle[:, None] + rm.scale * (posture[:, idx] - src_ankle[:, None])
         anchor = np.argmax(prob[:, idx], axis=1)
         contact = contact_mask(prob, names, side, p_on, p_off)
         goal = lock_targets(ankle, pts, anchor, contact, rate, release_s)
+        legs[side] = (segs, (bt, bs, bf), goal)
+        info[side] = {"contact": contact, "goal": goal, "anchor": anchor, "points": pts}
+    root = np.array(root_world, dtype=float, copy=True)
+    drop = np.zeros(len(seg))
+    if legs:
+        hips = [heads[:, b[0]] for _, b, _ in legs.values()]
+        lengths = [np.linalg.norm(heads[:, b[1]] - heads[:, b[0]], axis=1)
+                   + np.linalg.norm(heads[:, b[2]] - heads[:, b[1]], axis=1) for _, b, _ in legs.values()]
+        goals = [g for _, _, g in legs.values()]
+        locked = [np.any(g != heads[:, b[2]], axis=1) for _, b, g in legs.values()]
+        drop = pelvis_drop(hips, goals, lengths, locked, rate)
+    down = drop[:, None] * np.array([0.0, 0.0, 1.0])
+    root -= down                                             # the whole rig moves with its root
+    for side, (segs, (bt, bs, bf), goal) in legs.items():
+        hip, knee, ankle = heads[:, bt] - down, heads[:, bs] - down, heads[:, bf] - down
         r_hip, r_knee = two_bone_ik(hip, knee, ankle, goal)
         w_thigh = Q.mul(r_hip, world[:, bt])
         w_shank = Q.mul(Q.mul(r_hip, r_knee), world[:, bs])
@@ -175,18 +241,26 @@ def apply_foot_lock(rig, rm, body, seg_quat, root_world, contact_prob, rate, p_o
             si = SEGMENT_INDEX[s]
             seg[:, si] = Q.mul(Q.mul(wq, Q.conj(rm.aligned[b])[None]), rm.src_rest[si][None])
         # the foot keeps its world rotation: its segment rotation is its own
-        info[side] = {"contact": contact, "goal": goal, "anchor": anchor, "points": pts}
-    return seg, info
+    info["pelvis_drop"] = drop
+    return seg, root, info
 
 
 def anchor_skate(points, anchor, contact, rate):
-    """Slide of the planted point: horizontal path length of the anchor
-    point over frames where the foot is in contact and the anchor did not
-    change (m, and m per second of such frames)."""
-    n = len(anchor)
-    pt = np.asarray(points)[np.arange(n), anchor]
-    step = np.linalg.norm(np.diff(pt[:, :2], axis=0), axis=1)
-    ok = contact[1:] & contact[:-1] & (anchor[1:] == anchor[:-1])
+    """Slide of the planted point: horizontal path length (m) of the
+    anchor point over frames where the foot is in contact in this frame
+    and the one before, and that per second of such frames (m/s).
+
+    Each frame counts the step of *this* frame's anchor point since the
+    frame before, also where the anchor has just changed (the foot rolled
+    onto another point): a lock that re-plants the new point somewhere
+    else shows there as the jump it is.  ``points`` (N, K, 3) world m,
+    ``anchor`` (N,) index into K, ``contact`` (N,) bool."""
+    p = np.asarray(points, dtype=float)
+    a = np.asarray(anchor)
+    c = np.asarray(contact, dtype=bool)
+    i = np.arange(1, len(a))
+    step = np.linalg.norm(p[i, a[i], :2] - p[i - 1, a[i], :2], axis=1)
+    ok = c[1:] & c[:-1]
     total = float(step[ok].sum())
     secs = float(ok.sum()) / float(rate)
     return total, (total / secs if secs > 0 else 0.0)

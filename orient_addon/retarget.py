@@ -447,8 +447,8 @@ def apply_retarget(obj, body, frames, seg_quat, pelvis_pos, name, mapping=None, 
         from . import footlock
 
         rm = retarget_map(body, rig, mapping, scale=scale)
-        seg_quat, lock = footlock.apply_foot_lock(rig, rm, body, seg_quat, res.root_world, foot_lock_prob,
-                                                  fps or keying._scene_fps(obj))
+        seg_quat, res.root_world, lock = footlock.apply_foot_lock(
+            rig, rm, body, seg_quat, res.root_world, foot_lock_prob, fps or keying._scene_fps(obj))
         res.info["foot_lock"] = lock
     act = keying.key_motion(obj, frames, seg_quat, res.root_world, res.mapping, name, seg_rest=seg_rest,
                             contact_prob=contact_prob, point_names=point_names, stash=stash, measured=measured,

@@ -515,13 +515,14 @@ def test_live_contacts_overlay_sits_on_the_floor():
 
 
 # ------------------------------------------------------------------ foot locking
-@pytest.mark.parametrize("tracker, limit", [("contact", 0.01), ("body", 0.015)])
-def test_foot_lock_holds_planted_feet_on_a_smaller_mixamo_rig(tracker, limit):
+@pytest.mark.parametrize("tracker", ["contact", "body"])
+def test_foot_lock_holds_planted_feet_on_a_smaller_mixamo_rig(tracker):
     """Foot locking on a Mixamo-style rig 0.9× the performer: measured on
-    Blender's evaluated pose, the planted point of each foot slides < 1 cm/s
-    while in contact (unlocked ≈ 11 cm/s) with the contact tracker's
-    probabilities; with the body tracker's it is 1.29 cm/s (the
-    < 1 cm/s target missed, bound 1.5 cm/s); the feet keep their world
+    Blender's evaluated pose (every 2nd frame), the planted point of each
+    foot slides < 1 cm/s while in contact (unlocked ≈ 10 cm/s), with either
+    tracker's probabilities — the step where the anchor changes counted
+    too; the pelvis goes down by at most ~1 cm (to keep the planted foot
+    within the leg's reach) and never up; the feet keep their world
     rotation, and the knees bend the same way as without the lock."""
     import sys as _sys
 
@@ -561,7 +562,12 @@ def test_foot_lock_holds_planted_feet_on_a_smaller_mixamo_rig(tracker, limit):
         out[lock] = (skate, heads, rots, m)
     before, after = np.mean(out[False][0]), np.mean(out[True][0])
     print(f"foot skate on the 0.9x Mixamo rig: {100 * before:.1f} cm/s -> {100 * after:.2f} cm/s")
-    assert before > 0.05 and after < limit
+    assert before > 0.05 and after < 0.01
+    hips_free, hips_locked = out[False][1][out[False][3]["thigh_l"]], out[True][1][out[True][3]["thigh_l"]]
+    drop = hips_free[:, 2] - hips_locked[:, 2]
+    print(f"pelvis drop: max {1000 * drop.max():.1f} mm")
+    assert drop.min() > -1e-4 and drop.max() < 0.015
+    assert np.abs(hips_free[:, :2] - hips_locked[:, :2]).max() < 1e-4
     m = out[True][3]
     for f, pose in out[True][2].items():
         for b in (m["foot_l"], m["foot_r"]):
