@@ -13,10 +13,12 @@ the lock's hysteresis), both feet summed (m), and per second of contact
 (cm/s, mean of the feet).  "truth contacts": the same slide where the
 simulation's truth labels (``take.truth.contacts``) have the foot down,
 the planted point being the lowest truly-in-contact foot point — a check
-that does not come from the tracker the lock uses.
+that does not come from the tracker the lock uses.  ``--detail`` adds,
+per foot and locked take, the diagnosis: how often the anchor changes
+within a contact and how much of the slide happens at those frames.
 
     PYTHONPATH=$PWD .venv/bin/python bench/bench_foot_lock.py [--takes walk,run] [--scale 0.9] \
-        [--tracker contact|body]
+        [--tracker contact|body] [--detail]
 """
 
 from __future__ import annotations
@@ -53,11 +55,20 @@ def ankle_paths(bpy, obj, bones, frames):
     return out
 
 
+def anchor_changes(points, anchor, contact):
+    """Frames where the anchor changes within a contact: how many, the
+    horizontal step (m) of the new anchor point there summed and at most."""
+    i = np.flatnonzero(contact[1:] & contact[:-1] & (anchor[1:] != anchor[:-1])) + 1
+    step = np.linalg.norm(points[i, anchor[i], :2] - points[i - 1, anchor[i], :2], axis=1)
+    return len(i), float(step.sum()), float(step.max()) if len(i) else 0.0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--takes", default="walk,run,handstand,roll")
     ap.add_argument("--scale", type=float, default=0.9, help="Mixamo rig size / performer size (default 0.9)")
     ap.add_argument("--tracker", default=None, help="tracker whose contacts the lock uses (default: the add-on's)")
+    ap.add_argument("--detail", action="store_true", help="per foot: anchor changes and the slide at them")
     args = ap.parse_args(argv)
     import bpy
 
@@ -89,6 +100,7 @@ def main(argv=None):
                 posture = take.body.fk(take.segment_quat())
                 names = list(take.body.point_names)
                 tot, rate_, truth_rate = [], [], []
+                details = []
                 truth = np.asarray(take.truth.contacts, dtype=bool) if take.truth is not None else None
                 for s, b in feet.items():
                     c = contact_mask(prob, names, s)
@@ -99,6 +111,8 @@ def main(argv=None):
                     a, v = footlock.anchor_skate(pts, anchor, c, take.rate)
                     tot.append(a)
                     rate_.append(v)
+                    if args.detail and lock:
+                        details.append((s, *anchor_changes(pts, anchor, c), a))
                     if truth is not None:
                         # against the simulation's truth labels: the foot is in contact where one of its
                         # points truly is; the planted point is the lowest truly-in-contact one on the rig
@@ -113,6 +127,9 @@ def main(argv=None):
                   f"{res[True][0]:.3f} m ({100 * res[True][1]:.1f} cm/s); truth contacts "
                   f"{100 * res[False][3]:.1f} -> {100 * res[True][3]:.1f} cm/s; bake {res[False][2]:.2f} s -> "
                   f"{res[True][2]:.2f} s", flush=True)
+            for side, n_ch, at_ch, max_ch, total in details if args.detail else ():
+                print(f"    locked, foot {side}: {n_ch} anchor changes in contact, slide at them {100 * at_ch:.2f} cm "
+                      f"(max {100 * max_ch:.2f} cm), elsewhere {100 * (total - at_ch):.2f} cm", flush=True)
     return rows
 
 
