@@ -43,6 +43,9 @@ from .errors import OrientInputError
 MODES = ("BONE", "OBJECT", "IN_PLACE")
 #: Default Gaussian sigma of the ground path and heading, seconds (a walking
 #: stride is ≈ 1.1 s: a 0.4 s sigma keeps < 8 % of the stride-rate sway).
+#: The animator's choice (``orient convert --root-smoothing``, the Bake's
+#: *Root smoothing*): 0 puts the raw pelvis path on the root, larger values
+#: leave more of the sway on the pelvis bone.
 DEFAULT_SMOOTH_S = 0.4
 
 
@@ -53,6 +56,20 @@ def parse_mode(value, option="--root-motion") -> str:
     if key not in MODES:
         raise OrientInputError(option, None, "one of bone, object, in-place", value)
     return key
+
+
+def parse_smoothing(value, option="--root-smoothing") -> float:
+    """A ground-path smoothing (Gaussian sigma, seconds): a finite number
+    ≥ 0 (0 = the raw pelvis path); anything else is an
+    :class:`OrientInputError` naming ``option``."""
+    try:
+        v = float(str(value).strip()) if isinstance(value, str) else float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and v >= 0.0):
+        raise OrientInputError(option, None, "a smoothing in seconds, 0 or more (e.g. 0.4; 0 = the raw pelvis path)",
+                               value)
+    return v
 
 
 @dataclass
@@ -98,12 +115,16 @@ def split_root_motion(pelvis_world, pelvis_delta, rate, mode="BONE", smooth_s=DE
 
     pelvis_world: (N, 3) pelvis head, world m.  pelvis_delta: (N, 4) the
     pelvis rotation away from its rest (world).  rate: frames per second of
-    the arrays.  smooth_s: Gaussian sigma (s) of the ground path/heading.
+    the arrays.  smooth_s: Gaussian sigma (s) of the ground path/heading,
+    ≥ 0 (0: the ground path is the pelvis' own horizontal path and the
+    heading its own twist, so OBJECT leaves the pelvis bone no horizontal
+    offset from the object).
     """
     mode = parse_mode(mode, "root_motion")
+    smooth_s = parse_smoothing(smooth_s, "root_smoothing")
     p = np.asarray(pelvis_world, dtype=float)
     n = len(p)
-    sig = float(smooth_s) * float(rate)
+    sig = smooth_s * float(rate)
     ground = np.zeros((n, 3))
     ground[:, :2] = _smooth(p[:, :2], sig)
     heading = _smooth(heading_of(pelvis_delta), sig) if n else np.zeros(0)

@@ -65,7 +65,9 @@ class ConvertOptions:
     bone_map: a bone-map preset name for a studio rig (None = auto-detect);
     fps: "take" or a number (the scene rate the take is resampled to);
     preset: FBX preset; root_motion: BONE, OBJECT or IN_PLACE
-    (:func:`orient_addon.keying.key_motion`); foot_lock: IK-lock planted
+    (:func:`orient_addon.keying.key_motion`); root_smoothing: the ground
+    path's Gaussian sigma for OBJECT / IN_PLACE, seconds ≥ 0
+    (:mod:`core.root_motion`); foot_lock: IK-lock planted
     feet (:mod:`orient_addon.footlock`); noise / seed: simulation of mocap inputs;
     character: DeepMimic character file for .txt/.json mocap inputs;
     debug: print the full traceback of an internal error on stderr.
@@ -80,6 +82,7 @@ class ConvertOptions:
     fps: str = "take"
     preset: str = "unity"
     root_motion: str = "BONE"
+    root_smoothing: float = _root_motion.DEFAULT_SMOOTH_S
     foot_lock: bool = False
     noise: str = "orient3"
     seed: int = 0
@@ -98,6 +101,7 @@ class ConvertOptions:
         if self.preset not in export.PRESETS:
             raise OrientInputError("--preset", None, "one of " + ", ".join(export.PRESETS), self.preset)
         self.root_motion = _root_motion.parse_mode(self.root_motion)
+        self.root_smoothing = _root_motion.parse_smoothing(self.root_smoothing, "--root-smoothing")
         self.fps = str(self.fps).lower()
         if self.fps != "take":
             try:
@@ -308,6 +312,9 @@ def _metadata(obj, take, path, kind, tracker, opts, res):
     obj["orient_take_frames"] = int(take.n_frames)
     obj["orient_duration"] = float(take.duration)
     obj["orient_body"] = obj.get("orient_body") or js(take.body.to_dict())
+    obj["orient_root_motion"] = opts.root_motion
+    if opts.root_motion != "BONE":
+        obj["orient_root_smoothing"] = float(opts.root_smoothing)
     if res is not None and res.info:
         obj["orient_tracker_info"] = js({k: v for k, v in res.info.items() if np.ndim(v) == 0 or
                                          (hasattr(v, "__len__") and len(v) < 64)})
@@ -336,7 +343,8 @@ def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None, tim
             _set_fps(scene, float(opts.fps))
         r = importer.import_take(context, path, tracker=opts.tracker, tracker_params=opts.tracker_params,
                                  frame_rate_mode=mode, key_contacts=True, contact_markers=False,
-                                 name=name, take=take, root_motion=opts.root_motion, foot_lock=opts.foot_lock)
+                                 name=name, take=take, root_motion=opts.root_motion, foot_lock=opts.foot_lock,
+                                 root_smoothing=opts.root_smoothing)
         obj, n, tracker, res = r.obj, r.n_frames, r.tracker, None
         frames_end = r.frame_end
     else:
@@ -347,7 +355,8 @@ def convert_scene(context, path, opts: ConvertOptions, take=None, kind=None, tim
         obj = load_rig(context, rig_spec, take.body)
         act, rr = retarget.apply_retarget(obj, take.body, frames, q, p, name, preset=opts.bone_map,
                                           contact_prob=c, point_names=list(take.body.point_names),
-                                          root_motion=opts.root_motion, measured=take.measured,
+                                          root_motion=opts.root_motion, root_smooth=opts.root_smoothing,
+                                          measured=take.measured,
                                           foot_lock_prob=c if opts.foot_lock else None)
         act["orient_take"] = os.fspath(path)
         act["orient_tracker"] = str(tracker)
@@ -610,6 +619,10 @@ def add_arguments(p):
                    help="where the path goes: the pelvis bone (default), the armature object (ground path "
                         "and heading; the pelvis keeps height and sway) or in-place (no horizontal motion; "
                         "the removed path keyed as the custom properties orient_root_x/_y/_heading)")
+    p.add_argument("--root-smoothing", default=str(_root_motion.DEFAULT_SMOOTH_S), metavar="SECONDS",
+                   help="object / in-place: Gaussian sigma of the root's ground path and heading, seconds "
+                        f"(default {_root_motion.DEFAULT_SMOOTH_S:g}; 0 = the raw pelvis path, larger leaves more "
+                        "hip sway on the pelvis bone)")
     p.add_argument("--foot-lock", action="store_true",
                    help="hold each foot's planted point where the tracker has it in contact (two-bone IK)")
     p.add_argument("--jobs", "-j", type=int, default=1, help="files converted in parallel processes (default 1)")
@@ -629,6 +642,7 @@ def options_from_args(args) -> ConvertOptions:
     return ConvertOptions(outdir=args.outdir, formats=args.format, tracker=args.tracker, tracker_params=params,
                           rig=args.rig, bone_map=args.bone_map, fps=args.fps, preset=args.preset,
                           root_motion=getattr(args, "root_motion", "bone"),
+                          root_smoothing=getattr(args, "root_smoothing", _root_motion.DEFAULT_SMOOTH_S),
                           foot_lock=bool(getattr(args, "foot_lock", False)),
                           noise=args.noise, seed=args.seed, character=args.character,
                           debug=bool(getattr(args, "debug", False)))

@@ -57,7 +57,7 @@ def convert_options(context, outdir):
                                   fps="take" if s.frame_rate_mode == "TAKE" else
                                   str(context.scene.render.fps / context.scene.render.fps_base),
                                   preset=s.export_preset.lower(), root_motion=s.root_motion,
-                                  foot_lock=bool(s.foot_lock))
+                                  root_smoothing=float(s.root_smoothing), foot_lock=bool(s.foot_lock))
 
 
 def export_current(context, outdir):

@@ -69,13 +69,15 @@ def live_solver(obj, body):
 def import_take(context, filepath, tracker=None, tracker_params=None, frame_rate_mode="KEEP",
                 target=None, key_contacts=True, contact_markers=False, calibrate=None,
                 calib_seconds=1.0, name=None, progress=None, take=None, root_motion="BONE", smooth=False,
-                foot_lock=False):
+                foot_lock=False, root_smoothing=_root_motion.DEFAULT_SMOOTH_S):
     """Import one take onto ``target`` (None: create Orient's armature).
 
     ``calibrate``: None (use the take's stored calibration) or "T"/"N" to
     recompute the mounts from the first ``calib_seconds`` of the take.
     ``root_motion``: ``'BONE'``, ``'OBJECT'`` or ``'IN_PLACE'``
-    (:func:`orient_addon.keying.key_motion`).  ``smooth``: the tracker's
+    (:func:`orient_addon.keying.key_motion`); ``root_smoothing``: the
+    Gaussian sigma (s, ≥ 0) of the ground path and heading for OBJECT and
+    IN_PLACE (:mod:`core.root_motion`).  ``smooth``: the tracker's
     offline smoother (``track_take(smooth=True)``).  ``foot_lock``: hold
     each foot where the tracker has it in contact (two-bone IK on the rig,
     :mod:`orient_addon.footlock`).
@@ -99,6 +101,7 @@ def import_take(context, filepath, tracker=None, tracker_params=None, frame_rate
     if calibrate:
         calibration.calibrate_take(take, 0.0, calib_seconds, calibrate)
     root_motion = _root_motion.parse_mode(root_motion, "root_motion")
+    root_smoothing = _root_motion.parse_smoothing(root_smoothing, "root_smoothing")
     tracker = tracker or trackers.DEFAULT_TRACKER
     params = dict(tracker_params or {})
     if smooth:
@@ -139,12 +142,12 @@ def import_take(context, filepath, tracker=None, tracker_params=None, frame_rate
         act, _ = retarget.apply_retarget(obj, take.body, frames, q, p, name or take_name(filepath),
                                          mapping=bmap, contact_prob=c, point_names=names, measured=take.measured,
                                          root_motion=root_motion, fps=fps, progress=lambda f: step(0.5 + 0.5 * f),
-                                         foot_lock_prob=lock_prob)
+                                         foot_lock_prob=lock_prob, root_smooth=root_smoothing)
     else:
         act = keying.key_motion(
             obj, frames, q, p, bmap, name or take_name(filepath), seg_rest=own_body.rest_quat,
             contact_prob=c, point_names=names, progress=lambda f: step(0.5 + 0.5 * f), measured=take.measured,
-            root_motion=root_motion, fps=fps)
+            root_motion=root_motion, fps=fps, root_smooth=root_smoothing)
     act["orient_take"] = os.fspath(filepath)
     act["orient_tracker"] = str(tracker)
     keying.clear_contact_markers(scene)   # the markers describe the take just baked, no other

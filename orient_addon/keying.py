@@ -498,10 +498,13 @@ def key_motion(obj, frames, seg_quat, pelvis_pos, bone_map, name, *, seg_rest=No
     or ``'IN_PLACE'`` (no horizontal motion; the removed path keyed as the
     custom properties :data:`ROOT_KEYS`), see :mod:`core.root_motion`.
     ``fps``: the frames' rate (default the scene's), ``root_smooth``: the
-    ground path's Gaussian sigma (s).  The object's own transform is kept
-    in ``obj[BASE_KEY]`` once it is animated, and restored for every bake.
+    ground path's Gaussian sigma (s, ≥ 0; OBJECT and IN_PLACE only, recorded
+    as the Action's ``orient_root_smoothing``).  The object's own transform
+    is kept in ``obj[BASE_KEY]`` once it is animated, and restored for every
+    bake.
     """
     mode = RM.parse_mode(root_motion, "root_motion")
+    root_smooth = RM.parse_smoothing(root_smooth, "root_smoothing")
     M0 = base_matrix(obj)
     if BASE_KEY in obj.keys():
         obj.matrix_world = _to_blender_matrix(M0)   # a BONE/IN_PLACE bake after an OBJECT one
@@ -563,6 +566,8 @@ def key_motion(obj, frames, seg_quat, pelvis_pos, bone_map, name, *, seg_rest=No
     assign_action(obj, act, slot, stash=stash, frame_start=float(frames[0]) if len(frames) else 1.0)
     act["orient_frames"] = int(len(frames))
     act["orient_root_motion"] = mode
+    if mode != "BONE":
+        act["orient_root_smoothing"] = float(root_smooth)
     act["orient_unmeasured"] = ", ".join(B.SEGMENTS[i] for i in np.flatnonzero(~keyed))
     return act
 

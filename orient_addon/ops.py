@@ -54,7 +54,9 @@ class _Progress:
             self.wm.progress_end()
 
 
-def run_import(op, context, filepath, calibrate=None, root_motion=None):
+def run_import(op, context, filepath, calibrate=None, root_motion=None, root_smoothing=None):
+    """Import/Bake ``filepath`` with the scene's settings; ``root_motion`` and
+    ``root_smoothing`` override the scene's (the import dialog's own)."""
     s = _settings(context)
     prog = _Progress(context)
     t0 = time.perf_counter()
@@ -64,6 +66,7 @@ def run_import(op, context, filepath, calibrate=None, root_motion=None):
             frame_rate_mode=s.frame_rate_mode, target=s.target, key_contacts=s.key_contacts,
             contact_markers=s.contact_markers, calibrate=calibrate, calib_seconds=s.calib_seconds,
             progress=prog, root_motion=root_motion or s.root_motion, foot_lock=s.foot_lock,
+            root_smoothing=s.root_smoothing if root_smoothing is None else root_smoothing,
             smooth=s.offline_smoothing and tracker_ui.has_smoother(s.tracker))
     except OrientInputError as exc:
         return _user_error(op, exc)
@@ -96,9 +99,11 @@ class ORIENT_OT_import_take(Operator, ImportHelper):
         default="STORED")
     root_motion: EnumProperty(name="Root motion", description="Where the performer's path goes",
                               items=props.ROOT_MOTION_ITEMS, default="BONE")
+    root_smoothing: FloatProperty(**props.ROOT_SMOOTHING_PROP)
 
     def invoke(self, context, event):
         self.root_motion = _settings(context).root_motion
+        self.root_smoothing = _settings(context).root_smoothing
         return ImportHelper.invoke(self, context, event)
 
     def draw(self, context):
@@ -109,13 +114,16 @@ class ORIENT_OT_import_take(Operator, ImportHelper):
         col.prop(s, "target")
         col.prop(self, "recalibrate")
         col.prop(self, "root_motion")
+        if self.root_motion != "BONE":
+            col.prop(self, "root_smoothing")
         col.prop(s, "foot_lock")
         col.prop(s, "key_contacts")
         col.prop(s, "contact_markers")
 
     def execute(self, context):
         cal = None if self.recalibrate == "STORED" else self.recalibrate
-        return run_import(self, context, self.filepath, calibrate=cal, root_motion=self.root_motion)
+        return run_import(self, context, self.filepath, calibrate=cal, root_motion=self.root_motion,
+                          root_smoothing=self.root_smoothing)
 
 
 class ORIENT_OT_bake(Operator):

@@ -215,6 +215,8 @@ class ORIENT_PT_record(_OrientPanel, Panel):
         col = layout.column(align=True)
         col.prop(s, "frame_rate_mode", text="")
         col.prop(s, "root_motion", text="Root")
+        if s.root_motion != "BONE":
+            col.prop(s, "root_smoothing")
         col.prop(s, "foot_lock")
         row = col.row(align=True)
         row.prop(s, "key_contacts")

@@ -15,7 +15,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 from bpy.types import PropertyGroup
 
 from . import bonemap, tracker_ui
-from .compat import body as B, trackers
+from .compat import body as B, root_motion as RM, trackers
 
 TRACKER_LABELS = {
     "body": ("Whole body", "Every unit's accelerometer through the body's kinematic chain into the contact filter"),
@@ -114,6 +114,15 @@ ROOT_MOTION_ITEMS = (
     ("IN_PLACE", "In place", "No horizontal motion; the removed path is keyed as the custom properties "
                              "orient_root_x, orient_root_y and orient_root_heading for engines"),
 )
+#: The *Root smoothing* field (Bake's settings and ``orient.import_take``):
+#: the Gaussian sigma of the ground path and heading
+#: (:func:`core.root_motion.split_root_motion`), for OBJECT and IN_PLACE.
+ROOT_SMOOTHING_PROP = dict(
+    name="Root smoothing", default=RM.DEFAULT_SMOOTH_S, min=0.0, max=10.0, soft_max=2.0, step=5, precision=2,
+    unit="TIME_ABSOLUTE",
+    description=("Armature object / In place: how smooth the root's path and heading are (Gaussian sigma, "
+                 "seconds). 0: the root follows every step and the pelvis bone keeps no sway; larger: a "
+                 "steadier root and more of the hip sway left on the pelvis bone"))
 
 
 def _armature_poll(self, obj):
@@ -160,6 +169,7 @@ class OrientSceneSettings(PropertyGroup):
     root_motion: EnumProperty(
         name="Root motion", description="Where the performer's path goes in the baked Action",
         items=ROOT_MOTION_ITEMS, default="BONE")
+    root_smoothing: FloatProperty(**ROOT_SMOOTHING_PROP)
     frame_rate_mode: EnumProperty(
         name="Frame rate", description="How take samples map to scene frames",
         items=(("KEEP", "Keep scene rate", "Resample the take at the scene's frame rate"),

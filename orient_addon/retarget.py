@@ -424,7 +424,7 @@ def live_solver(obj, body, mapping):
 
 def apply_retarget(obj, body, frames, seg_quat, pelvis_pos, name, mapping=None, preset=None, scale=None,
                    contact_prob=None, point_names=None, stash=True, measured=None, root_motion="BONE", fps=None,
-                   progress=None, foot_lock_prob=None):
+                   progress=None, foot_lock_prob=None, root_smooth=None):
     """Retarget a motion onto armature ``obj`` and key it into a new Action
     (through :func:`orient_addon.keying.key_motion`, bulk keys, slotted on
     4.4+).  Returns ``(action, RetargetResult)``.
@@ -434,7 +434,9 @@ def apply_retarget(obj, body, frames, seg_quat, pelvis_pos, name, mapping=None, 
     measured (15,) bool or None: key only these segments' bones
     (:func:`orient_addon.keying.key_motion`).  ``foot_lock_prob`` (N, P):
     the tracker's contact probabilities — the feet are IK-locked where they
-    are in contact (:mod:`.footlock`).
+    are in contact (:mod:`.footlock`).  ``root_smooth``: the ground path's
+    Gaussian sigma (s) for ``root_motion`` OBJECT / IN_PLACE (None: the
+    default, :data:`core.root_motion.DEFAULT_SMOOTH_S`).
     """
     from . import keying
 
@@ -452,7 +454,8 @@ def apply_retarget(obj, body, frames, seg_quat, pelvis_pos, name, mapping=None, 
         res.info["foot_lock"] = lock
     act = keying.key_motion(obj, frames, seg_quat, res.root_world, res.mapping, name, seg_rest=seg_rest,
                             contact_prob=contact_prob, point_names=point_names, stash=stash, measured=measured,
-                            root_motion=root_motion, fps=fps, progress=progress)
+                            root_motion=root_motion, fps=fps, progress=progress,
+                            root_smooth=keying.RM.DEFAULT_SMOOTH_S if root_smooth is None else root_smooth)
     act["orient_retarget_scale"] = float(res.scale)
     return act, res
 

@@ -1,6 +1,6 @@
 """The animator's add-on on the bpy wheel: live preview against Bake on an
-A-pose rig, re-baking, root motion on the bone / the object / in place,
-the CLI's ``--root-motion``.
+A-pose rig, re-baking, root motion on the bone / the object / in place and
+its smoothing, the CLI's ``--root-motion`` and ``--root-smoothing``.
 
 Truth is what Blender itself evaluates (``matrix_world @ pose_bone.matrix``
 after ``frame_set`` or a depsgraph update), compared between two paths that
@@ -182,6 +182,90 @@ def test_root_motion_modes_give_one_world_pose(rig):
     assert act["orient_root_motion"] == "OBJECT"
 
 
+SMOOTHINGS = (0.0, 0.1, 0.4, 1.0)
+
+
+@pytest.mark.parametrize("rig", ["orient", "mixamo"])
+def test_root_smoothing_moves_sway_between_object_and_pelvis_bone(rig):
+    """OBJECT with *Root smoothing* 0 puts the whole horizontal pelvis path
+    on the object (the pelvis bone's horizontal offset from the object's
+    origin ≈ 0); larger values leave more sway on the bone (its RMS
+    horizontal offset grows with the value); and for every value the world
+    pose of every bone is the BONE bake's (Blender's evaluated pose: within
+    0.05°, the pelvis head within 1 mm).  The value is recorded on the
+    Action.  IN_PLACE with 0 leaves the pelvis no horizontal motion."""
+    take = read_take(WALK)
+
+    def bake(mode, smoothing):
+        target = None if rig == "orient" else retarget.build_rig_template(
+            bpy.context, "mixamo", take.body, name=f"mixamo_{mode}_{smoothing}")
+        return importer.import_take(bpy.context, str(WALK), target=target, frame_rate_mode="TAKE",
+                                    key_contacts=False, root_motion=mode, root_smoothing=smoothing,
+                                    name=f"walk_{mode}_{smoothing}")
+
+    ref = bake("BONE", 0.4)
+    objs = {sm: bake("OBJECT", sm).obj for sm in SMOOTHINGS}
+    flat = bake("IN_PLACE", 0.0).obj
+    for sm, o in objs.items():
+        assert o.animation_data.action["orient_root_smoothing"] == pytest.approx(sm)
+    assert "orient_root_smoothing" not in ref.action       # BONE has no ground path to smooth
+    bmap = importer.target_bone_map(ref.obj)
+    bones = sorted(set(bmap.values()))
+    root = bmap["pelvis"]
+    offsets = {sm: [] for sm in SMOOTHINGS}
+    worst_rot, worst_head, flat_extent, start = 0.0, 0.0, 0.0, None
+    for f in ref.frames[::7]:
+        bpy.context.scene.frame_set(int(f))
+        truth = world_pose(ref.obj, bones)
+        for sm, o in objs.items():
+            pose = world_pose(o, bones)
+            worst_rot = max(worst_rot, max(angle_deg(pose[b][0], truth[b][0]) for b in bones))
+            worst_head = max(worst_head, max(float(np.linalg.norm(pose[b][1] - truth[b][1])) for b in bones))
+            origin = np.array(o.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world.translation)
+            offsets[sm].append((pose[root][1] - origin)[:2])
+        head = world_pose(flat, [root])[root][1]
+        start = head if start is None else start
+        flat_extent = max(flat_extent, float(np.linalg.norm((head - start)[:2])))
+    rms = {sm: float(np.sqrt(np.mean(np.sum(np.square(v), axis=1)))) for sm, v in offsets.items()}
+    peak0 = float(np.max(np.linalg.norm(offsets[0.0], axis=1)))
+    print(f"{rig}: pelvis-bone horizontal RMS offset from the object by smoothing "
+          + ", ".join(f"{sm:g} s: {100 * r:.2f} cm" for sm, r in rms.items())
+          + f"; 0 s peak {1000 * peak0:.3f} mm; world pose vs BONE {worst_rot:.4f} deg, "
+            f"{1000 * worst_head:.3f} mm; IN_PLACE 0 s extent {1000 * flat_extent:.3f} mm")
+    assert peak0 < 1e-3
+    assert all(rms[a] < rms[b] for a, b in zip(SMOOTHINGS, SMOOTHINGS[1:])), rms
+    assert rms[1.0] > 0.05                       # a smooth root leaves centimetres of sway on the bone
+    assert worst_rot < 0.05 and worst_head < 1e-3
+    assert flat_extent < 1e-3
+
+
+def test_root_smoothing_in_the_sidebar_and_the_import_dialog(addon):
+    """Bake reads the scene's *Root smoothing* (shown next to Root for
+    OBJECT / IN_PLACE only), ``orient.import_take`` has its own (taken from
+    the scene when the dialog opens): both reach the baked Action, and 0
+    puts the whole path on the object."""
+    s = bpy.context.scene.orient
+    s.take_path, s.frame_rate_mode = str(WALK), "TAKE"
+    s.root_motion = "BONE"
+    assert ("root_smoothing" in [n for _, n in draw("ORIENT_PT_record", bpy.context)]) is False
+    s.root_motion = "OBJECT"
+    assert "root_smoothing" in [n for _, n in draw("ORIENT_PT_record", bpy.context)]
+    assert s.root_smoothing == pytest.approx(0.4)
+    s.root_smoothing = 0.1
+    assert bpy.ops.orient.bake() == {"FINISHED"}
+    assert s.target.animation_data.action["orient_root_smoothing"] == pytest.approx(0.1)
+    s.target = None
+    assert bpy.ops.orient.import_take(filepath=str(WALK), root_motion="OBJECT", root_smoothing=0.0) == {"FINISHED"}
+    obj = s.target
+    assert obj.animation_data.action["orient_root_smoothing"] == 0.0
+    worst = 0.0
+    for f in range(bpy.context.scene.frame_start, bpy.context.scene.frame_end + 1, 17):
+        bpy.context.scene.frame_set(f)
+        head = world_pose(obj, ["pelvis"])["pelvis"][1]
+        worst = max(worst, float(np.linalg.norm((head - np.array(obj.matrix_world.translation))[:2])))
+    assert worst < 1e-3
+
+
 def test_rebake_in_bone_mode_after_object_mode_puts_the_object_back():
     """An OBJECT bake animates the armature object; baking BONE on it
     afterwards restores the object's own transform (kept in
@@ -221,6 +305,48 @@ def test_cli_root_motion_option(tmp_path, capsys):
     assert convert.main([str(WALK), "-o", str(tmp_path / "bad"), "--root-motion", "sideways"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--root-motion" in err[0] and "in-place" in err[0], err
+
+
+def _object_path(blend):
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    obj = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+    curves = {fc.array_index: fc for fc in _fcurves(obj.animation_data.action) if fc.data_path == "location"}
+    xy = np.array([[curves[i].keyframe_points[k].co[1] for i in (0, 1)]
+                   for k in range(len(curves[0].keyframe_points))])
+    return obj, obj.animation_data.action, xy
+
+
+def test_cli_root_smoothing_option(tmp_path, capsys):
+    """``orient convert --root-smoothing 0.1`` reaches the output file: the
+    object and the Action record 0.1 and the object's keyed ground path is
+    not the default 0.4's (it follows the pelvis more closely: more of the
+    path's wiggle); a bad value is one error line naming the option, no
+    traceback."""
+    from orient_addon import convert
+
+    for name, extra in (("default", []), ("s01", ["--root-smoothing", "0.1"])):
+        assert convert.main([str(WALK), "-o", str(tmp_path / name), "--format", "blend",
+                             "--root-motion", "object", *extra]) == 0
+    obj, act, xy_def = _object_path(tmp_path / "default" / "walk.blend")
+    assert obj["orient_root_smoothing"] == pytest.approx(0.4) and act["orient_root_smoothing"] == pytest.approx(0.4)
+    obj, act, xy_01 = _object_path(tmp_path / "s01" / "walk.blend")
+    assert obj["orient_root_smoothing"] == pytest.approx(0.1) and act["orient_root_smoothing"] == pytest.approx(0.1)
+    assert obj["orient_root_motion"] == "OBJECT"
+    diff = float(np.max(np.linalg.norm(xy_01 - xy_def, axis=1)))
+    wiggle = [float(np.sum(np.linalg.norm(np.diff(xy, 2, axis=0), axis=1))) for xy in (xy_def, xy_01)]
+    with capsys.disabled():
+        print(f"object path 0.1 s vs 0.4 s: max {100 * diff:.2f} cm apart; 2nd-difference length "
+              f"{wiggle[1]:.4f} vs {wiggle[0]:.4f} m")
+    assert diff > 0.01 and wiggle[1] > 1.5 * wiggle[0]
+    for bad in ("-0.2", "soft", "nan"):
+        capsys.readouterr()
+        assert convert.main([str(WALK), "-o", str(tmp_path / "bad"), "--root-motion", "object",
+                             "--root-smoothing", bad]) == 2
+        cap = capsys.readouterr()
+        err = cap.err.strip().splitlines()
+        assert len(err) == 1 and "--root-smoothing" in err[0] and "seconds" in err[0], err
+        assert "Traceback" not in cap.err + cap.out
+    assert not (tmp_path / "bad").exists()
 
 
 def _fcurves(act):
