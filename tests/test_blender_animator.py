@@ -241,9 +241,10 @@ def test_root_smoothing_moves_sway_between_object_and_pelvis_bone(rig):
 
 def test_root_smoothing_in_the_sidebar_and_the_import_dialog(addon):
     """Bake reads the scene's *Root smoothing* (shown next to Root for
-    OBJECT / IN_PLACE only), ``orient.import_take`` has its own (taken from
-    the scene when the dialog opens): both reach the baked Action, and 0
-    puts the whole path on the object."""
+    OBJECT / IN_PLACE only; Export › Folder of takes passes it on to
+    ``orient convert``), ``orient.import_take`` has its own (taken from the
+    scene when the dialog opens): both reach the baked Action, and 0 puts
+    the whole path on the object."""
     s = bpy.context.scene.orient
     s.take_path, s.frame_rate_mode = str(WALK), "TAKE"
     s.root_motion = "BONE"
@@ -252,6 +253,9 @@ def test_root_smoothing_in_the_sidebar_and_the_import_dialog(addon):
     assert "root_smoothing" in [n for _, n in draw("ORIENT_PT_record", bpy.context)]
     assert s.root_smoothing == pytest.approx(0.4)
     s.root_smoothing = 0.1
+    from orient_addon import export_op
+
+    assert export_op.convert_options(bpy.context, "//export/").root_smoothing == pytest.approx(0.1)  # Export › Folder
     assert bpy.ops.orient.bake() == {"FINISHED"}
     assert s.target.animation_data.action["orient_root_smoothing"] == pytest.approx(0.1)
     s.target = None
