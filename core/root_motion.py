@@ -47,6 +47,10 @@ MODES = ("BONE", "OBJECT", "IN_PLACE")
 #: *Root smoothing*): 0 puts the raw pelvis path on the root, larger values
 #: leave more of the sway on the pelvis bone.
 DEFAULT_SMOOTH_S = 0.4
+#: The largest smoothing accepted, seconds: far past any stride (a 10 s sigma
+#: leaves a walk's root a near-straight line) and it bounds the Gaussian's
+#: kernel (4 sigma each side) for any frame rate.
+MAX_SMOOTH_S = 10.0
 
 
 def parse_mode(value, option="--root-motion") -> str:
@@ -59,16 +63,16 @@ def parse_mode(value, option="--root-motion") -> str:
 
 
 def parse_smoothing(value, option="--root-smoothing") -> float:
-    """A ground-path smoothing (Gaussian sigma, seconds): a finite number
-    ≥ 0 (0 = the raw pelvis path); anything else is an
+    """A ground-path smoothing (Gaussian sigma, seconds): a number from 0
+    (the raw pelvis path) to :data:`MAX_SMOOTH_S`; anything else is an
     :class:`OrientInputError` naming ``option``."""
     try:
-        v = float(str(value).strip()) if isinstance(value, str) else float(value)
+        v = float(value)
     except (TypeError, ValueError):
         v = float("nan")
-    if not (np.isfinite(v) and v >= 0.0):
-        raise OrientInputError(option, None, "a smoothing in seconds, 0 or more (e.g. 0.4; 0 = the raw pelvis path)",
-                               value)
+    if not (0.0 <= v <= MAX_SMOOTH_S):        # NaN fails too
+        raise OrientInputError(option, None, f"a smoothing in seconds from 0 to {MAX_SMOOTH_S:g} "
+                               f"(e.g. {DEFAULT_SMOOTH_S:g}; 0 = the raw pelvis path)", value)
     return v
 
 

@@ -621,8 +621,8 @@ def add_arguments(p):
                         "the removed path keyed as the custom properties orient_root_x/_y/_heading)")
     p.add_argument("--root-smoothing", default=str(_root_motion.DEFAULT_SMOOTH_S), metavar="SECONDS",
                    help="object / in-place: Gaussian sigma of the root's ground path and heading, seconds "
-                        f"(default {_root_motion.DEFAULT_SMOOTH_S:g}; 0 = the raw pelvis path, larger leaves more "
-                        "hip sway on the pelvis bone)")
+                        f"from 0 to {_root_motion.MAX_SMOOTH_S:g} (default {_root_motion.DEFAULT_SMOOTH_S:g}; "
+                        "0 = the raw pelvis path, larger leaves more hip sway on the pelvis bone)")
     p.add_argument("--foot-lock", action="store_true",
                    help="hold each foot's planted point where the tracker has it in contact (two-bone IK)")
     p.add_argument("--jobs", "-j", type=int, default=1, help="files converted in parallel processes (default 1)")

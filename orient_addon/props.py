@@ -118,7 +118,7 @@ ROOT_MOTION_ITEMS = (
 #: the Gaussian sigma of the ground path and heading
 #: (:func:`core.root_motion.split_root_motion`), for OBJECT and IN_PLACE.
 ROOT_SMOOTHING_PROP = dict(
-    name="Root smoothing", default=RM.DEFAULT_SMOOTH_S, min=0.0, max=10.0, soft_max=2.0, step=5, precision=2,
+    name="Root smoothing", default=RM.DEFAULT_SMOOTH_S, min=0.0, max=RM.MAX_SMOOTH_S, soft_max=2.0, step=5, precision=2,
     unit="TIME_ABSOLUTE",
     description=("Armature object / In place: how smooth the root's path and heading are (Gaussian sigma, "
                  "seconds). 0: the root follows every step and the pelvis bone keeps no sway; larger: a "

@@ -342,7 +342,7 @@ def test_cli_root_smoothing_option(tmp_path, capsys):
         print(f"object path 0.1 s vs 0.4 s: max {100 * diff:.2f} cm apart; 2nd-difference length "
               f"{wiggle[1]:.4f} vs {wiggle[0]:.4f} m")
     assert diff > 0.01 and wiggle[1] > 1.5 * wiggle[0]
-    for bad in ("-0.2", "soft", "nan"):
+    for bad in ("-0.2", "soft", "nan", "1e6"):
         capsys.readouterr()
         assert convert.main([str(WALK), "-o", str(tmp_path / "bad"), "--root-motion", "object",
                              "--root-smoothing", bad]) == 2

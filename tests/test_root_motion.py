@@ -68,7 +68,8 @@ def test_more_smoothing_leaves_more_sway_on_the_pelvis():
     assert rms[3] == pytest.approx(AMP / np.sqrt(2), rel=0.05)        # all of the sway, as an RMS
 
 
-@pytest.mark.parametrize("bad", [-0.1, "-1", "abc", "", None, float("nan"), float("inf"), "1e999"])
+@pytest.mark.parametrize("bad", [-0.1, "-1", "abc", "", None, float("nan"), float("inf"), "1e999", 1e6,
+                                 RM.MAX_SMOOTH_S + 0.01])
 def test_a_bad_smoothing_is_one_input_error_naming_the_option(bad):
     with pytest.raises(OrientInputError) as e:
         RM.parse_smoothing(bad, "--root-smoothing")
@@ -82,4 +83,5 @@ def test_good_smoothings_parse():
     assert RM.parse_smoothing("0") == 0.0
     assert RM.parse_smoothing(" 0.25 ") == 0.25
     assert RM.parse_smoothing(2) == 2.0
+    assert RM.parse_smoothing(RM.MAX_SMOOTH_S) == RM.MAX_SMOOTH_S
     assert RM.DEFAULT_SMOOTH_S == 0.4
