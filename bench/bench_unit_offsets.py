@@ -45,8 +45,16 @@ from core.unit_offsets import estimate_offsets  # noqa: E402
 G = 9.80665
 
 
+#: The preset object of each simulated take (by id), for presets changed on the command line.
+PRESET_OF = {}
+
+
+def preset_of(take):
+    return PRESET_OF.get(id(take)) or get_preset(take.header["noise"])
+
+
 def true_offsets(take):
-    preset = get_preset(take.header["noise"])
+    preset = preset_of(take)
     e = draw_errors(preset.acc, list(range(15)), take.header["seed"], "acc")
     return e.bias + e.turn_on
 
@@ -69,7 +77,7 @@ def refuse(take, offsets):
     start, as in the simulation)."""
     from core.orientation_filter import run_filter
 
-    preset = get_preset(take.header["noise"])
+    preset = preset_of(take)
     raw = take.raw
     fr = float(raw.rate)
     gcal = np.asarray(take.header["sim"]["gyro_still_cal_rad_s"], float)
@@ -146,6 +154,8 @@ def main(argv=None):
     ap.add_argument("--horizontal-highpass", type=float, default=None, help="Hz, high-pass the horizontal rows")
     ap.add_argument("--duration", type=float, default=None, help="seconds of each clip (default: all)")
     ap.add_argument("--no-track", action="store_true", help="skip the body tracker")
+    ap.add_argument("--no-scale-errors", action="store_true",
+                    help="the preset without accelerometer scale / cross-axis errors (offsets only)")
     ap.add_argument("--tile", type=float, default=None, help="tile loop clips (dm_walk, dm_run) to this many seconds")
     ap.add_argument("--horizontal-weight", type=float, default=1.0, help="weight of the horizontal rows (0: vertical only)")
     a = ap.parse_args(argv)
@@ -158,7 +168,12 @@ def main(argv=None):
         clip = E.load_clip(spec)
         for seed in (int(s) for s in a.seeds.split(",")):
             t0 = time.perf_counter()
-            tk = simulate(clip, noise=a.noise, seed=seed, rate=64.0, raw=True, duration=a.duration)
+            noise = a.noise
+            if a.no_scale_errors:
+                p = get_preset(a.noise)
+                noise = p.with_(acc=dataclasses.replace(p.acc, scale=0.0, cross_axis=0.0))
+            tk = simulate(clip, noise=noise, seed=seed, rate=64.0, raw=True, duration=a.duration)
+            PRESET_OF[id(tk)] = get_preset(noise)
             b = true_offsets(tk)
             kw = dict(tilt_tau=a.tilt_tau or None, scale=a.scale, hhp=a.horizontal_highpass, hw=a.horizontal_weight)
             fit_t = estimate(tk, a.cutoff, truth_orientation=True, **kw)
