@@ -195,6 +195,7 @@ def main(argv=None):
             rows.append(row)
             print(f"{name:14s} {seed}  |b| {row['err0']:5.1f} mg  err(true orient) {row['err_t']:5.1f}  "
                   f"err(fused) {row['err']:5.1f} mg  exc {row['exc']:.3f}  "
+                  f"res {fit_t.residual_rms:.3f}/{fit.residual_rms:.3f} m/s2  "
                   f"posture {'/'.join(f'{v:.2f}' for v in row['post'])} deg  "
                   f"tilt {'/'.join(f'{v:.2f}' for v in row['tilt'])} deg"
                   + (f"  body {'/'.join(f'{v:.2f}' for v in row['pct'])} %" if 'pct' in row else "")
