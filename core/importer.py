@@ -24,6 +24,8 @@ segment's column is invalid.
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 
 import numpy as np
@@ -41,6 +43,50 @@ DEFAULT_ORIENTATION = "onboard"
 #: between one unit's end and another's start): a longer one is a clock
 #: glitch or units of different recordings, not loss.
 MAX_GAP_S = 60.0
+#: Take rates ``rate`` may ask for, Hz (as ``orient simulate --rate``).
+RATE_RANGE_HZ = (1.0, 1000.0)
+#: Statures ``height`` may give, m.
+HEIGHT_RANGE_M = (0.5, 2.5)
+
+
+def _real(x):
+    """``x`` as a finite float, or None when it is not one (bools refused)."""
+    if isinstance(x, bool) or not isinstance(x, numbers.Real):
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def check_options(*, height=None, calibrate_from=None, rate=None, facing=None, orientation=DEFAULT_ORIENTATION):
+    """Refuse an import option out of its range, before any file is read:
+    one :class:`OrientInputError` naming the option (``--rate``,
+    ``--height``, ``--calibrate-from``, ``--facing``, ``--orientation``).
+    ``rate``: take rate, Hz, 1 to 1000 (None: the recording's);
+    ``height``: stature, m, 0.5 to 2.5; ``calibrate_from``: ``(start,
+    end)`` s with 0 <= start < end, both finite; ``facing``: degrees,
+    finite."""
+    if orientation not in ORIENTATIONS:
+        raise OrientInputError("--orientation", None, " or ".join(ORIENTATIONS), orientation)
+    if rate is not None:
+        r = _real(rate)
+        if r is None or not (RATE_RANGE_HZ[0] <= r <= RATE_RANGE_HZ[1]):
+            raise OrientInputError("--rate", None, f"a take rate between {RATE_RANGE_HZ[0]:g} and "
+                                   f"{RATE_RANGE_HZ[1]:g} Hz", rate)
+    if height is not None:
+        h = _real(height)
+        if h is None or not (HEIGHT_RANGE_M[0] <= h <= HEIGHT_RANGE_M[1]):
+            raise OrientInputError("--height", None, f"the performer's stature in metres ({HEIGHT_RANGE_M[0]:g} "
+                                   f"to {HEIGHT_RANGE_M[1]:g})", height)
+    if calibrate_from is not None:
+        try:
+            start, end = (_real(v) for v in calibrate_from)
+        except (TypeError, ValueError):
+            start = end = None
+        if start is None or end is None or not (0.0 <= start < end):
+            raise OrientInputError("--calibrate-from", None, "a standing window (START, END) in seconds with "
+                                   "0 <= START < END", calibrate_from)
+    if facing is not None and _real(facing) is None:
+        raise OrientInputError("--facing", None, "a direction in degrees", facing)
 
 
 def placed_units(units, placement, placement_path="PLACEMENT.toml"):
@@ -121,8 +167,7 @@ def make_body(height=None, body_path=None):
 
     if body_path is not None:
         return body_dimensions.read_body_toml(body_path, height)
-    if height is not None and not (0.5 <= float(height) <= 2.5):
-        raise OrientInputError("--height", None, "the performer's stature in metres (0.5 to 2.5)", height)
+    check_options(height=height)
     return BodyModel.builtin(height=1.75 if height is None else float(height))
 
 
@@ -148,12 +193,12 @@ def import_recording(paths, placement_path, *, height=None, body_path=None, orie
     its first steps show (:func:`core.unit_headings.align_leg_units`; not
     with ``orientation="filter"``, where it was measured to lose).
     ``calibrate=False`` leaves identity mounts (for callers that calibrate
-    otherwise)."""
+    otherwise).  Options out of range are refused before any file is read
+    (:func:`check_options`)."""
     from .calibration import calibrate_standing
     from .recording import read_units
 
-    if orientation not in ORIENTATIONS:
-        raise OrientInputError("--orientation", None, " or ".join(ORIENTATIONS), orientation)
+    check_options(height=height, calibrate_from=calibrate_from, rate=rate, facing=facing, orientation=orientation)
     placement = read_placement(placement_path)
     units = read_units(paths)
     placed = placed_units(units, placement, placement_path)
@@ -189,8 +234,6 @@ def import_recording(paths, placement_path, *, height=None, body_path=None, orie
     acc_ok = np.isfinite(acc).all(axis=-1)
     times_src = np.arange(n) / rec_rate
     take_rate = rec_rate if rate is None else float(rate)
-    if not take_rate > 0:
-        raise OrientInputError("--rate", None, "a positive rate in Hz", rate)
     acc0 = np.where(acc_ok[..., None], acc, 0.0)
     if abs(take_rate - rec_rate) > 1e-9 * rec_rate:
         times = np.arange(int(np.floor(times_src[-1] * take_rate + 1e-9)) + 1) / take_rate

@@ -85,6 +85,7 @@ def test_unit_csv_writer_keeps_a_unix_time_clock(tmp_path):
 
 @pytest.mark.parametrize("option, value", [
     ("--facing", "nan"), ("--facing", "inf"), ("--rate", "inf"), ("--rate", "1e7"), ("--rate", "0.001"),
+    ("--height", "nan"), ("--height", "inf"), ("--calibrate-from", "0.5:inf"),
 ])
 def test_out_of_range_options_are_one_line(tmp_path, option, value):
     """``--facing nan`` wrote NaN into the header (a JSON traceback),
@@ -98,6 +99,57 @@ def test_out_of_range_options_are_one_line(tmp_path, option, value):
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.strip().splitlines() == [r.stderr.strip()] and option in r.stderr, r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("option, kwargs", [
+    ("--rate", {"rate": float("inf")}), ("--rate", {"rate": float("-inf")}), ("--rate", {"rate": float("nan")}),
+    ("--rate", {"rate": 0.0}), ("--rate", {"rate": -50.0}), ("--rate", {"rate": 1e7}), ("--rate", {"rate": 0.001}),
+    ("--rate", {"rate": "60"}), ("--rate", {"rate": True}),
+    ("--height", {"height": float("inf")}), ("--height", {"height": float("nan")}), ("--height", {"height": 0.0}),
+    ("--height", {"height": 3.0}), ("--height", {"height": "tall"}),
+    ("--height", {"height": float("inf"), "body": True}),
+    ("--calibrate-from", {"calibrate_from": (float("nan"), 3.0)}),
+    ("--calibrate-from", {"calibrate_from": (0.5, float("inf"))}),
+    ("--calibrate-from", {"calibrate_from": (3.0, 1.0)}), ("--calibrate-from", {"calibrate_from": (2.0, 2.0)}),
+    ("--calibrate-from", {"calibrate_from": (-1.0, 2.0)}), ("--calibrate-from", {"calibrate_from": (1.0,)}),
+    ("--calibrate-from", {"calibrate_from": "0.5:3"}), ("--calibrate-from", {"calibrate_from": 3.0}),
+    ("--facing", {"facing": float("nan")}), ("--facing", {"facing": float("-inf")}),
+    ("--orientation", {"orientation": "gyro"}),
+])
+def test_import_api_refuses_out_of_range_options(tmp_path, option, kwargs):
+    """The import API (not only the command line) refuses each option out
+    of its range with one OrientInputError naming the option, before any
+    file is read: ``rate=inf`` overflowed a frame count, ``height=inf``
+    with a BODY.toml without a height built an infinite body, a NaN
+    window calibrated on nothing."""
+    _still_unit(tmp_path / "hips.csv", np.arange(500) / 100.0)
+    pp = _placement(tmp_path, {"hips": "pelvis"})
+    kwargs = dict(kwargs)
+    if kwargs.pop("body", False):
+        kwargs["body_path"] = tmp_path / "BODY.toml"
+        kwargs["body_path"].write_text("[body]\nfoot = 0.25\n")
+    kwargs.setdefault("facing", 0.0)
+    kwargs.setdefault("calibrate_from", (0.5, 4.0))
+    with pytest.raises(OrientInputError) as exc:
+        import_recording([tmp_path / "hips.csv"], pp, **kwargs)
+    assert exc.value.path == option, str(exc.value)
+    with pytest.raises(OrientInputError) as exc:       # before any file is read
+        import_recording([tmp_path / "absent.csv"], tmp_path / "absent.toml", **kwargs)
+    assert exc.value.path == option, str(exc.value)
+
+
+def test_import_api_accepts_the_range_ends(tmp_path):
+    """The ends of each range are accepted: rate 1 and 1000 Hz, height 0.5
+    and 2.5 m, a window starting at 0 s."""
+    _still_unit(tmp_path / "hips.csv", np.arange(500) / 100.0)
+    pp = _placement(tmp_path, {"hips": "pelvis"})
+    for kw in ({"rate": 1.0}, {"rate": 1000}, {"rate": np.float32(60.0)}):
+        take = import_recording([tmp_path / "hips.csv"], pp, calibrate=False, **kw)
+        assert take.rate == float(kw["rate"])
+    for h in (0.5, 2.5):
+        take = import_recording([tmp_path / "hips.csv"], pp, height=h, facing=0.0, calibrate_from=(0.0, 4.0))
+        assert take.header["body_source"] == f"builtin, height {h:.3f} m"
+        assert take.calibration["window_s"] == [0.0, 4.0]
 
 
 @pytest.mark.parametrize("cell", ["x", "1.0.2", "1,0 # note"])

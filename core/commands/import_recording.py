@@ -44,7 +44,7 @@ def parse_window(text, option="--calibrate-from"):
         start, end = float(a), float(b)
     except ValueError:
         raise OrientInputError(option, None, "START:END in seconds, e.g. 0.5:3", text) from None
-    if not sep or not (end > start >= 0):
+    if not sep or not (math.isfinite(start) and math.isfinite(end) and end > start >= 0):
         raise OrientInputError(option, None, "START:END in seconds with 0 <= START < END", text)
     return start, end
 
@@ -54,10 +54,6 @@ def run(args) -> int:
     from ..takefile import write_take
 
     window = parse_window(args.calibrate_from) if args.calibrate_from else None
-    if args.facing is not None and not math.isfinite(args.facing):
-        raise OrientInputError("--facing", None, "a direction in degrees", args.facing)
-    if args.rate is not None and not (1.0 <= args.rate <= 1000.0):   # as orient simulate --rate
-        raise OrientInputError("--rate", None, "a take rate between 1 and 1000 Hz", args.rate)
     take = import_recording(args.files, args.placement, height=args.height, body_path=args.body,
                             orientation=args.orientation, calibrate_from=window, rate=args.rate,
                             facing=args.facing)
