@@ -96,6 +96,18 @@ def test_small_mvnx_missing_fields(tmp_path):
     np.testing.assert_array_equal(units[0].index, [0, 1, 2])
 
 
+def test_values_over_several_lines(tmp_path):
+    """A field written over several lines, tab-separated or with blank
+    padding reads the same as on one line."""
+    plain = read_mvnx_sensors(_mvnx(tmp_path / "a.mvnx"))
+    spread = read_mvnx_sensors(_mvnx(tmp_path / "b.mvnx", replace={
+        (11, "sensorOrientation"): "\n  {c}\t{c}  0 0\n 1 0 0 0\n",
+        (12, "sensorFreeAcceleration"): "0\t0\t0\r\n0 0 0  "}))
+    for a, b in zip(plain, spread):
+        for f in ("index", "quat", "acc", "mag"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
 @pytest.mark.parametrize("edit, where, expected, found", [
     ({"replace": {(11, "sensorOrientation"): "1 0 0 0 1 0 0"}}, "frame 11 (time 17 ms)",
      "8 sensorOrientation values (2 sensors)", "7 values"),
@@ -103,6 +115,12 @@ def test_small_mvnx_missing_fields(tmp_path):
      "6 sensorFreeAcceleration values (2 sensors)", "7 values"),
     ({"replace": {(10, "sensorMagneticField"): ""}}, "frame 10 (time 0 ms)",
      "6 sensorMagneticField values (2 sensors)", "0 values"),
+    ({"replace": {(n, "sensorMagneticField"): "1 2 3 4 5 6 7" for n in FRAMES}}, "frame 10 (time 0 ms)",
+     "6 sensorMagneticField values (2 sensors)", "7 values"),
+    ({"replace": {(12, "sensorMagneticField"): "1 2 3\n4 5"}}, "frame 12 (time 33 ms)",
+     "6 sensorMagneticField values (2 sensors)", "5 values"),
+    ({"replace": {(11, "sensorOrientation"): "1 0 0 0 1 0 0 1e999"}}, "frame 11 (time 17 ms)",
+     "8 sensorOrientation values (2 sensors), all finite", "1e999"),
     ({"replace": {(11, "sensorFreeAcceleration"): "0 0 0 0 0 x9"}}, "frame 11 (time 17 ms)",
      "6 sensorFreeAcceleration values (2 sensors)", "'x9' in <sensorFreeAcceleration>"),
     ({"replace": {(12, "sensorOrientation"): "1 0 0 0 nan 0 0 0"}}, "frame 12 (time 33 ms)",

@@ -14,8 +14,9 @@ read by :func:`core.mocap.mvnx.parse_document`, the reader of the file's
 segment data.
 
 Vectorised over frames: each field's text of every frame is gathered
-(one C-level ``findtext`` per frame) and parsed in one numpy call; the
-per-frame value counts are checked at once, so a malformed frame is one
+(one C-level ``findtext`` per frame) and parsed in one numpy call
+(``np.loadtxt``'s C reader, one row per frame, which checks the count of
+values per row), so a malformed frame is one
 :class:`OrientInputError` naming the file, the frame (index and time) and
 what was expected there.
 """
@@ -23,6 +24,7 @@ what was expected there.
 from __future__ import annotations
 
 import os
+import warnings
 from operator import methodcaller
 
 import numpy as np
@@ -46,8 +48,8 @@ def _where(frames, k):
 
 def _field(path, frames, tag, width, what, required=True):
     """(N, width) float values of the ``<tag>`` child of every frame,
-    parsed in one pass over the joined texts; None when some frame has no
-    such child and ``required`` is False.  A frame with another count of
+    parsed in one pass (numpy's C reader over the frames' texts); None
+    when some frame has no such child and ``required`` is False.  A frame with another count of
     values, a value that is not a number or a non-finite one is an
     :class:`OrientInputError` naming that frame."""
     texts = list(map(methodcaller("findtext", tag), frames))
@@ -57,21 +59,32 @@ def _field(path, frames, tag, width, what, required=True):
         k = texts.index(None)
         raise OrientInputError(path, _where(frames, k), f"a <{M._local(tag)}> element ({what})", "missing")
     n = len(texts)
-    counts = np.fromiter(map(len, map(str.split, texts)), np.int64, n)
-    bad = np.flatnonzero(counts != width)
-    if len(bad):
-        k = int(bad[0])
-        raise OrientInputError(path, _where(frames, k), what, f"{counts[k]} values")
-    try:
-        v = np.array(" ".join(texts).split(), dtype=float)
+    try:   # numpy's C reader, one row per frame (it checks the count per row)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")      # "input contained no data": reported below
+            v = np.loadtxt(texts, dtype=float, comments=None, ndmin=2)
     except ValueError:
-        for k, t in enumerate(texts):   # error path only: find the frame
-            for tok in t.split():
-                try:
-                    float(tok)
-                except ValueError:
-                    raise OrientInputError(path, _where(frames, k), what, f"{tok[:20]!r} in <{M._local(tag)}>") from None
-        raise
+        v = None
+    if v is None or v.shape != (n, width):
+        # a row count off, or text the C reader refuses (a value that is not a
+        # number, values over several lines): per-frame counts, then every value
+        counts = np.fromiter(map(len, map(str.split, texts)), np.int64, n)
+        bad = np.flatnonzero(counts != width)
+        if len(bad):
+            k = int(bad[0])
+            raise OrientInputError(path, _where(frames, k), what, f"{counts[k]} values")
+        try:
+            v = np.array(" ".join(texts).split(), dtype=float).reshape(n, width)
+        except ValueError:
+            for k, t in enumerate(texts):   # error path only: find the frame
+                for tok in t.split():
+                    try:
+                        float(tok)
+                    except ValueError:
+                        raise OrientInputError(path, _where(frames, k), what,
+                                               f"{tok[:20]!r} in <{M._local(tag)}>") from None
+            raise
+    v = v.reshape(-1)
     bad = np.flatnonzero(~np.isfinite(v))
     if len(bad):
         k = int(bad[0]) // width
