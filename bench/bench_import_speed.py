@@ -1,6 +1,6 @@
 """How long ``orient import`` takes on a long recording.
 
-    PYTHONPATH=$PWD .venv/bin/python bench/bench_import_speed.py [--case all|mtmanager|mvnx]
+    PYTHONPATH=$PWD .venv/bin/python bench/bench_import_speed.py [--case all|mtmanager|mvnx|csvwrite]
         [--minutes 10] [--mvnx-frames 11200] [--repeat 2]
 
 ``mtmanager``: a synthetic MT Manager export of 9 units × N minutes at
@@ -19,6 +19,10 @@ temporary file; prints the seconds of ``core.mocap.mvnx.parse_document``
 (the XML alone), of ``core.recording.mvnx_sensors.sensors_of_document``
 (the sensor data of that parsed document) and of ``read_units`` (both),
 best of ``--repeat``.  Skipped, saying so, when the shared data is absent.
+
+``csvwrite``: ``core.recording.csv_unit.write_unit_csv`` of one unit, N
+minutes at 100 Hz, all 14 columns (random values, a NaN row and a NaN
+column), best of ``--repeat``.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from core.importer import import_recording  # noqa: E402
 from core.mocap.mvnx import parse_document  # noqa: E402
 from core.placement import write_placement  # noqa: E402
 from core.recording import read_units  # noqa: E402
+from core.recording.csv_unit import write_unit_csv  # noqa: E402
 from core.recording.mvnx_sensors import sensors_of_document  # noqa: E402
 
 UNITS = {"00B40B91": "pelvis", "00B40C45": "thigh_l", "00B40C44": "shank_l", "00B40C55": "foot_l",
@@ -135,9 +140,25 @@ def bench_mtmanager(minutes, repeat):
           f"import_recording {min(full):.2f} s ({take.n_frames} frames), best of {repeat}")
 
 
+def bench_csv_write(minutes, repeat):
+    n = int(minutes * 60 * 100)
+    rng = np.random.default_rng(0)
+    t = 1.7e9 + np.arange(n) / 100.0
+    q, a, g, m = (rng.normal(size=(n, k)) for k in (4, 3, 3, 3))
+    a[5], m[:, 2] = np.nan, np.nan
+    best = []
+    with tempfile.TemporaryDirectory() as d:
+        for _ in range(repeat):
+            s = time.perf_counter()
+            write_unit_csv(Path(d) / "u.csv", t, q, a, g, m)
+            best.append(time.perf_counter() - s)
+    print(f"csvwrite: 1 unit x {n} rows x 14 columns ({minutes:g} min at 100 Hz): write_unit_csv "
+          f"{min(best):.2f} s, best of {repeat}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--case", choices=("all", "mtmanager", "mvnx"), default="all")
+    ap.add_argument("--case", choices=("all", "mtmanager", "mvnx", "csvwrite"), default="all")
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--mvnx-frames", type=int, default=11200)
     ap.add_argument("--repeat", type=int, default=2)
@@ -146,6 +167,8 @@ def main(argv=None):
         bench_mvnx(a.mvnx_frames, a.repeat)
     if a.case in ("all", "mtmanager"):
         bench_mtmanager(a.minutes, a.repeat)
+    if a.case in ("all", "csvwrite"):
+        bench_csv_write(a.minutes, a.repeat)
 
 
 if __name__ == "__main__":

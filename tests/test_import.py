@@ -229,6 +229,31 @@ def test_old_takes_read_as_all_measured():
     assert take.measured.all() and take.unmeasured_segments == []
 
 
+def test_unit_csv_writer_text_and_exact_round_trip(tmp_path):
+    """``write_unit_csv`` writes the shortest round-trip decimal of each
+    value and an empty cell for NaN or inf (text checked by hand), and
+    ``read_unit_csv`` gives every written value back exactly."""
+    from core.recording.csv_unit import read_unit_csv, write_unit_csv
+
+    p = tmp_path / "u.csv"
+    write_unit_csv(p, [0.0, 0.02], quat=[[1, 0, 0, 0], [0.5, 0.5, 0.5, 0.5]],
+                   acc=[[0.1, np.nan, 9.81], [1e-300, -2.5, np.inf]])
+    assert p.read_text() == ("time,qw,qx,qy,qz,ax,ay,az\n0.0,1.0,0.0,0.0,0.0,0.1,,9.81\n"
+                             "0.02,0.5,0.5,0.5,0.5,1e-300,-2.5,\n")
+    rng = np.random.default_rng(3)
+    n = 2000
+    t = 1.7e9 + np.arange(n) / 100.0
+    q, a, g, m = (rng.normal(size=(n, k)) * s for k, s in ((4, 1.0), (3, 9.0), (3, 3.0), (3, 40.0)))
+    a[5] = np.nan
+    m[:, 2] = np.nan
+    write_unit_csv(p, t, q, a, g, m)
+    u = read_unit_csv(p)
+    assert u.n_samples == n
+    for got, want in ((u.quat, q), (u.acc, a), (u.gyr, g), (u.mag, m)):
+        np.testing.assert_array_equal(got, want)           # NaN where written empty
+    assert u.meta["time_origin_s"] == t[0]
+
+
 def test_csv_missing_rows_are_invalid_samples(tmp_path):
     _analytic_units(tmp_path)
     p = tmp_path / "lthigh.csv"

@@ -106,14 +106,20 @@ def write_unit_csv(path, times, quat=None, acc=None, gyr=None, mag=None):
     """Write one unit in the generic CSV format (for tests and converters):
     times (M,) s, quat (M, 4) w-first, acc/gyr/mag (M, 3); NaN → empty.
     Values are written exactly (shortest round-trip decimal), so a clock of
-    any origin (e.g. Unix time) keeps its sample steps."""
+    any origin (e.g. Unix time) keeps its sample steps.  Vectorised: every
+    value formatted in one ``map(repr, ...)``, rows joined by C-level
+    ``map``/``zip``, no Python loop over samples."""
     cols, names = [np.asarray(times, float)[:, None]], ["time"]
     for g, a in (("quat", quat), ("acc", acc), ("gyr", gyr), ("mag", mag)):
         if a is not None:
             cols.append(np.asarray(a, float).reshape(len(times), -1))
             names += GROUPS[g]
     data = np.hstack(cols)
+    flat = data.ravel()
+    cells = np.array(list(map(repr, flat.tolist())) + [""], dtype=object)[:-1]  # object: no fixed width
+    cells[~np.isfinite(flat)] = ""                                              # NaN / inf: an empty value
+    rows = map(",".join, zip(*[iter(cells.tolist())] * data.shape[1]))
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(",".join(names) + "\n")
-        for row in data:
-            fh.write(",".join("" if not np.isfinite(v) else repr(float(v)) for v in row) + "\n")
+        if len(data):
+            fh.write("\n".join(rows) + "\n")
