@@ -193,12 +193,17 @@ def import_recording(paths, placement_path, *, height=None, body_path=None, orie
     its first steps show (:func:`core.unit_headings.align_leg_units`; not
     with ``orientation="filter"``, where it was measured to lose).
     ``calibrate=False`` leaves identity mounts (for callers that calibrate
-    otherwise).  Options out of range are refused before any file is read
+    otherwise).  ``paths``: the recording files (one path alone is one file).  Options out of range are refused before any file is read
     (:func:`check_options`)."""
     from .calibration import calibrate_standing
     from .recording import read_units
 
     check_options(height=height, calibrate_from=calibrate_from, rate=rate, facing=facing, orientation=orientation)
+    if isinstance(paths, (str, bytes, os.PathLike)):   # one file, not its characters
+        paths = [paths]
+    paths = list(paths)
+    if not paths:
+        raise OrientInputError("FILE", None, "at least one recording file", "none")
     placement = read_placement(placement_path)
     units = read_units(paths)
     placed = placed_units(units, placement, placement_path)

@@ -138,6 +138,18 @@ def test_import_api_refuses_out_of_range_options(tmp_path, option, kwargs):
     assert exc.value.path == option, str(exc.value)
 
 
+def test_import_api_takes_one_path_as_one_file(tmp_path):
+    """A single path (str or Path) is one file, not a list of its
+    characters; no file at all is one error."""
+    _still_unit(tmp_path / "hips.csv", np.arange(500) / 100.0)
+    pp = _placement(tmp_path, {"hips": "pelvis"})
+    for one in (tmp_path / "hips.csv", str(tmp_path / "hips.csv")):
+        take = import_recording(one, pp, calibrate=False)
+        assert take.n_frames == 500 and take.header["files"] == ["hips.csv"]
+    with pytest.raises(OrientInputError, match="at least one recording file"):
+        import_recording([], pp)
+
+
 def test_import_api_accepts_the_range_ends(tmp_path):
     """The ends of each range are accepted: rate 1 and 1000 Hz, height 0.5
     and 2.5 m, a window starting at 0 s."""
