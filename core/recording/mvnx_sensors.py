@@ -35,7 +35,8 @@ from ..mocap import mvnx as M
 from . import UnitRecording
 
 GRAVITY = np.array([0.0, 0.0, -9.80665])
-#: Largest frame index accepted (an int64 sample counter with room to spare).
+#: Largest frame index accepted (past 2**53 a frame index read as a float is
+#: no longer exact).
 MAX_INDEX = 2 ** 53
 
 
@@ -129,7 +130,10 @@ def read_mvnx_sensors(path) -> list[UnitRecording]:
 
 def sensors_of_document(path, root, subject) -> list[UnitRecording]:
     """The units of an MVNX document already parsed by
-    :func:`core.mocap.mvnx.parse_document` (``path`` names it in errors)."""
+    :func:`core.mocap.mvnx.parse_document` (``path`` names it in errors).
+    The sensor fields are looked up in the namespace of the ``<frame>``
+    elements (the MVNX namespace, or none)."""
+    path = os.fspath(path)
     sensors_el = M._child(subject, "sensors")
     labels = [s.get("label") for s in M._children(sensors_el, "sensor")] if sensors_el is not None else []
     if not labels:
