@@ -1,6 +1,6 @@
 """How long ``orient import`` takes on a long recording.
 
-    PYTHONPATH=$PWD .venv/bin/python bench/bench_import_speed.py [--case all|mtmanager|mvnx|csvwrite]
+    PYTHONPATH=$PWD .venv/bin/python bench/bench_import_speed.py [--case all|mtmanager|mvnx|mvnxclip|csvwrite]
         [--minutes 10] [--mvnx-frames 11200] [--repeat 2]
 
 ``mtmanager``: a synthetic MT Manager export of 9 units × N minutes at
@@ -19,6 +19,11 @@ temporary file; prints the seconds of ``core.mocap.mvnx.parse_document``
 (the XML alone), of ``core.recording.mvnx_sensors.sensors_of_document``
 (the sensor data of that parsed document) and of ``read_units`` (both),
 best of ``--repeat``.  Skipped, saying so, when the shared data is absent.
+
+``mvnxclip``: the same long file read by the segment (truth) reader:
+seconds of ``parse_document``, of ``core.mocap.mvnx.clip_of_document``
+(the segment data of that parsed document, into a Clip) and of
+``read_mvnx`` (both), best of ``--repeat``.
 
 ``csvwrite``: ``core.recording.csv_unit.write_unit_csv`` of one unit, N
 minutes at 100 Hz, all 14 columns (random values, a NaN row and a NaN
@@ -41,6 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from core import quat as Q  # noqa: E402
 from core.importer import import_recording  # noqa: E402
+from core.mocap import mvnx as mvnx_reader  # noqa: E402
 from core.mocap.mvnx import parse_document  # noqa: E402
 from core.placement import write_placement  # noqa: E402
 from core.recording import read_units  # noqa: E402
@@ -124,6 +130,33 @@ def bench_mvnx(n_frames, repeat):
           f"{min(xml):.2f} s, sensors_of_document {min(sensors):.2f} s, read_units {min(read):.2f} s, best of {repeat}")
 
 
+def bench_mvnx_clip(n_frames, repeat):
+    if not MVNX.exists():
+        print(f"mvnxclip: skipped, reference data not available: {MVNX}")
+        return
+    clip_of_document = getattr(mvnx_reader, "clip_of_document", None)   # absent before the split
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "long.mvnx"
+        write_long_mvnx(p, n_frames)
+        xml, segs, read = [], [], []
+        for _ in range(repeat):
+            s = time.perf_counter()
+            root, subject = parse_document(p)
+            xml.append(time.perf_counter() - s)
+            if clip_of_document is not None:
+                s = time.perf_counter()
+                clip_of_document(p, root, subject)
+                segs.append(time.perf_counter() - s)
+            del root, subject
+            s = time.perf_counter()
+            clip = mvnx_reader.read_mvnx(p)
+            read.append(time.perf_counter() - s)
+        size = p.stat().st_size / 1e6
+    seg = f"{min(segs):.2f} s" if segs else "n/a"
+    print(f"mvnxclip: {clip.joint_pos.shape[1]} segments x {clip.n_frames} frames ({size:.0f} MB): parse_document "
+          f"{min(xml):.2f} s, clip_of_document {seg}, read_mvnx {min(read):.2f} s, best of {repeat}")
+
+
 def bench_mtmanager(minutes, repeat):
     with tempfile.TemporaryDirectory() as d:
         paths, pp = write_export(d, minutes)
@@ -158,13 +191,15 @@ def bench_csv_write(minutes, repeat):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--case", choices=("all", "mtmanager", "mvnx", "csvwrite"), default="all")
+    ap.add_argument("--case", choices=("all", "mtmanager", "mvnx", "mvnxclip", "csvwrite"), default="all")
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--mvnx-frames", type=int, default=11200)
     ap.add_argument("--repeat", type=int, default=2)
     a = ap.parse_args(argv)
     if a.case in ("all", "mvnx"):
         bench_mvnx(a.mvnx_frames, a.repeat)
+    if a.case in ("all", "mvnxclip"):
+        bench_mvnx_clip(a.mvnx_frames, a.repeat)
     if a.case in ("all", "mtmanager"):
         bench_mtmanager(a.minutes, a.repeat)
     if a.case in ("all", "csvwrite"):

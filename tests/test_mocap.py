@@ -703,7 +703,7 @@ def test_mvnx_without_legs(tmp_path):
 
 
 def test_mvnx_errors(tmp_path):
-    with pytest.raises(OrientInputError, match=r"frame 2: expected 27 position values"):
+    with pytest.raises(OrientInputError, match=r"b.mvnx: frame 2 \(time 34 ms\): expected 27 position values \(9 segments\), found '26 values'"):
         load_mocap(write(tmp_path, "b.mvnx", _mvnx_no_legs(bad_frame=2)))
     text = _mvnx_no_legs()
     cut = text[: len(text) // 2]
@@ -986,7 +986,7 @@ def test_mvnx_zero_quaternion_and_repeated_time(tmp_path):
     with pytest.raises(OrientInputError, match=r"z.mvnx: frame 2: expected a non-zero segment orientation quaternion, found 'T8: zero'"):
         load_mocap(write(tmp_path, "z.mvnx", zero))
     nan = text.replace('index="1" type="normal"><orientation>1 0 0 0', 'index="1" type="normal"><orientation>NaN 0 0 0', 1)
-    with pytest.raises(OrientInputError, match=r"n.mvnx: frame 1: expected"):
+    with pytest.raises(OrientInputError, match=r"n.mvnx: frame 1 \(time 17 ms\): expected 36 orientation values \(9 segments\), all finite, found 'NaN'"):
         load_mocap(write(tmp_path, "n.mvnx", nan))
     rep = text.replace('index="3"', 'index="2"', 1)
     with pytest.raises(OrientInputError, match=r"r.mvnx: frame 3: expected a time after the previous frame's"):

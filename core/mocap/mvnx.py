@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import xml.etree.ElementTree as ET
+from operator import methodcaller
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,7 @@ from .. import quat as Q
 from ..body import PARENTS, SEGMENT_INDEX, SEGMENTS, BodyModel
 from ..errors import OrientInputError
 from . import _common as C
+from . import mvnx_frames as F
 
 _MVN_SEGMENT = {
     "pelvis": "Pelvis", "chest": "T8", "head": "Head",
@@ -141,9 +143,40 @@ def normal_frames(subject):
 def read_mvnx(path, name=None):
     """Read an MVNX file into a :class:`core.clip.Clip` (see the module
     docstring).  Malformed XML or missing data raise
-    :class:`OrientInputError` with the line (XML errors) or frame."""
+    :class:`OrientInputError` with the line (XML errors) or the frame
+    (index and time)."""
     path = Path(path)
     root, subject = parse_document(path)
+    return clip_of_document(path, root, subject, name=name)
+
+
+def _frame_times(path, frames, positions, rate):
+    """(N,) frame times, s, from 0: ``index / rate`` (rate in Hz), or the
+    ``time`` attribute (ms) for a frame without an index or when the file
+    gives no rate (``positions``: each frame's place among all ``<frame>``
+    elements, its time when it has neither)."""
+    idx = list(map(methodcaller("get", "index"), frames))
+    if rate > 0 and None not in idx:   # the usual MVNX export
+        t = F.attribute_floats(path, frames, idx, "an integer frame index") / rate
+        return t - t[0]
+    by_index = [i is not None and rate > 0 for i in idx]
+    t = F.attribute_floats(path, frames, [f.get("time", str(p)) if not u else "0"
+                                          for f, p, u in zip(frames, positions, by_index)], "a frame time in ms") / 1000.0
+    if any(by_index):
+        t_index = F.attribute_floats(path, frames, [i if u else "0" for i, u in zip(idx, by_index)],
+                                     "an integer frame index") / rate
+        t = np.where(by_index, t_index, t)
+    return t - t[0]
+
+
+def clip_of_document(path, root, subject, name=None):
+    """The :class:`core.clip.Clip` of an MVNX document already parsed by
+    :func:`parse_document` (``path`` names it in errors and the clip's
+    source).  The frame fields (``orientation``, ``position``,
+    ``footContacts``) are looked up in the namespace of the ``<frame>``
+    elements (the MVNX namespace, or none) and parsed over all frames at
+    once (:mod:`core.mocap.mvnx_frames`)."""
+    path = Path(path)
     seg_el = _child(subject, "segments")
     if seg_el is None:
         raise OrientInputError(path, "<subject>", "a <segments> list", "none")
@@ -183,30 +216,22 @@ def read_mvnx(path, name=None):
     if frames_el is None:
         raise OrientInputError(path, "<subject>", "a <frames> element", "none")
     rate = _number(path, subject.get("frameRate", "0") or "0", "<subject frameRate>", "a frame rate in Hz")
-    ori, pos, cont, tms = [], [], [], []
-    for k, f in enumerate(_children(frames_el, "frame")):
-        if f.get("type", "normal") != "normal":
-            continue
-        where = f"frame {f.get('index', k)}"
-        o, p = _child(f, "orientation"), _child(f, "position")
-        if o is None or p is None:
-            raise OrientInputError(path, where, "<orientation> and <position>", "missing")
-        ori.append(_numbers(path, o.text, 4 * S, where, f"{4 * S} orientation values ({S} segments)"))
-        pos.append(_numbers(path, p.text, 3 * S, where, f"{3 * S} position values ({S} segments)"))
-        fc = _child(f, "footContacts")
-        if contact_labels:
-            cont.append(_numbers(path, fc.text if fc is not None else "", len(contact_labels), where,
-                                 f"{len(contact_labels)} foot contact flags"))
-        idx = f.get("index")
-        if idx is not None and rate > 0:
-            tms.append(_number(path, idx, where, "an integer frame index") / rate)
-        else:
-            tms.append(_number(path, f.get("time", str(k)), where, "a frame time in ms") / 1000.0)
-    n = len(ori)
+    all_frames = _children(frames_el, "frame")
+    positions = [k for k, f in enumerate(all_frames) if f.get("type", "normal") == "normal"]
+    frames = [all_frames[k] for k in positions]
+    n = len(frames)
     if n == 0:
         raise OrientInputError(path, "<frames>", "frames of type normal", "none")
-    times, posw, quat = C.check_motion(path, np.asarray(tms) - tms[0], np.array(pos).reshape(n, S, 3),
-                                       np.array(ori).reshape(n, S, 4), seg_names, what="segment")
+    tag = frames[0].tag
+    ns = tag[:tag.index("}") + 1] if tag.startswith("{") else ""
+    ori = F.field(path, frames, ns + "orientation", 4 * S, f"{4 * S} orientation values ({S} segments)")
+    pos = F.field(path, frames, ns + "position", 3 * S, f"{3 * S} position values ({S} segments)")
+    cont = None
+    if contact_labels:
+        cont = F.field(path, frames, ns + "footContacts", len(contact_labels),
+                       f"{len(contact_labels)} foot contact flags")
+    times, posw, quat = C.check_motion(path, _frame_times(path, frames, positions, rate), pos.reshape(n, S, 3),
+                                       ori.reshape(n, S, 4), seg_names, what="segment")
     quat = Q.normalize(quat)
     # ---- canonical segments (synthesise missing ones)
     missing = [s for s in SEGMENTS if _MVN_SEGMENT[s] not in sidx]
@@ -276,7 +301,7 @@ def read_mvnx(path, name=None):
                 extra[k] = (seg, t)
     contacts = None
     if contact_labels:
-        cf = np.array(cont) > 0.5
+        cf = cont > 0.5
         contacts = {lab: cf[:, i] for i, lab in enumerate(contact_labels)}
     return C.reduce_to_body(
         times, names, parents, all_pos, all_q, seg_joint, ends=ends, extra_points=extra,
