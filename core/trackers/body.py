@@ -72,7 +72,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import quat as Q
-from ..body import N_SEGMENTS, SEGMENT_INDEX, BodyModel
+from ..body import N_SEGMENTS, PARENTS, SEGMENT_INDEX, BodyModel
 from .base import StepResult, Tracker, TrackResult, _check_arrays
 from .contact import ContactParams, ContactTracker, _param, free_fall_factor
 from .rolling import RollingSurfaces
@@ -140,6 +140,56 @@ def centre_signals(unit_acc, unit_pos, weights):
     """(ā (..., 3), ū (..., 3)): the weighted mean of the units' world
     accelerations (m/s²) and positions relative to the pelvis (m)."""
     return (np.einsum("...si,s->...i", unit_acc, weights), np.einsum("...si,s->...i", unit_pos, weights))
+
+
+def centre_acc(unit_acc, unit_pos, ok, weights, dt, seen):
+    """ā (N, 3) m/s²: the centre's acceleration ``Σ w_s a_s`` from received
+    samples only.  A unit ``s`` of the centre not received in frame ``k``
+    (``ok`` False: its sample is bridged or held) is replaced through the
+    chain: ``a_s = ẍ + ü_s`` (unit at ``x + u_s``), with the pelvis-origin
+    acceleration ``ẍ = Σ_r w_r (a_r − ü_r) / Σ_r w_r`` over the centre's
+    units ``r`` received in that frame and ``ü`` the backward second
+    difference of the posture-derived unit positions over frames
+    ``k−2, k−1, k`` (causal, so ``step`` = ``run``; 0 for a unit not yet
+    received by frame ``k−2``, whose position is not known yet).  The
+    weights stay constant, so ``ū`` is continuous.  A frame where none of
+    the centre's units was received keeps the bridged samples' mean (the
+    pelvis-alone tracker uses the bridged pelvis sample the same way).
+
+    ``unit_acc`` / ``unit_pos`` (N, 15, 3) world, ``ok`` / ``seen`` (N, 15)
+    bool (``seen``: received at some frame ≤ k−2), ``weights`` (15,), ``dt``
+    s.  Vectorised over frames."""
+    ua = np.asarray(unit_acc, float)
+    up = np.asarray(unit_pos, float)
+    udd = np.zeros_like(up)
+    udd[2:] = (up[2:] - 2.0 * up[1:-1] + up[:-2]) / (dt * dt)
+    udd = np.where(seen[..., None], udd, 0.0)
+    wr = np.where(ok & (weights > 0), weights, 0.0)                  # (N, 15) received units of the centre
+    sw = wr.sum(axis=-1)
+    have = sw > 0
+    xdd = np.einsum("...s,...si->...i", wr, ua - udd) / np.where(have, sw, 1.0)[..., None]
+    a = np.where((wr > 0)[..., None], ua, xdd[..., None, :] + udd)
+    return np.where(have[..., None], np.einsum("...si,s->...i", a, weights), np.einsum("...si,s->...i", ua, weights))
+
+
+def chain_known(heard):
+    """(…, 15) bool: a unit's position is known — its segment and every
+    segment between it and the pelvis have been heard (``heard`` (…, 15):
+    received at some frame so far; a unit's position comes through the
+    forward kinematics of its ancestors' orientations)."""
+    out = np.array(heard, bool, copy=True)
+    for s in range(1, N_SEGMENTS):                      # parents precede children
+        out[..., s] &= out[..., PARENTS[s]]
+    return out
+
+
+def seen_before(ok):
+    """(N, 15) bool: :func:`chain_known` as of frame k−2 (``ok`` (N, 15))."""
+    ok = np.asarray(ok, bool)
+    seen = np.zeros_like(ok)
+    if len(ok) > 2:
+        seen[2:] = chain_known(np.logical_or.accumulate(ok, axis=0)[:-2])
+    return seen
 
 
 def _omega_h2(R0, R2, dt):
@@ -263,19 +313,28 @@ class BodyTracker(Tracker):
         super().__init__(body, rate, **own)
 
     # ------------------------------------------------------------ start
-    def _start(self, ub0, ub1, a0, a1, ap0, ap1, dt):
+    def _start(self, u, a, ok, ap, w_units, dt):
         """Start the inner filter on the virtual centre: ``y0 = x0 + ū0``,
-        ``ẏ0 = v0 + dū/dt(0)`` with ``dū/dt(0) = (ū1 − ū0)/dt − (2 r0 + r1) dt / 6``,
-        ``r = ā − a_pelvis`` the centre's acceleration relative to the
-        pelvis (Taylor to third order)."""
-        rel0, rel1 = a0 - ap0, a1 - ap1
-        dub = (ub1 - ub0) / dt - (2.0 * rel0 + rel1) * (dt / 6.0)
-        self._engine.reset(start_pos=self.start_pos + ub0, start_vel=self.start_vel + dub)
+        ``ẏ0 = v0 + dū/dt(0)``, unit by unit from frames 0 and 1 (``u``,
+        ``a`` (2, 15, 3), ``ok`` (2, 15), ``ap`` (2, 3) the pelvis
+        acceleration): ``du_s/dt(0) = (u_s1 − u_s0)/dt − (2 r_s0 + r_s1) dt / 6``,
+        ``r_s = a_s − a_pelvis`` (Taylor to third order), where the unit was
+        received in both frames, else 0 (a trunk unit's velocity relative to
+        the pelvis is small); a unit not received in frame 0 counts with its
+        frame-1 position (before its first sample its orientation, so its
+        position, is not known)."""
+        ok0, ok1 = ok[0], ok[1]
+        both = (ok0 & ok1)[:, None]
+        rel0, rel1 = a[0] - ap[0], a[1] - ap[1]
+        du = np.where(both, (u[1] - u[0]) / dt - (2.0 * rel0 + rel1) * (dt / 6.0), 0.0)
+        u0 = np.where(ok0[:, None] | ~ok1[:, None], u[0], u[1])
+        self._engine.reset(start_pos=self.start_pos + w_units @ u0, start_vel=self.start_vel + w_units @ du)
 
     def _reset(self):
         self._buf = []        # the frames before the inner filter started (first two)
         self._hist = []       # the last three frames (posture, unit_acc, unit_pos, seg_rot, unit_ok, joints, c_local)
         self._q = None        # the rolling columns of the previous frame
+        self._seen = None     # units received by frame k−2, k−1 (centre_acc)
         self._started = False
 
     def _map_back(self, probs, anchor):
@@ -309,7 +368,21 @@ class BodyTracker(Tracker):
             unit_pos = np.asarray(unit_pos, float)
             seg_quat = np.asarray(seg_quat, float)
             unit_ok = np.ones(N_SEGMENTS, bool) if unit_ok is None else np.asarray(unit_ok, bool)
-        ab, ub = centre_signals(unit_acc, unit_pos, w_units)
+        okv = unit_ok & valid
+        ub = w_units @ unit_pos
+        if self._seen is None:
+            self._seen = [np.zeros(N_SEGMENTS, bool)] * 2
+        st = [f[2] for f in self._hist[-2:]] + [unit_pos]
+        up3 = np.zeros((3, N_SEGMENTS, 3))
+        up3[3 - len(st):] = st
+        seen3 = np.zeros((3, N_SEGMENTS), bool)
+        seen3[2] = chain_known(self._seen[0]) if len(st) == 3 else False
+        ua3 = np.zeros((3, N_SEGMENTS, 3))
+        ua3[2] = unit_acc
+        ok3 = np.zeros((3, N_SEGMENTS), bool)
+        ok3[2] = okv
+        ab = centre_acc(ua3, up3, ok3, w_units, dt, seen3)[2]
+        self._seen = [self._seen[1], self._seen[1] | okv]
         Rm = Q.to_matrix(seg_quat)
         joints = self.body._joints_from_matrices(Rm[None])[0]     # = body.joints(seg_quat), one to_matrix
         if R and have:
@@ -329,7 +402,7 @@ class BodyTracker(Tracker):
         else:
             cl = np.zeros((R, 3))
             q = posture[self._roll.back] if R else np.zeros((0, 3))
-        frame = (posture, unit_acc, unit_pos, Rm, unit_ok & valid, joints, cl)
+        frame = (posture, unit_acc, unit_pos, Rm, okv, joints, cl)
         self._hist.append(frame)
         if len(self._hist) > 3:
             del self._hist[0]
@@ -344,11 +417,12 @@ class BodyTracker(Tracker):
             w[P:] = 0.0
         pc = np.concatenate([posture, q]) - ub if R else posture - ub
         if not self._started:
-            self._buf.append((pc, ab, ub, acc_world, dt, valid, w))
+            self._buf.append((pc, ab, unit_pos, unit_acc, okv, acc_world, dt, valid, w))
             if len(self._buf) == 1:
                 return StepResult(self.start_pos.copy(), np.zeros(P), -1)
-            (pc0, ab0, ub0, ap0, dt0, v0, w0), (_, ab1, ub1, ap1, _, _, _) = self._buf
-            self._start(ub0, ub1, ab0, ab1, ap0, ap1, dt)
+            (pc0, ab0, u0, a0, ok0, ap0, dt0, v0, w0), (_, _, u1, a1, ok1, ap1, _, _, _) = self._buf
+            self._start(np.stack([u0, u1]), np.stack([a0, a1]), np.stack([ok0, ok1]), np.stack([ap0, ap1]),
+                        w_units, dt)
             self._engine.step(pc0, ab0, dt0, v0, w=w0)
             self._started = True
             self._buf = []
@@ -405,7 +479,9 @@ class BodyTracker(Tracker):
             w_units = self._w
         if n == 0:
             return TrackResult(np.zeros((0, 3)), np.zeros((0, P)), np.zeros(0, np.int64), {})
-        ab, ub = centre_signals(ua, up, w_units)
+        okv = ok & valid[:, None]
+        ub = np.einsum("nsi,s->ni", up, w_units)
+        ab = centre_acc(ua, up, okv, w_units, dt, seen_before(okv))
         Rm = Q.to_matrix(sq)
         J = self.body._joints_from_matrices(Rm)                   # = body.joints(sq)
         if R and have:
@@ -413,7 +489,6 @@ class BodyTracker(Tracker):
         else:
             q, cl = (p[:, self._roll.back], np.zeros((n, R, 3))) if R else (np.zeros((n, 0, 3)), None)
         pc = (np.concatenate([p, q], axis=1) if R else p) - ub[:, None, :]
-        okv = ok & valid[:, None]
         lw = None
         if self.evidence or (R and not have):
             lw = np.ones((n, P + R))
@@ -425,7 +500,7 @@ class BodyTracker(Tracker):
             lw[:, P:] = 0.0
         if n == 1:
             return TrackResult(self.start_pos[None].copy(), np.zeros((1, P)), np.full(1, -1), {})
-        self._start(ub[0], ub[1], ab[0], ab[1], acc_f[0], acc_f[1], dt)
+        self._start(up[:2], ua[:2], okv[:2], acc_f[:2], w_units, dt)
         r = self._engine.run_filter(pc, ab, dt, valid=valid, smooth=smooth, weights=lw)
         pos = r.pos - ub
         pos[0] = self.start_pos
@@ -442,6 +517,8 @@ class BodyTracker(Tracker):
         self._hist = [(p[k], ua[k], up[k], Rm[k], okv[k], J[k], cl[k] if (R and have) else np.zeros((R, 3)))
                       for k in range(max(0, n - 3), n)]
         self._q = q[-1].copy() if (R and have) else None
+        cum = np.logical_or.accumulate(okv, axis=0)
+        self._seen = [cum[-2] if n >= 2 else np.zeros(N_SEGMENTS, bool), cum[-1]]
         self._started = True
         self.k = n
         return TrackResult(pos, probs, np.asarray(anchor, np.int64), info)

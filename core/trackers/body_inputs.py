@@ -14,8 +14,9 @@ From a :class:`core.take.Take` with per-unit specific force
   origin, world axes, metres: its segment's origin from the forward
   kinematics plus the lever arm rotated by the segment orientation;
 * ``seg_quat`` (N, 15, 4): the segment orientations (w, x, y, z);
-* ``unit_ok`` (N, 15) bool: rows whose acceleration and orientation are
-  measured or bridged.
+* ``unit_ok`` (N, 15) bool: rows whose acceleration *and* orientation
+  were received (not bridged, not held) — the live path's flag too, so a
+  tracker never takes an interpolated sample for a measured one.
 
 Lever arms (metres, segment frames): ``take.calibration["lever"]`` when the
 take has one, else the default strap-on placement of
@@ -68,11 +69,20 @@ def unit_signals(take, seg_quat=None):
     for ``take`` (its frames on the TDMA grid: see
     :meth:`core.take.Take.on_frame_grid`).  ``seg_quat``: the take's
     :meth:`~core.take.Take.segment_quat`, if already at hand.  The world
-    accelerations and their mask are :meth:`core.take.Take.unit_acc_world`
-    and :meth:`~core.take.Take.unit_acc_ok`."""
+    accelerations are :meth:`core.take.Take.unit_acc_world` (short gaps
+    bridged); ``unit_ok`` is :func:`received`, not
+    :meth:`~core.take.Take.unit_acc_ok` (which counts bridged rows too)."""
     seg = take.segment_quat() if seg_quat is None else np.asarray(seg_quat, float)
-    a, ok = take.unit_acc_world(), take.unit_acc_ok()
-    return a, unit_positions(take.body, seg, lever_arms(take)), seg, ok
+    return take.unit_acc_world(), unit_positions(take.body, seg, lever_arms(take)), seg, received(take)
+
+
+def received(take) -> np.ndarray:
+    """(N, 15) bool: frames where a unit's specific force and its
+    quaternion both arrived (``take.unit_acc_valid & take.valid``, finite).
+    A bridged 64 Hz walking acceleration is ~10 m/s² RMS off the true one,
+    so the body tracker's centre and contact evidence use only these rows."""
+    return (np.asarray(take.unit_acc_valid, bool) & np.asarray(take.valid, bool)
+            & np.isfinite(take.unit_acc).all(axis=-1))
 
 
 def tracker_unit_kw(a, pos, seg, ok) -> dict:
