@@ -5,8 +5,8 @@ The paper's trackers (Young 2010) and ``contact`` use the posture and the
 tracker feeds them into the ``contact`` filter (:mod:`.contact`: bias
 states, position locks, PDA, floors, RTS smoother — unchanged; batch through
 :meth:`~.contact.ContactTracker.run_filter` with per-point ``weights``,
-streaming through :class:`_WeightedContact`, which passes the same weights
-to the shared per-frame recursion).  Reference: ``docs/tracker-body.md``.
+streaming through :meth:`~.contact.ContactTracker.step`, which passes the
+same weights ``w`` to the shared per-frame recursion).  Reference: ``docs/tracker-body.md``.
 
 1. **The pelvis through the kinematic chain — the virtual centre.**  A unit
    ``s`` at ``u_s`` (relative to the pelvis origin ``x``, world axes, from
@@ -74,7 +74,7 @@ import numpy as np
 from .. import quat as Q
 from ..body import N_SEGMENTS, PARENTS, SEGMENT_INDEX, BodyModel
 from .base import StepResult, Tracker, TrackResult, _check_arrays
-from .contact import ContactParams, ContactTracker, _param, free_fall_factor
+from .contact import ContactParams, ContactTracker, _param
 from .rolling import RollingSurfaces
 
 #: Points a roll passes over, and how their rolling radius is measured in
@@ -235,33 +235,6 @@ def evidence_weights(p3, a3, u3, R3, ok3, seg, rho, dt, sigma_e, w_min, up_scale
     return np.where(ok[..., seg], w, 1.0)
 
 
-class _WeightedContact(ContactTracker):
-    """The contact filter whose streaming step takes per-point likelihood
-    weights ``w`` (P,), as its batch :meth:`~ContactTracker.run_filter`
-    takes ``weights`` (N, P): :meth:`ContactTracker._step` with the weights
-    passed on to the shared per-frame recursion."""
-
-    def _step(self, posture, acc_world, dt, valid, w=None):
-        p = self.params
-        vj = None
-        if self._prev is not None and valid:
-            vj = -(posture - self._prev) / (self._gap + dt)
-        z = posture[:, 2]
-        ilow = int(z.argmin())
-        zmin = float(z[ilow])
-        prior = np.exp(-(z - zmin) / p.height_scale)
-        abar = None if self._a_prev is None else 0.5 * (self._a_prev + acc_world)
-        self._a_prev = acc_world
-        ff = None if p.f_free is None else float(free_fall_factor(acc_world, p.f_free, p.f_width))
-        probs = np.zeros(posture.shape[0])
-        anchor = self._frame(posture, vj, prior, ilow, zmin, abar, ff, probs, dt, w)
-        if valid or self._prev is None:
-            self._prev, self._gap = posture.copy(), 0.0
-        else:
-            self._gap += dt
-        return StepResult(self._s[:, 0].copy(), probs, anchor)
-
-
 class BodyTracker(Tracker):
     """Whole-body inertial tracker (see the module docstring)."""
 
@@ -305,7 +278,7 @@ class BodyTracker(Tracker):
             body.offsets, body.rest_quat, list(body.point_names) + self._roll.names,
             np.r_[body.point_segment, self._roll.segment], np.r_[body.point_local, self._roll.centre],
             body.end_local, body.name)
-        self._engine = _WeightedContact(self._inner_body, rate, **kw)   # checks the contact parameters
+        self._engine = ContactTracker(self._inner_body, rate, **kw)   # checks the contact parameters
         self._seg = np.asarray(body.point_segment, np.int64)
         self._rho = roll_radius(body)
         self._seg_all = np.r_[self._seg, self._roll.segment]

@@ -505,7 +505,10 @@ class ContactTracker(Tracker):
             self._record.post(self._s, self._P)
 
     # ------------------------------------------------------------- step
-    def _step(self, posture, acc_world, dt, valid):
+    def _step(self, posture, acc_world, dt, valid, w=None):
+        """One frame; ``w`` (P,): optional per-point weights of the contact
+        likelihoods, as :meth:`run_filter`'s ``weights`` row (the body
+        tracker's evidence)."""
         p = self.params
         vj = None
         if self._prev is not None and valid:
@@ -518,7 +521,7 @@ class ContactTracker(Tracker):
         self._a_prev = acc_world
         ff = None if p.f_free is None else float(free_fall_factor(acc_world, p.f_free, p.f_width))
         probs = np.zeros(posture.shape[0])
-        anchor = self._frame(posture, vj, prior, ilow, zmin, abar, ff, probs, dt)
+        anchor = self._frame(posture, vj, prior, ilow, zmin, abar, ff, probs, dt, w)
         if valid or self._prev is None:
             self._prev, self._gap = posture.copy(), 0.0
         else:
