@@ -10,10 +10,11 @@ held, identity and zero before a device's first sample.  The truth is the
 simulator's mocap (``take.truth.pelvis_pos``), not the tracker.
 
 Measured with this file's setup (final error, m; loss seeds 0, 1, 2):
-lossless 0.34; 30 % loss 0.20, 0.29, 0.30 (``contact`` 0.25, 0.04, 0.30).
-Before the centre used only received samples: 3.6, 3.4, 0.29 — a start
-velocity from the chest's unknown frame-0 position (seeds 0, 1), and
-bridged samples in the centre."""
+lossless 0.34; 30 % loss 0.23, 0.17, 0.44 (``contact`` 0.25, 0.04, 0.30;
+the chest unheard until frame 2 leaves the centre: the pelvis alone).
+Before the centre used only received samples and known positions: 3.6,
+3.4, 0.29 m — the start velocity from the chest's unknown frame-0
+position."""
 
 from __future__ import annotations
 
@@ -40,15 +41,16 @@ def walk():
     return simulate(perform("walk"), noise="orient3", seed=0)
 
 
-def lose(take, frac, seed, units=CENTRE):
+def lose(take, frac, seed, units=CENTRE, chest_late=True):
     """``take`` with ``frac`` of the ``units``' samples lost at random (and
-    the chest's first two), stored as the wire stores them."""
+    the chest's first two with ``chest_late``), stored as the wire stores
+    them."""
     t = copy.deepcopy(take)
     n = t.n_frames
     rng = np.random.default_rng(seed)
     lost = np.zeros(t.valid.shape, bool)
     lost[:, units] = rng.random((n, len(units))) < frac
-    lost[:2, CHEST] = True
+    lost[:2, CHEST] |= chest_late
     t.valid = t.valid & ~lost
     t.acc_valid = t.acc_valid & ~lost[:, PELVIS]
     t.unit_acc_valid = t.unit_acc_valid & ~lost
@@ -78,9 +80,10 @@ def test_the_centre_uses_received_samples_only(walk):
     nearer the lossless one than the mean of the bridged samples."""
     from core.trackers.body import centre_signals, unit_weights
 
-    t = lose(walk, 0.3, 0)
+    t = lose(walk, 0.3, 0, chest_late=False)
     ref = track_take(walk, "body").info["centre_acc"]
     got = track_take(t, "body").info["centre_acc"]
+    assert np.count_nonzero(track_take(t, "body").info["centre_weights"]) == 3
     a, pos, seg, ok = unit_signals(t.on_frame_grid()[0])
     bridged = centre_signals(a, pos, unit_weights("trunk"))[0]
     part = ~ok[:, CENTRE].all(axis=1) & ok[:, CENTRE].any(axis=1)

@@ -286,28 +286,40 @@ class BodyTracker(Tracker):
         super().__init__(body, rate, **own)
 
     # ------------------------------------------------------------ start
-    def _start(self, u, a, ok, ap, w_units, dt):
-        """Start the inner filter on the virtual centre: ``y0 = x0 + ū0``,
-        ``ẏ0 = v0 + dū/dt(0)``, unit by unit from frames 0 and 1 (``u``,
-        ``a`` (2, 15, 3), ``ok`` (2, 15), ``ap`` (2, 3) the pelvis
-        acceleration): ``du_s/dt(0) = (u_s1 − u_s0)/dt − (2 r_s0 + r_s1) dt / 6``,
-        ``r_s = a_s − a_pelvis`` (Taylor to third order), where the unit was
-        received in both frames, else 0 (a trunk unit's velocity relative to
-        the pelvis is small); a unit not received in frame 0 counts with its
-        frame-1 position (before its first sample its orientation, so its
-        position, is not known)."""
-        ok0, ok1 = ok[0], ok[1]
-        both = (ok0 & ok1)[:, None]
+    @staticmethod
+    def _start_weights(ok0, ok1, w_units):
+        """The centre's weights, fixed from the start on: ``w_units`` over
+        the units whose position is known by frame 1 (:func:`chain_known`
+        of the units received in frame 0 or 1), renormalised; none known:
+        the pelvis alone.  Before a unit's first sample its orientation —
+        and so every unit's position beyond it on the chain — is unknown
+        (a capture holds an identity quaternion there), and a centre
+        through an unknown position would start off and jump when it is
+        heard."""
+        w = np.where(chain_known(ok0 | ok1), w_units, 0.0)
+        return w / w.sum() if w.sum() > 0 else unit_weights("pelvis")
+
+    def _start(self, u, a, ok, ap, wc, dt):
+        """Start the inner filter on the virtual centre (weights ``wc``):
+        ``y0 = x0 + ū0``, ``ẏ0 = v0 + dū/dt(0)``, unit by unit from frames 0
+        and 1 (``u``, ``a`` (2, 15, 3), ``ok`` (2, 15), ``ap`` (2, 3) the
+        pelvis acceleration): ``du_s/dt(0) = (u_s1 − u_s0)/dt − (2 r_s0 + r_s1) dt / 6``,
+        ``r_s = a_s − a_pelvis`` (Taylor to third order), where the unit's
+        chain was received in both frames, else 0 (a trunk unit's velocity
+        relative to the pelvis is small); a unit whose position is not yet
+        known in frame 0 counts with its frame-1 position."""
+        both = chain_known(ok[0] & ok[1])[:, None]
         rel0, rel1 = a[0] - ap[0], a[1] - ap[1]
         du = np.where(both, (u[1] - u[0]) / dt - (2.0 * rel0 + rel1) * (dt / 6.0), 0.0)
-        u0 = np.where(ok0[:, None] | ~ok1[:, None], u[0], u[1])
-        self._engine.reset(start_pos=self.start_pos + w_units @ u0, start_vel=self.start_vel + w_units @ du)
+        u0 = np.where(chain_known(ok[0])[:, None], u[0], u[1])
+        self._engine.reset(start_pos=self.start_pos + wc @ u0, start_vel=self.start_vel + wc @ du)
 
     def _reset(self):
         self._buf = []        # the frames before the inner filter started (first two)
         self._hist = []       # the last three frames (posture, unit_acc, unit_pos, seg_rot, unit_ok, joints, c_local)
         self._q = None        # the rolling columns of the previous frame
         self._seen = None     # units received by frame k−2, k−1 (centre_acc)
+        self._wc = None       # the centre's weights, fixed at the start (_start_weights)
         self._started = False
 
     def _map_back(self, probs, anchor):
@@ -342,7 +354,6 @@ class BodyTracker(Tracker):
             seg_quat = np.asarray(seg_quat, float)
             unit_ok = np.ones(N_SEGMENTS, bool) if unit_ok is None else np.asarray(unit_ok, bool)
         okv = unit_ok & valid
-        ub = w_units @ unit_pos
         if self._seen is None:
             self._seen = [np.zeros(N_SEGMENTS, bool)] * 2
         st = [f[2] for f in self._hist[-2:]] + [unit_pos]
@@ -354,7 +365,7 @@ class BodyTracker(Tracker):
         ua3[2] = unit_acc
         ok3 = np.zeros((3, N_SEGMENTS), bool)
         ok3[2] = okv
-        ab = centre_acc(ua3, up3, ok3, w_units, dt, seen3)[2]
+        win = (ua3, up3, ok3, seen3)
         self._seen = [self._seen[1], self._seen[1] | okv]
         Rm = Q.to_matrix(seg_quat)
         joints = self.body._joints_from_matrices(Rm[None])[0]     # = body.joints(seg_quat), one to_matrix
@@ -388,18 +399,26 @@ class BodyTracker(Tracker):
             if w is None:
                 w = np.ones(P + R)
             w[P:] = 0.0
-        pc = np.concatenate([posture, q]) - ub if R else posture - ub
+        pq = np.concatenate([posture, q]) if R else posture
+
+        def centre(win, wc, dt):
+            ub = wc @ win[1][2]
+            return centre_acc(*win[:3], wc, dt, win[3])[2], ub
+
         if not self._started:
-            self._buf.append((pc, ab, unit_pos, unit_acc, okv, acc_world, dt, valid, w))
+            self._buf.append((pq, win, acc_world, dt, valid, w))
             if len(self._buf) == 1:
                 return StepResult(self.start_pos.copy(), np.zeros(P), -1)
-            (pc0, ab0, u0, a0, ok0, ap0, dt0, v0, w0), (_, _, u1, a1, ok1, ap1, _, _, _) = self._buf
-            self._start(np.stack([u0, u1]), np.stack([a0, a1]), np.stack([ok0, ok1]), np.stack([ap0, ap1]),
-                        w_units, dt)
-            self._engine.step(pc0, ab0, dt0, v0, w=w0)
+            (pq0, win0, ap0, dt0, v0, w0), (_, win1, ap1, _, _, _) = self._buf
+            self._wc = self._start_weights(win0[2][2], win1[2][2], w_units)
+            self._start(np.stack([win0[1][2], win1[1][2]]), np.stack([win0[0][2], win1[0][2]]),
+                        np.stack([win0[2][2], win1[2][2]]), np.stack([ap0, ap1]), self._wc, dt)
+            ab0, ub0 = centre(win0, self._wc, dt0)
+            self._engine.step(pq0 - ub0, ab0, dt0, v0, w=w0)
             self._started = True
             self._buf = []
-        r = self._engine.step(pc, ab, dt, valid, w=w)
+        ab, ub = centre(win, self._wc, dt)
+        r = self._engine.step(pq - ub, ab, dt, valid, w=w)
         pr, an = self._map_back(r.contact_prob, r.anchor)
         return StepResult(r.pos - ub, pr, int(an))
 
@@ -453,8 +472,9 @@ class BodyTracker(Tracker):
         if n == 0:
             return TrackResult(np.zeros((0, 3)), np.zeros((0, P)), np.zeros(0, np.int64), {})
         okv = ok & valid[:, None]
-        ub = np.einsum("nsi,s->ni", up, w_units)
-        ab = centre_acc(ua, up, okv, w_units, dt, seen_before(okv))
+        wc = self._start_weights(okv[0], okv[1], w_units) if n >= 2 else w_units
+        ub = np.einsum("nsi,s->ni", up, wc)
+        ab = centre_acc(ua, up, okv, wc, dt, seen_before(okv))
         Rm = Q.to_matrix(sq)
         J = self.body._joints_from_matrices(Rm)                   # = body.joints(sq)
         if R and have:
@@ -473,7 +493,7 @@ class BodyTracker(Tracker):
             lw[:, P:] = 0.0
         if n == 1:
             return TrackResult(self.start_pos[None].copy(), np.zeros((1, P)), np.full(1, -1), {})
-        self._start(up[:2], ua[:2], okv[:2], acc_f[:2], w_units, dt)
+        self._start(up[:2], ua[:2], okv[:2], acc_f[:2], wc, dt)
         r = self._engine.run_filter(pc, ab, dt, valid=valid, smooth=smooth, weights=lw)
         pos = r.pos - ub
         pos[0] = self.start_pos
@@ -492,6 +512,8 @@ class BodyTracker(Tracker):
         self._q = q[-1].copy() if (R and have) else None
         cum = np.logical_or.accumulate(okv, axis=0)
         self._seen = [cum[-2] if n >= 2 else np.zeros(N_SEGMENTS, bool), cum[-1]]
+        self._wc = wc
+        info["centre_weights"] = wc
         self._started = True
         self.k = n
         return TrackResult(pos, probs, np.asarray(anchor, np.int64), info)
