@@ -323,7 +323,9 @@ def test_install_enable_import_save_reopen(ext_zip, tmp_path):
                "simulate", "record", "stop_record", "calibrate", "refresh_ports"):
         assert op in res["ops"]
     assert res["no_tooltip"] == []
-    assert res["default_tracker"] == "contact"
+    from core.trackers import DEFAULT_TRACKER
+
+    assert res["default_tracker"] == DEFAULT_TRACKER
     assert res["in_import_menu"]
     assert "nope.otake" in res["errors"]["missing"] and "Traceback" not in res["errors"]["missing"]
     assert "bad.otake" in res["errors"]["garbage"] and "Traceback" not in res["errors"]["garbage"]

@@ -47,7 +47,7 @@ def planted():
 # ------------------------------------------------------------- registry
 def test_registry_and_default():
     assert set(TRACKERS) == set(ALL) | {"body"}   # body: tests/test_body_tracker.py
-    assert DEFAULT_TRACKER == "contact"   # body wins lossless, diverges under 30 % loss: docs/tracker-body.md
+    assert DEFAULT_TRACKER == "body"
     with pytest.raises(OrientInputError, match="one of"):
         make_tracker("kalman", BodyModel.builtin(), 64.0)
     with pytest.raises(TypeError):

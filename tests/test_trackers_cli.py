@@ -67,16 +67,12 @@ def test_orient_track_tracker_param_reaches_the_tracker(tmp_path):
         assert main(["track", str(path), "-o", str(out), "--tracker", "contact"] + extra) == 0
         data = np.loadtxt(out, delimiter=",", skiprows=1)
         np.testing.assert_allclose(data[:, 1:], track_take(take, "contact", **kw).pos, atol=1e-6)
-    # without --tracker: the default; --tracker body with its own parameters too
-    from core.trackers import DEFAULT_TRACKER
-
-    for extra, name, kw in (([], DEFAULT_TRACKER, {}), (["--tracker-param", "r_pos=0.2"], DEFAULT_TRACKER, {"r_pos": 0.2}),
-                            (["--tracker", "body"], "body", {}),
-                            (["--tracker", "body", "--tracker-param", "r_pos=0.2"], "body", {"r_pos": 0.2})):
+    # without --tracker: the default, body (its own parameter too)
+    for extra, kw in (([], {}), (["--tracker-param", "r_pos=0.2"], {"r_pos": 0.2})):
         out = tmp_path / "t.csv"
         assert main(["track", str(path), "-o", str(out)] + extra) == 0
         data = np.loadtxt(out, delimiter=",", skiprows=1)
-        np.testing.assert_allclose(data[:, 1:], track_take(take, name, **kw).pos, atol=1e-6)
+        np.testing.assert_allclose(data[:, 1:], track_take(take, "body", **kw).pos, atol=1e-6)
     assert np.abs(track_take(take, "body", r_pos=0.2).pos - track_take(take, "body").pos).max() > 1e-4
     default = track_take(take, "contact").pos
     assert np.abs(track_take(take, "contact", r_pos=0.2, gate=2).pos - default).max() > 1e-4
@@ -97,9 +93,9 @@ def test_orient_track_unknown_or_malformed_tracker_param_is_one_clear_error(tmp_
                        (["--tracker", "contact", "--tracker-param", "slide_v=0.5"], ("slide_v", "parameter of the contact tracker")),
                        (["--tracker", "contact", "--tracker-param", "two_pass=maybe"], ("two_pass", "true or false", "maybe")),
                        (["--tracker", "contact", "--tracker-param", "start_pos=1"], ("start_pos", "parameter of the contact tracker")),
-                       # body does not offer the contact tracker's offline opt-ins
-                       (["--tracker", "body", "--tracker-param", "no_such=1"], ("no_such", "parameter of the body tracker", "sigma_e")),
-                       (["--tracker", "body", "--tracker-param", "two_pass=true"], ("two_pass", "parameter of the body tracker"))):
+                       # the default (body) does not offer the contact tracker's offline opt-ins
+                       (["--tracker-param", "no_such=1"], ("no_such", "parameter of the body tracker", "sigma_e")),
+                       (["--tracker-param", "two_pass=true"], ("two_pass", "parameter of the body tracker"))):
         rc = main(["track", str(path), "-o", str(tmp_path / "t.csv")] + bad)
         assert rc == 2
         err = capsys.readouterr().err

@@ -29,7 +29,7 @@ BOXES = {
     "take": (12.1, 5.1, "core.take.Take\nquaternions, unit acc.", "core"),
     "live": (8.5, 7.4, "core.net.live\nposture + tracker per frame", "core"),
     "body": (12.1, 3.0, "core.body\nBodyModel.fk", "core"),
-    "trackers": (15.7, 3.0, "core.trackers\nInt · LP · ICT · CTKF\ncontact (default) · body", "core"),
+    "trackers": (15.7, 3.0, "core.trackers\nInt · LP · ICT · CTKF · contact\nbody (default)", "core"),
     "evaluate": (15.7, 4.75, "core.evaluate\nmetrics vs truth", "core"),
     "addon": (19.3, 5.1, "orient_addon\nsidebar, keying,\nlive preview, import", "blender"),
     "export": (19.3, 3.0, "orient_addon\nconvert, worker_pool, export\n.blend · .fbx · .bvh", "blender"),

@@ -49,7 +49,7 @@ TRACKERS = {
     "contact": ContactTracker,
     "body": BodyTracker,
 }
-DEFAULT_TRACKER = "contact"
+DEFAULT_TRACKER = "body"
 
 __all__ = ["TRACKERS", "DEFAULT_TRACKER", "make_tracker", "track_take", "start_state", "Tracker",
            "StepResult", "TrackResult", "candidate_velocities", "parse_tracker_params",

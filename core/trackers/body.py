@@ -22,6 +22,11 @@ same weights ``w`` to the shared per-frame recursion).  Reference: ``docs/tracke
    noise, residual offset, the gravity leaked through its own tilt error)
    average over the units.  Default units: the trunk (pelvis, chest, head;
    the limbs' units read far larger errors: docs/experiments/body-tracker.md).
+   Only received samples enter ``ā`` (:func:`centre_acc`: a lost unit's
+   acceleration through the chain from the received ones), and the centre
+   is made of the units whose position is known at the start
+   (:meth:`BodyTracker._start_weights`): a bridged 64 Hz sample is metres
+   per second squared off, and a unit not yet heard has no orientation.
 
 2. **Contact evidence per point from its own segment's unit** (the
    zero-velocity test of Skog et al. 2010, "Zero-velocity detection — an
