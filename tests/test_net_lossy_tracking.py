@@ -1,24 +1,31 @@
 """Lossy radio through the simulated network over a real pty: the default
-tracker on the performer's walk and run (orient3 noise, 7.2 m and 9.5 m)
-keeps its final error at 10 % random loss within 1.5× of the lossless one,
+tracker (``body``) on the performer's walk and run (orient3 noise, 7.2 m
+and 9.5 m) keeps its final error at 10 % random loss within 1.5× of the lossless one,
 and no loss pattern (1/10/30 % random, one device silent 2 s, all devices
 silent 0.5 s, a device that vanishes and comes back, corruption +
 duplicates + reordering) makes it diverge.
 
 The 1.5× bar is checked on the mean over three simulations (seeds 0–2): one
-take's lossless error can be small by luck (walk seed 0: 0.09 m, seed 1:
-0.75 m), and a ratio to a lucky error measures the luck.  Measured with
-this file's setup (final error, m; lossless → 10 % loss): walk 0.09 → 0.07,
-0.75 → 0.73, 0.15 → 0.19 (mean 1.00×); run 0.58 → 1.27, 1.84 → 1.63,
-0.66 → 0.74 (mean 1.18×).  Before dropouts were bridged
-(``core.take.MAX_BRIDGED_GAP``) the run's seed 0 alone went 0.58 → 1.71 m.
+take's lossless error can be small by luck (``contact``'s walk seed 0:
+0.09 m, seed 1: 0.75 m), and a ratio to a lucky error measures the luck.
+Measured with this file's setup, the default ``body`` (final error, m;
+lossless → 10 % loss): walk 0.34 → 0.37, 0.67 → 0.67, 0.39 → 0.44 (mean
+1.06×); run 1.17 → 1.22, 1.55 → 1.51, 0.54 → 0.53 (mean 1.00×);
+``contact``: walk 0.09 → 0.07, 0.75 → 0.73, 0.15 → 0.19, run 0.58 → 1.27,
+1.84 → 1.63, 0.66 → 1.08.  Before dropouts were bridged
+(``core.take.MAX_BRIDGED_GAP``) ``contact``'s run seed 0 went 0.58 → 1.71 m.
 
 "Diverges" here: the final error, or the worst error along the way, more
 than 15 % of the distance travelled beyond the lossless one (the evaluation's
 ``diverged`` flag is the whole distance, ``core/evaluate.py``).  Measured
-worst cases (seed 0): walk 30 % loss +0.45 m (6 % of 7.2 m), run 30 % loss
-+1.21 m (13 % of 9.5 m; 30 % loss drops 30 % of the pelvis accelerometer's
-samples, whose 64 Hz values cannot be interpolated through a run's impacts).
+worst cases (seed 0, ``body``): walk +0.07 m final (30 % loss), +0.08 m
+along the way (all silent 0.5 s); run +0.49 m final and +0.83 m along the
+way (all silent 0.5 s, 9 % of 9.5 m).  Before ``body`` took its centre from
+received samples and known unit positions it ended 11.8 m off on the walk
+at 30 % loss (the chest's first sample lost: docs/tracker-body.md, "Radio
+loss"); ``contact`` there: walk +0.45 m, run +1.21 m (30 % loss drops 30 %
+of the pelvis accelerometer's samples, whose 64 Hz values cannot be
+interpolated through a run's impacts).
 The server runs in a thread (as in the add-on's simulated network); capture
 reads the pty with pyserial."""
 
