@@ -251,15 +251,16 @@ class ContactTracker(Tracker):
         return np.sqrt(self._P[:, V, V])
 
     # ------------------------------------------------------- one frame
-    def _frame(self, posture, vj, prior, ilow, zmin, abar, ff, probs, dt, w=None):
+    def _frame(self, posture, z, vj, prior, ilow, zmin, abar, ff, probs, dt, w=None, u=None):
         """One frame of the filter (shared by :meth:`step` and :meth:`run`).
 
-        posture (P, 3) m; vj (P, 3) candidate velocities m/s (None: no
+        posture (P, 3) m, z (P,) its heights ``posture[:, 2]`` (contiguous); vj (P, 3) candidate velocities m/s (None: no
         measurement — the first or an invalid frame); prior (P,) posture
         prior; ilow, zmin: the lowest point and its height (m); abar (3,)
         the trapezoid acceleration ā (m/s²; unused on the first frame); ff
         the free-fall factor (None: off); w (P,) optional weights of the
-        contact likelihoods (two-pass).  Writes the contact probabilities
+        contact likelihoods (two-pass); u (3, 4) the input term ``ā Buᵀ``
+        (None: computed).  Writes the contact probabilities
         into ``probs`` and returns the anchor (-1: none)."""
         if not self._started:
             self._started = True
@@ -267,13 +268,13 @@ class ContactTracker(Tracker):
             self._record_prior(np.eye(4))
             self._record_post()
             return -1
-        F = self._predict(abar, dt)
+        F = self._predict(abar, dt, u)
         anchor, used = -1, False
         if vj is None:
             self._record_prior(F)
         else:
-            L, Lu, nu, Sv = self._hypotheses(posture, vj, prior, ilow, zmin, ff, w, probs, dt)
-            lock, new_lock, released = self._choose_lock(posture[:, 2], zmin, L, probs)
+            L, Lu, nu, Sv = self._hypotheses(z, vj, prior, ilow, zmin, ff, w, probs, dt)
+            lock, new_lock, released = self._choose_lock(z, zmin, L, probs)
             if self.params.n_rollback:
                 self._peel_off(vj, lock, new_lock, released, dt)
             self._lock = lock
@@ -291,25 +292,36 @@ class ContactTracker(Tracker):
         self._finish(used, dt)
         return anchor
 
-    def _predict(self, abar, dt):
-        """1. ``s ← F s + Bu ā``, ``P ← F P Fᵀ + Q`` per axis; returns F."""
+    def _set_model(self, dt):
+        """The model for dt, kept in the forms the prediction uses: ``Fᵀ``,
+        ``(F ⊗ F)ᵀ`` (row-major ``vec(F P Fᵀ) = (F ⊗ F) vec(P)``: one product
+        instead of two) and Q per axis (3, 4, 4), with and without the
+        lock-out recovery's Qr (same-shape sums are numpy's fast path)."""
+        self._F, self._Bu, Q, Qr = self._model(dt)
+        self._FT = self._F.T.copy()
+        self._FFt = np.kron(self._F, self._F).T
+        self._Q = np.repeat(Q[None], 3, axis=0)
+        self._Q_reacq = self._Q + Qr
+        self._dt_model = dt
+
+    def _predict(self, abar, dt, u=None):
+        """1. ``s ← F s + Bu ā``, ``P ← F P Fᵀ + Q`` per axis; returns F.
+        ``u`` (3, 4): the input term ``ā Buᵀ`` when precomputed over the take
+        (:meth:`run_filter`)."""
         if self._dt_model != dt:
-            self._F, self._Bu, self._Q, self._Qr = self._model(dt)
-            self._FT = self._F.T.copy()
-            self._dt_model = dt
-        F, Q = self._F, self._Q
+            self._set_model(dt)
         if self.params.n_rollback:
             if len(self._abar) == self._abar.maxlen:
                 self._abar_sum = self._abar_sum - self._abar[0]
             self._abar.append(abar)
             self._abar_sum = self._abar_sum + abar            # Σ ā over the window
-        if self._t_free > self.params.t_lockout:
-            Q = Q + self._Qr                              # lock-out recovery
-        self._s = self._s @ self._FT + abar[:, None] * self._Bu   # x = F x + B u
-        self._P = F @ self._P @ self._FT + Q                      # P = F P F' + Q
-        return F
+        Q = self._Q_reacq if self._t_free > self.params.t_lockout else self._Q   # lock-out recovery
+        u = abar[:, None] * self._Bu if u is None else u
+        self._s = self._s @ self._FT + u                                        # x = F x + B u
+        self._P = (self._P.reshape(3, 16) @ self._FFt).reshape(3, 4, 4) + Q   # P = F P F' + Q
+        return self._F
 
-    def _hypotheses(self, posture, vj, prior, ilow, zmin, ff, w, probs, dt):
+    def _hypotheses(self, z, vj, prior, ilow, zmin, ff, w, probs, dt):
         """2. Likelihood L_j (P,) that point j is stationary, the contact
         probabilities (into ``probs``), the innovations ν (P, 3) and their
         variance S (3,).  ``Lu``: L before the two-pass weights (None
@@ -318,12 +330,12 @@ class ContactTracker(Tracker):
         s = self._s
         Sv = self._P[:, V, V] + p.r_vel ** 2                 # S = H P H' + R, H = [0 1 0 0]
         nu = vj - s[:, V]                                    # ν_j = v_j − v
-        d2 = (nu * nu) @ (1.0 / Sv)                          # Mahalanobis² Σ_a ν_a²/S_a (Eq. 5)
-        Lv = np.exp(-0.5 * d2)
-        h = s[2, X] + posture[:, 2]                          # each point's height in the world
+        Lv = np.exp((nu * nu) @ (-0.5 / Sv))                 # exp(−d²/2), d² = Σ_a ν_a²/S_a (Eq. 5)
+        x_z = float(s[2, X])
         if len(self._floors) == 1:
-            dh = h - self._floors[0]                         # ... above the floor
+            dh = z + (x_z - self._floors[0])                 # each point's height above the floor
         else:
+            h = x_z + z                                      # ... in the world
             floors = np.asarray(self._floors)
             dh = h - floors[np.abs(h[:, None] - floors[None]).argmin(axis=1)]  # ... above the nearest floor
         L = prior * Lv * (np.exp(dh * dh * (-0.5 / p.floor_sigma ** 2)) + p.floor_eps)
@@ -333,7 +345,7 @@ class ContactTracker(Tracker):
         if w is not None:
             Lu = L if p.tp_vertical else None
             L = L * w                                        # the backward pass's labels (two-pass)
-        probs[:] = L / (L + self._L0)
+        np.divide(L, L + self._L0, out=probs)
         self._learn_floor(Lv[ilow], dh[ilow], zmin, dt)
         return L, Lu, nu, Sv
 
@@ -360,9 +372,10 @@ class ContactTracker(Tracker):
             # Listing 1 inside the contact: a still-plausible point clearly
             # lower takes over (a rolling foot: heel → ball → toe)
             zlim = pz[lock] - p.lp_switch
-            ok = (pz < zlim) & (probs >= p.p_release)
-            if zmin < zlim and ok.any():
-                lock, new_lock = int(np.where(ok, pz, np.inf).argmin()), True
+            if zmin < zlim:
+                ok = (pz < zlim) & (probs >= p.p_release)
+                if ok.any():
+                    lock, new_lock = int(np.where(ok, pz, np.inf).argmin()), True
         if lock < 0:
             i = int(L.argmax())
             if probs[i] >= p.p_lock:
@@ -379,10 +392,11 @@ class ContactTracker(Tracker):
         p = self.params
         n = p.n_rollback
         if lock >= 0 and not new_lock and self._n_locked > n and len(self._past) > n:
-            s0 = self._past[0]
-            v_free = s0[:2, V] + (self._abar_sum[:2] - (n + 1) * s0[:2, B]) * dt - 0.5 * dt * self._abar[-1][:2]
-            dvx, dvy = (vj[lock, :2] - v_free).tolist()
-            slip = math.hypot(dvx, dvy)
+            # x and y in Python floats: numpy's per-call cost dominates on two components
+            v0, b0 = self._past[0][:2, V].tolist(), self._past[0][:2, B].tolist()
+            sum_a, a_k, v_j = self._abar_sum[:2].tolist(), self._abar[-1][:2].tolist(), vj[lock, :2].tolist()
+            v_free = [v0[i] + (sum_a[i] - (n + 1) * b0[i]) * dt - 0.5 * dt * a_k[i] for i in (0, 1)]
+            slip = math.hypot(v_j[0] - v_free[0], v_j[1] - v_free[1])
             self._n_slip = self._n_slip + 1 if slip > p.slip_v else 0
         if released and self._n_slip:
             self._rollback(self._n_slip)
@@ -423,7 +437,8 @@ class ContactTracker(Tracker):
         if zl is None:
             self._update(slice(0, 2), _H_LOCK[:2], pj[:2], self._R_lock[:2])
         else:
-            z = np.array([pj[0], pj[1], zl])
+            z = pj.copy()
+            z[2] = zl                                         # [p_jx, p_jy, x_z]
             self._update(slice(None), _H_LOCK, z, self._R_lock)
 
     def _update_pda(self, nu, L, Lu, Sv, prior, zmin):
@@ -464,7 +479,7 @@ class ContactTracker(Tracker):
         level, ``L − zmin`` (m); None when that level is further than
         ``max(floor_tol, floor_gate·σ_z)`` (a new level is being learned)."""
         p = self.params
-        h = self._s[2, X] + zmin
+        h = float(self._s[2, X]) + zmin
         L = min(self._floors, key=lambda f: abs(h - f))
         gate = max(p.floor_tol, p.floor_gate * math.sqrt(self._P[2, X, X] + p.r_lowz ** 2))
         return L - zmin if abs(h - L) <= gate else None
@@ -481,8 +496,8 @@ class ContactTracker(Tracker):
         K = PHt / S                                           # K = P H' S⁻¹
         y = z - (Hr @ s[:, :, None])[:, 0, 0]                 # y = z − H x
         s += K[:, :, 0] * y[:, None]                          # x = x + K y
-        I_KH = _I4 - K @ Hr                                   # I − K H
-        P[:] = I_KH @ P @ I_KH.transpose(0, 2, 1) + K @ K.transpose(0, 2, 1) * r2   # Joseph form
+        I_KH = _I4 - K * Hr                                   # I − K H (K H an outer product)
+        P[:] = I_KH @ P @ I_KH.transpose(0, 2, 1) + K * K.transpose(0, 2, 1) * r2   # Joseph form
 
     def _finish(self, used, dt):
         """End of a frame: P symmetrised, the lock-out clock, the bias cap,
@@ -490,8 +505,8 @@ class ContactTracker(Tracker):
         p = self.params
         self._P = 0.5 * (self._P + self._P.transpose(0, 2, 1))
         self._t_free = 0.0 if used else self._t_free + dt
-        if p.b_max is not None:
-            self._s[:, B] = self._s[:, B].clip(-p.b_max, p.b_max)
+        if p.b_max is not None and max(map(abs, self._s[:, B].tolist())) > p.b_max:
+            self._s[:, B] = self._s[:, B].clip(-p.b_max, p.b_max)      # (np.clip costs µs: only when needed)
         if p.n_rollback:
             self._past.append(self._s.copy())
         self._record_post()
@@ -521,7 +536,7 @@ class ContactTracker(Tracker):
         self._a_prev = acc_world
         ff = None if p.f_free is None else float(free_fall_factor(acc_world, p.f_free, p.f_width))
         probs = np.zeros(posture.shape[0])
-        anchor = self._frame(posture, vj, prior, ilow, zmin, abar, ff, probs, dt, w)
+        anchor = self._frame(posture, np.ascontiguousarray(z), vj, prior, ilow, zmin, abar, ff, probs, dt, w)
         if valid or self._prev is None:
             self._prev, self._gap = posture.copy(), 0.0
         else:
@@ -569,7 +584,7 @@ class ContactTracker(Tracker):
         prev = np.r_[0, last[:-1]]
         gap = np.maximum(np.arange(n) - prev, 1) * dt
         vj = -(post - post[prev]) / gap[:, None, None]
-        z = post[:, :, 2]
+        z = np.ascontiguousarray(post[:, :, 2])
         ilow = z.argmin(axis=1)
         zmin = z[np.arange(n), ilow]
         prior = np.exp(-(z - zmin[:, None]) / p.height_scale)
@@ -583,9 +598,10 @@ class ContactTracker(Tracker):
         anchor = np.empty(n, np.int64)
         locked = np.empty(n, bool)
         try:
-            frames = zip(post, vj, prior, ilow.tolist(), zmin.tolist(), abar, ff, probs, w, valid.tolist())
-            for k, (pk, vk, prk, il, zm, ak, fk, pbk, wk, ok) in enumerate(frames):
-                anchor[k] = self._frame(pk, vk if ok and k else None, prk, il, zm, ak, fk, pbk, dt, wk)
+            u = abar[:, :, None] * self._model(dt)[1]            # the input term ā Buᵀ, (N, 3, 4)
+            frames = zip(post, z, vj, prior, ilow.tolist(), zmin.tolist(), abar, ff, probs, w, u, valid.tolist())
+            for k, (pk, zk, vk, prk, il, zm, ak, fk, pbk, wk, uk, ok) in enumerate(frames):
+                anchor[k] = self._frame(pk, zk, vk if ok and k else None, prk, il, zm, ak, fk, pbk, dt, wk, uk)
                 states[k] = self._s
                 locked[k] = self._lock >= 0
         finally:
