@@ -171,7 +171,17 @@ _H_POS = np.array([-1.0, 0.0, 0.0, 1.0])     # p_j = A − x
 _H_Z = np.array([1.0, 0.0, 0.0, 0.0])        # x_z from the floor
 _H_VEL = np.array([0.0, 1.0, 0.0, 0.0])      # v from a candidate velocity
 _H_LOCK = np.array([_H_POS, _H_POS, _H_Z])   # a lock: p_j on x and y, the floor on z
-_I4 = np.eye(4)
+
+
+def _joseph(P, K, Ph, S):
+    """Joseph-form covariance update ``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` of
+    one scalar measurement per axis, written out:
+    ``P − K Phᵀ − Ph Kᵀ + S K Kᵀ`` with ``Ph = P Hᵀ`` and
+    ``S = H P Hᵀ + R`` — the same expression for any gain K (also one with
+    the bias row zeroed), without the 4×4 products.  P (n, 4, 4); K and Ph
+    (n, 4, 1) columns; S (n, 1, 1).  Returns the updated P."""
+    KPh = K * Ph.transpose(0, 2, 1)                   # K Phᵀ
+    return P - (KPh + KPh.transpose(0, 2, 1)) + S * (K * K.transpose(0, 2, 1))
 
 
 def free_fall_factor(acc, f_free, f_width):
@@ -457,9 +467,8 @@ class ContactTracker(Tracker):
                 K[:, B] = 0.0                                 # a doubtful contact does not teach the bias
             nu_c = beta @ nu                                  # combined innovation Σ β_j ν_j
             s += K * nu_c[:, None]                            # x = x + K ν
-            I_KH = _I4 - K[:, :, None] * _H_VEL               # I − K H
             KKt = K[:, :, None] * K[:, None, :]
-            Pc = I_KH @ P @ I_KH.transpose(0, 2, 1) + p.r_vel ** 2 * KKt   # one point certain (Joseph)
+            Pc = _joseph(P, K[:, :, None], P[:, :, V, None], Sv[:, None, None])   # one point certain
             spread = np.maximum(beta @ (nu * nu) - nu_c * nu_c, 0.0)       # Σ β ν² − ν_c²
             self._P = (1.0 - b_contact) * P + b_contact * Pc + spread[:, None, None] * KKt
             if b_contact >= 0.5:
@@ -489,15 +498,13 @@ class ContactTracker(Tracker):
         ``update``, vectorised over the axes): ``z_a = H_a · s_a`` + noise of
         variance ``r2``.  axes a slice of (x, y, z); H (n, 4); z, r2 (n,)."""
         s, P = self._s[axes], self._P[axes]                   # views
-        r2 = r2[:, None, None]
         Hr = H[:, None, :]                                    # (n, 1, 4)
         PHt = P @ Hr.transpose(0, 2, 1)                       # P H'
-        S = Hr @ PHt + r2                                     # S = H P H' + R
+        S = Hr @ PHt + r2[:, None, None]                      # S = H P H' + R
         K = PHt / S                                           # K = P H' S⁻¹
         y = z - (Hr @ s[:, :, None])[:, 0, 0]                 # y = z − H x
         s += K[:, :, 0] * y[:, None]                          # x = x + K y
-        I_KH = _I4 - K * Hr                                   # I − K H (K H an outer product)
-        P[:] = I_KH @ P @ I_KH.transpose(0, 2, 1) + K * K.transpose(0, 2, 1) * r2   # Joseph form
+        P[:] = _joseph(P, K, PHt, S)                          # P = (I − K H) P (I − K H)' + K R K'
 
     def _finish(self, used, dt):
         """End of a frame: P symmetrised, the lock-out clock, the bias cap,
