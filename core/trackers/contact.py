@@ -264,14 +264,15 @@ class ContactTracker(Tracker):
     def _frame(self, posture, z, vj, prior, ilow, zmin, abar, ff, probs, dt, w=None, u=None):
         """One frame of the filter (shared by :meth:`step` and :meth:`run`).
 
-        posture (P, 3) m, z (P,) its heights ``posture[:, 2]`` (contiguous); vj (P, 3) candidate velocities m/s (None: no
-        measurement — the first or an invalid frame); prior (P,) posture
-        prior; ilow, zmin: the lowest point and its height (m); abar (3,)
-        the trapezoid acceleration ā (m/s²; unused on the first frame); ff
-        the free-fall factor (None: off); w (P,) optional weights of the
-        contact likelihoods (two-pass); u (3, 4) the input term ``ā Buᵀ``
-        (None: computed).  Writes the contact probabilities
-        into ``probs`` and returns the anchor (-1: none)."""
+        posture (P, 3) m; z (P,) its heights ``posture[:, 2]`` (contiguous);
+        vj (P, 3) candidate velocities m/s (None: no measurement — the first
+        or an invalid frame); prior (P,) posture prior; ilow, zmin: the
+        lowest point and its height (m); abar (3,) the trapezoid acceleration
+        ā (m/s²; unused on the first frame); ff the free-fall factor (None:
+        off); w (P,) optional weights of the contact likelihoods (two-pass);
+        u (3, 4) the input term ``ā Buᵀ`` (None: computed).  Writes the
+        contact probabilities into ``probs`` and returns the anchor (-1:
+        none)."""
         if not self._started:
             self._started = True
             self._floors.append(float(self.start_pos[2] + zmin))
