@@ -23,7 +23,11 @@ Frames and units
 * ``measured[s]``: False for a segment that carries no unit (a take of fewer
   than 15 units, e.g. an imported lower-body recording).  Such a segment
   holds its rest pose relative to its parent (:meth:`Take.segment_quat`);
-  its device columns are never valid.
+  its device columns are never valid.  A unit not heard yet (or no more)
+  for longer than :data:`MAX_BRIDGED_GAP` at the start (end) of a take is
+  unknown there, not at the identity quaternion stored for it: its segment
+  holds its rest pose relative to its parent too (the stored values stay
+  as received; the fill happens when reading).
 """
 
 from __future__ import annotations
@@ -101,6 +105,79 @@ def bridge_gaps(frame_index, valid, max_frames):
     return p, q, t, bridged
 
 
+def edge_runs(frame_index, valid, max_frames):
+    """The invalid rows before a stream's first valid sample and after its
+    last one ("leading" and "trailing" runs), per stream.
+
+    ``frame_index`` (N,) increasing TDMA counter; ``valid`` (N,) or (N, D)
+    bool.  Returns ``(src, filled, unheard)``, each shaped like ``valid``:
+    ``filled`` is True for a row of a leading or trailing run of at most
+    ``max_frames`` missing TDMA frames (the frames from the take's first
+    frame to the stream's first sample, or from its last sample to the
+    take's last frame), ``src`` the row it copies (the stream's first valid
+    row for a leading run, its last for a trailing one; 0 elsewhere);
+    ``unheard`` is True for a row of a longer run, and for every row of a
+    stream that is never valid.  Interior gaps are :func:`bridge_gaps`'s.
+    Vectorised (the rows of the first and last valid samples)."""
+    valid = np.asarray(valid, dtype=bool)
+    n = valid.shape[0]
+    rows = np.arange(n).reshape((n,) + (1,) * (valid.ndim - 1))
+    if n == 0:
+        z = np.zeros(valid.shape, bool)
+        return np.zeros(valid.shape, np.int64), z, z
+    anyv = valid.any(axis=0)
+    first = np.where(anyv, np.argmax(valid, axis=0), n)
+    last = np.where(anyv, n - 1 - np.argmax(valid[::-1], axis=0), -1)
+    fi = np.asarray(frame_index, dtype=np.int64)
+    f_first = fi[np.minimum(first, n - 1)]
+    f_last = fi[np.maximum(last, 0)]
+    lead_short = anyv & (f_first - fi[0] <= max_frames)
+    trail_short = anyv & (fi[-1] - f_last <= max_frames)
+    lead = rows < first
+    trail = rows > last
+    filled = (lead & lead_short) | (trail & trail_short)
+    unheard = (lead & ~lead_short) | (trail & ~trail_short)
+    src = np.where(lead & lead_short, first, np.where(trail & trail_short, last, 0))
+    return src.astype(np.int64), filled, unheard
+
+
+def fill_edges(values, src, filled):
+    """``values`` (N, D, ...) with the rows ``filled`` (N, D) replaced by
+    row ``src`` (N, D) of the same stream (:func:`edge_runs`); or one
+    stream: ``values`` (N, ...), ``src`` / ``filled`` (N,)."""
+    if not filled.any():
+        return values
+    out = values.copy()
+    if filled.ndim == 1:
+        out[filled] = values[src[filled]]
+        return out
+    k, d = np.nonzero(filled)
+    out[k, d] = values[src[k, d], d]
+    return out
+
+
+def hold_rest_pose(seg_quat, unknown, rest):
+    """Segment world orientations (N, 15, 4) where the rows ``unknown``
+    (N, 15) bool of a segment hold its rest pose relative to its parent:
+    ``q[s] = q[parent] ⊗ conj(rest[p]) ⊗ rest[s]`` (``rest`` (15, 4), the
+    body's :attr:`~core.body.BodyModel.rest_quat`); an unknown pelvis is at
+    its rest orientation.  The rule of a segment without a unit
+    (:attr:`Take.measured`) and of one whose unit is not heard yet.  Parents
+    precede children in :data:`core.body.SEGMENTS`, so a chain of unknown
+    segments follows the nearest known ancestor.  Vectorised over frames
+    (a loop over the 15 segments)."""
+    unknown = np.asarray(unknown, dtype=bool)
+    if not unknown.any():
+        return seg_quat
+    q = np.array(seg_quat, dtype=float, copy=True)
+    rest = np.asarray(rest, dtype=float)
+    for s in np.flatnonzero(unknown.any(axis=0)):
+        p = PARENTS[s]
+        held = np.broadcast_to(rest[s], q[:, s].shape) if p < 0 else Q.mul(q[:, p], Q.mul(Q.conj(rest[p]), rest[s])[None])
+        q[:, s] = np.where(unknown[:, s, None], held, q[:, s])
+    return q
+
+
 @dataclass
 class Truth:
     """What a simulation knows and a tracker must not use (except ICT).
@@ -146,7 +223,8 @@ class Take:
     frame_index: (N,) int64 TDMA frame counter (monotonic, unwrapped).
     quat: (N, 15, 4) float device quaternions (world frame, as on the wire).
     valid: (N, 15) bool, device sample received this frame (False = dropout;
-        its quaternion then repeats the last valid one, "held").
+        its quaternion then repeats the last valid one, "held"; identity
+        before the first, which :meth:`segment_quat` never uses).
     acc: (N, 3) float pelvis specific force, sensor frame, m/s².
     acc_valid: (N,) bool.
     contact_bits: (N, 15) int8 or None: pressure-insole contact flag per
@@ -280,17 +358,25 @@ class Take:
         return int(round(MAX_BRIDGED_GAP * float(self.rate)))
 
     def _bridged_device_quat(self):
-        """Device quaternions (N, 15, 4) with short dropouts slerped between
-        their neighbours, and the (N, 15) mask of rows measured or bridged."""
+        """``(q, ok, unheard)``: device quaternions (N, 15, 4) with short
+        dropouts slerped between their neighbours and short leading /
+        trailing runs filled from the first / last received sample
+        (:func:`edge_runs`), the (N, 15) mask of rows measured, bridged or
+        so filled, and the (N, 15) mask of rows in a longer leading or
+        trailing run (the unit not heard yet, or no more)."""
         q = Q.normalize(self.quat)
         if self.valid.all():
-            return q, self.valid.copy()
-        prev, nxt, t, br = bridge_gaps(self.frame_index, self.valid, self._max_gap_frames())
+            return q, self.valid.copy(), np.zeros(self.valid.shape, bool)
+        gap = self._max_gap_frames()
+        prev, nxt, t, br = bridge_gaps(self.frame_index, self.valid, gap)
         if br.any():
             k, d = np.nonzero(br)
             q = q.copy()
             q[k, d] = Q.slerp(q[prev[k, d], d], q[nxt[k, d], d], t[k, d])
-        return q, self.valid | br
+        src, filled, unheard = edge_runs(self.frame_index, self.valid, gap)
+        q = fill_edges(q, src, filled)
+        unheard &= self.measured[None]
+        return q, self.valid | br | filled, unheard
 
     def segment_quat(self) -> np.ndarray:
         """Segment world orientations (N, 15, 4): ``q_dev ⊗ conj(q_mount)``.
@@ -298,24 +384,22 @@ class Take:
         Dropouts of at most :data:`MAX_BRIDGED_GAP` s (that many missing
         frames) between two received samples are filled by slerp between
         them in frame time (a batch conversion can look ahead; the live path
-        holds the last sample).  Longer dropouts, and those at the start or
-        end, stay held.  An unmeasured segment (:attr:`measured` False)
-        holds its rest pose relative to its parent:
+        holds the last sample); longer ones stay held.  A unit's first
+        (last) sample also stands for the frames before (after) it when
+        they are at most :data:`MAX_BRIDGED_GAP` s.  Over a longer run
+        before a unit is first heard (or after it is last heard), and for
+        an unmeasured segment (:attr:`measured` False), the segment holds
+        its rest pose relative to its parent (:func:`hold_rest_pose`):
         ``q[s] = q[parent] ⊗ conj(rest[parent]) ⊗ rest[s]`` (``rest`` =
-        ``body.rest_quat``); an unmeasured pelvis is at its rest orientation."""
-        return self._segments(self._bridged_device_quat()[0])
+        ``body.rest_quat``); such a pelvis is at its rest orientation.  The
+        stored :attr:`quat` is left as received."""
+        q, _, unheard = self._bridged_device_quat()
+        return self._segments(q, unheard)
 
-    def _segments(self, q_dev):
+    def _segments(self, q_dev, unheard=None):
         q = Q.mul(q_dev, Q.conj(self.calibration["mount"])[None])
-        if not self.measured.all():
-            q = q.copy()
-            rest = self.body.rest_quat
-            for s in np.flatnonzero(~self.measured):  # parents precede children in SEGMENTS
-                p = PARENTS[s]
-                if p < 0:
-                    q[:, s] = rest[s]
-                else:
-                    q[:, s] = Q.mul(q[:, p], Q.mul(Q.conj(rest[p]), rest[s])[None])
+        unknown = ~self.measured[None] if unheard is None else (unheard | ~self.measured[None])
+        q = hold_rest_pose(q, np.broadcast_to(unknown, q.shape[:2]), self.body.rest_quat)
         return Q.make_continuous(q, axis=0)
 
     def posture(self) -> np.ndarray:
@@ -326,34 +410,38 @@ class Take:
         """(a (N, 3), ok (N,)): the world acceleration of :meth:`pelvis_acc_world`
         and the rows where it is measured or bridged (``bridged``: the
         result of :meth:`_bridged_device_quat`, if already at hand)."""
-        q, q_ok = self._bridged_device_quat() if bridged is None else bridged
+        q, q_ok = (self._bridged_device_quat() if bridged is None else bridged)[:2]
         a = Q.rotate(q[:, PELVIS], self.acc) + GRAVITY
         meas = self.acc_valid & q_ok[:, PELVIS]      # a received sample, rotated by a measured/bridged quaternion
         if meas.all():
             return a, meas
         a = hold_last_valid(a, meas, 0.0)
-        prev, nxt, t, br = bridge_gaps(self.frame_index, meas, self._max_gap_frames())
+        gap = self._max_gap_frames()
+        prev, nxt, t, br = bridge_gaps(self.frame_index, meas, gap)
         if br.any():
             a[br] = (1.0 - t[br, None]) * a[prev[br]] + t[br, None] * a[nxt[br]]
-        return a, meas | br
+        src, filled, _ = edge_runs(self.frame_index, meas, gap)
+        return fill_edges(a, src, filled), meas | br | filled
 
     def _unit_acc(self, bridged=None):
         """(a (N, 15, 3), ok (N, 15)) of :meth:`unit_acc_world`, or
         ``(None, None)`` for a take without unit accelerations."""
         if self.unit_acc is None:
             return None, None
-        q, q_ok = self._bridged_device_quat() if bridged is None else bridged
+        q, q_ok = (self._bridged_device_quat() if bridged is None else bridged)[:2]
         a = Q.rotate(q, self.unit_acc) + GRAVITY
         meas = self.unit_acc_valid & q_ok & np.isfinite(a).all(axis=-1)
         if meas.all():
             return a, meas
         a = hold_last_valid(a, meas, 0.0)
-        prev, nxt, t, br = bridge_gaps(self.frame_index, meas, self._max_gap_frames())
+        gap = self._max_gap_frames()
+        prev, nxt, t, br = bridge_gaps(self.frame_index, meas, gap)
         if br.any():
             k, d = np.nonzero(br)
             tt = t[k, d][:, None]
             a[k, d] = (1.0 - tt) * a[prev[k, d], d] + tt * a[nxt[k, d], d]
-        return a, meas | br
+        src, filled, _ = edge_runs(self.frame_index, meas, gap)
+        return fill_edges(a, src, filled), meas | br | filled
 
     def unit_acc_world(self) -> np.ndarray | None:
         """Every unit's acceleration in the world frame, gravity removed
@@ -361,7 +449,9 @@ class Take:
         ``a = R_dev f + g`` with the device quaternions of
         :meth:`segment_quat`'s bridging; where a unit's sample (or its
         quaternion) is missing it is interpolated linearly across gaps of at
-        most :data:`MAX_BRIDGED_GAP` s, else held (zero before the first).
+        most :data:`MAX_BRIDGED_GAP` s, else held; before the unit's first
+        usable sample it is that sample when at most
+        :data:`MAX_BRIDGED_GAP` s away, else zero (and not ok).
         It is the acceleration of the *sensor point* (the unit sits at a
         lever arm on its segment), not of the segment's origin.  None for a
         take without :attr:`unit_acc`."""
@@ -369,7 +459,7 @@ class Take:
 
     def unit_acc_ok(self) -> np.ndarray | None:
         """(N, 15) bool: where :meth:`unit_acc_world` is measured or
-        bridged; None for a take without :attr:`unit_acc`."""
+        bridged (an interior gap or a short leading / trailing run); None for a take without :attr:`unit_acc`."""
         return self._unit_acc()[1]
 
     def pelvis_ok(self) -> np.ndarray:
@@ -385,7 +475,9 @@ class Take:
         :meth:`segment_quat`'s bridging.  Where no accelerometer sample (or
         no usable quaternion) is at hand, it is interpolated linearly (frame
         time, world frame) across gaps of at most :data:`MAX_BRIDGED_GAP` s,
-        else the previous value is held (zero before the first)."""
+        else the previous value is held; before the first usable sample it
+        is that sample when at most :data:`MAX_BRIDGED_GAP` s away, else
+        zero (and :meth:`pelvis_ok` False)."""
         return self._pelvis_acc()[0]
 
     def tracker_inputs(self):
@@ -395,4 +487,4 @@ class Take:
         :func:`core.trackers.track_take` feeds a tracker)."""
         bridged = self._bridged_device_quat()
         acc, ok = self._pelvis_acc(bridged)
-        return self.body.fk(self._segments(bridged[0])), acc, ok
+        return self.body.fk(self._segments(bridged[0], bridged[2])), acc, ok

@@ -58,7 +58,9 @@ class FrameBlock:
 
     frame_index (k,) int64 unwrapped TDMA counter; quat (k, 15, 4) device
     quaternions (world frame, as decoded, not renormalised; invalid ones
-    hold the last valid value, identity before any); valid (k, 15) bool;
+    hold the last valid value, identity before any — stored as received:
+    readers treat those rows as unknown, :meth:`core.take.Take.segment_quat`,
+    :class:`core.net.live.LiveTracker`); valid (k, 15) bool;
     acc (k, 3) pelvis specific force, sensor frame, m/s² (held when
     invalid); acc_valid (k,); contact_bits (k, 15) int8 (1/0, -1 unknown);
     done_time (k,) host ``time.perf_counter()`` of the bytes that completed

@@ -11,7 +11,12 @@ timer) drains it with :meth:`LiveTracker.get`, which never blocks.
 
 A frame whose pelvis sample (quaternion or accelerometer) is missing is
 passed to the tracker as ``valid=False`` (predict only); the frame clock is
-the TDMA counter (``dt = Δframe / rate``), never host time.  A tracker that
+the TDMA counter (``dt = Δframe / rate``), never host time.  Until a unit
+is first heard its segment holds its rest pose relative to its parent
+(:func:`core.take.hold_rest_pose`, the rule of a segment without a unit),
+not the identity quaternion the assembler holds for it (there is no
+look-ahead to take its first sample, as a batch read of a short leading
+gap does).  A tracker that
 uses every unit's accelerometer (``uses_units``: ``body``) also gets the
 per-unit signals of each frame (:class:`core.trackers.body_inputs.
 LiveUnitSignals`, the same quantities :func:`core.trackers.track_take` feeds
@@ -28,7 +33,7 @@ import numpy as np
 
 from .. import quat as Q
 from ..body import BodyModel
-from ..take import GRAVITY, PELVIS
+from ..take import GRAVITY, PELVIS, hold_rest_pose
 from .reader import DropOldestQueue, SerialReader
 
 
@@ -108,6 +113,7 @@ class LiveTracker:
         self.keep = keep
         self._last_frame = None
         self._last_seg = None
+        self._heard = np.zeros(15, bool)   # units heard since the start (a valid sample)
         self._last_pos = np.full(3, np.nan)
         self.step_times = collections.deque(maxlen=4096)  # seconds of tracking work per frame
         from .slimevr import is_slimevr_url
@@ -161,6 +167,10 @@ class LiveTracker:
         k = len(block)
         qd = Q.normalize(block.quat)
         seg = Q.mul(qd, self._mount_conj[None])
+        heard = self._heard[None] | np.logical_or.accumulate(np.asarray(block.valid, bool), axis=0)
+        if k:
+            self._heard = heard[-1].copy()
+        seg = hold_rest_pose(seg, ~heard, self.body.rest_quat)   # not heard yet: unknown, not the identity held for it
         if self._last_seg is not None:  # sign continuity across blocks too
             seg = Q.make_continuous(np.concatenate([self._last_seg[None], seg]), axis=0)[1:]
         else:
