@@ -57,17 +57,26 @@ class FrameSignals:
     ``Take.segment_quat`` / ``Take.posture`` / ``Take.pelvis_acc_world``
     (core/take.py), so live and batch agree (tests/test_blender_keying.py
     checks it).  Keeps the last valid pelvis acceleration, as the batch
-    path holds it over missing accelerometer samples.
+    path holds it over missing accelerometer samples, and which units have
+    been heard: before its first sample a segment holds its rest pose
+    relative to its parent (``core.take.hold_rest_pose``), not the identity
+    held for its unit.
     """
 
     def __init__(self, body, mount):
         self.body = body
         self.mount_conj = Q.conj(np.asarray(mount, dtype=float))
         self._acc_held = np.zeros(3)
+        self._heard = np.zeros(B.N_SEGMENTS, bool)
 
-    def segments(self, quat):
-        """Segment world orientations (15, 4): ``q_dev ⊗ conj(q_mount)``."""
-        return Q.mul(Q.normalize(np.asarray(quat, dtype=float)), self.mount_conj)
+    def segments(self, quat, valid=None):
+        """Segment world orientations (15, 4): ``q_dev ⊗ conj(q_mount)``;
+        ``valid`` (15,) bool, this frame's received units (None: all)."""
+        seg = Q.mul(Q.normalize(np.asarray(quat, dtype=float)), self.mount_conj)
+        self._heard |= True if valid is None else np.asarray(valid, dtype=bool)
+        if self._heard.all():
+            return seg
+        return _take.hold_rest_pose(seg[None], ~self._heard[None], self.body.rest_quat)[0]
 
     def posture(self, seg):
         """Contact points relative to the pelvis, world axes (P, 3), m."""
@@ -546,7 +555,7 @@ class LiveSession:
         if self._calib_req is not None or self._calib is not None:
             self._collect_calibration(fr)
         sig, tracker, units = self._signals, self.tracker, self._units  # replaced only by this thread (_collect_calibration)
-        seg = sig.segments(fr.quat)
+        seg = sig.segments(fr.quat, fr.valid)
         pos = None
         prob = None
         posture = None
@@ -606,6 +615,7 @@ class LiveSession:
             cal["window_frames"] = [fis[0], fis[-1]]
             sig = FrameSignals(self.body, cal["mount"])
             sig._acc_held = self._signals._acc_held.copy()
+            sig._heard = self._signals._heard.copy()
             tracker, units = self._make_tracker(cal)  # restart the path from the start position
         with self._clock:
             if serial != self._calib_serial:  # superseded while computing: the new window decides

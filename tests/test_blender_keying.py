@@ -307,7 +307,8 @@ def test_live_frame_signals_equal_take_batch():
     with missing accelerometer samples and a calibration — except where the
     batch path bridges a short dropout (core.take.MAX_BRIDGED_GAP: it can
     look ahead): there live holds the last valid sample, batch interpolates
-    between its neighbours."""
+    between its neighbours, and before the first sample live has zero,
+    batch the first sample."""
     rng = np.random.default_rng(11)
     body = BodyModel.builtin()
     n = 96
@@ -341,10 +342,37 @@ def test_live_frame_signals_equal_take_batch():
                 u = (k - p0) / (p1 - p0)
                 expect[k] = (1 - u) * a_live[p0] + u * a_live[p1]
     assert bridged.sum() > 5 and not bridged.all()
+    expect[:ok[0]] = a_live[ok[0]]                                    # a short run before the first sample: batch takes it
     np.testing.assert_allclose(a_take, expect, atol=1e-12)            # equal where not bridged, interpolated where
     held = np.maximum.accumulate(np.where(acc_valid, np.arange(n), 0))
     np.testing.assert_array_equal(a_live[bridged], a_live[held[bridged]])  # live holds
     assert np.all(a_live[0] == 0.0) and np.abs(a_live[~acc_valid][1:]).max() > 0  # held, not zeroed
+
+
+def test_live_frame_signals_a_unit_not_heard_yet_holds_its_rest_pose():
+    """Live preview: until the chest and head units are first heard their
+    segments hold the rest pose relative to the parent (the chest: the
+    pelvis's orientation, rest poses being the identity here; the head:
+    the chest's), as the batch Take does over a leading silence longer
+    than MAX_BRIDGED_GAP — not the identity stored for them."""
+    body = BodyModel.builtin()
+    n = 40
+    seg, _ = smooth_motion(n, seed=7)
+    rng = np.random.default_rng(3)
+    mount = Q.positive_w(Q.normalize(rng.normal(size=(N_SEGMENTS, 4))))
+    valid = np.ones((n, N_SEGMENTS), bool)
+    chest, head = SEGMENT_INDEX["chest"], SEGMENT_INDEX["head"]
+    valid[:20, [chest, head]] = False
+    quat = Q.mul(seg, mount[None])
+    quat[:20, [chest, head]] = Q.IDENTITY                        # what the capture stores before a unit's first sample
+    take = Take(64.0, np.arange(n), quat, valid, np.zeros((n, 3)), np.ones(n, bool), body, calibration={"mount": mount})
+    sig = live.FrameSignals(body, mount)
+    s_live = np.stack([sig.segments(quat[i], valid[i]) for i in range(n)])
+    deg = lambda a, b: np.degrees(Q.angle_between(a, b))  # noqa: E731
+    assert deg(s_live[:20, chest], seg[:20, SEGMENT_INDEX["pelvis"]]).max() < 1e-4
+    assert deg(s_live[:20, head], seg[:20, SEGMENT_INDEX["pelvis"]]).max() < 1e-4
+    assert deg(s_live[20:, [chest, head]], seg[20:, [chest, head]]).max() < 1e-4
+    assert deg(s_live, take.segment_quat()).max() < 1e-4
 
 
 def test_live_calibration_requested_again_mid_window():
