@@ -165,17 +165,34 @@ def hold_rest_pose(seg_quat, unknown, rest):
     (:attr:`Take.measured`) and of one whose unit is not heard yet.  Parents
     precede children in :data:`core.body.SEGMENTS`, so a chain of unknown
     segments follows the nearest known ancestor.  Vectorised over frames
-    (a loop over the 15 segments)."""
+    (one product per depth of the segment tree)."""
     unknown = np.asarray(unknown, dtype=bool)
     if not unknown.any():
         return seg_quat
     q = np.array(seg_quat, dtype=float, copy=True)
     rest = np.asarray(rest, dtype=float)
-    for s in np.flatnonzero(unknown.any(axis=0)):
-        p = PARENTS[s]
-        held = np.broadcast_to(rest[s], q[:, s].shape) if p < 0 else Q.mul(q[:, p], Q.mul(Q.conj(rest[p]), rest[s])[None])
-        q[:, s] = np.where(unknown[:, s, None], held, q[:, s])
+    some = unknown.any(axis=0)
+    if some[PELVIS]:
+        q[:, PELVIS] = np.where(unknown[:, PELVIS, None], rest[PELVIS], q[:, PELVIS])
+    for level in _DEPTHS[1:]:          # one product per depth of the tree, parents first
+        s = level[some[level]]
+        if len(s):
+            p = _PARENT_INDEX[s]
+            held = Q.mul(q[:, p], Q.mul(Q.conj(rest[p]), rest[s])[None])
+            q[:, s] = np.where(unknown[:, s, None], held, q[:, s])
     return q
+
+
+def _segment_depths():
+    """Segment indices grouped by their depth below the pelvis."""
+    depth = np.zeros(N_SEGMENTS, int)
+    for s in range(1, N_SEGMENTS):     # parents precede children
+        depth[s] = depth[PARENTS[s]] + 1
+    return [np.flatnonzero(depth == k) for k in range(depth.max() + 1)]
+
+
+_DEPTHS = _segment_depths()
+_PARENT_INDEX = np.asarray(PARENTS)
 
 
 @dataclass
