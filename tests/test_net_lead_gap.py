@@ -17,7 +17,12 @@ pose relative to the pelvis: a walking trunk is not upright) 11.9/3.6/4.6
 and 12.7/4.0/4.8 cm.  Before (the stored identity): 67–72 cm.  The default
 tracker's final error, lossless → silent (any of the three): walk
 0.34 → 0.14, 0.67 → 0.69, 0.39 → 0.08 m; run 1.17 → 0.74, 1.55 → 1.50,
-0.54 → 0.82 m.
+0.54 → 0.82 m — the same before the fix (``body`` takes its centre
+from the pelvis alone until the trunk units are heard; ``contact``'s
+lossless 0.09/0.75/0.15 and 0.58/1.84/0.66 m do not change either), so the
+posture is what this file checks; the bound on the final error guards
+against the fill making a tracker worse.  Rerun:
+``PYTHONPATH=$PWD .venv/bin/python bench/bench_lead_gap.py``.
 """
 
 from __future__ import annotations

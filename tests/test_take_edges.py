@@ -8,7 +8,8 @@ a unit not heard yet hold the identity quaternion and zero specific force
 ``MAX_BRIDGED_GAP`` takes the unit's first sample (and a trailing one its
 last); a longer one is unknown: the segment holds its rest pose relative to
 its parent (for the built-in body, whose rest pose is the identity, the
-parent's world orientation), never the identity stored for it.
+parent's world orientation), never the identity stored for it (nor, after
+it is last heard, its last sample held for longer than that).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from core.take import GRAVITY, MAX_BRIDGED_GAP, PELVIS, Take, edge_runs, hold_la
 
 RATE = 64.0
 CHEST, HEAD, HAND_R = SEGMENT_INDEX["chest"], SEGMENT_INDEX["head"], SEGMENT_INDEX["hand_r"]
+FOREARM_L, UPPERARM_L = SEGMENT_INDEX["forearm_l"], SEGMENT_INDEX["upperarm_l"]
 SHORT = int(round(MAX_BRIDGED_GAP * RATE))   # 6 frames
 
 
@@ -74,10 +76,13 @@ def test_a_short_leading_run_takes_the_first_sample_a_long_one_the_rest_pose():
     lost[:SHORT, CHEST] = True          # heard at frame 6: its first sample stands for frames 0..5
     lost[:40, HEAD] = True              # heard at frame 40: unknown before
     lost[n - 4:, HAND_R] = True         # last heard 4 frames before the end: held
+    lost[n - 20:, FOREARM_L] = True     # no more heard for 20 frames: unknown there
     take, truth_q, acc_world = spin_take(lost)
     seg = take.segment_quat()
     ang = np.degrees(Q.angle_between(seg, truth_q))
-    assert ang[:, ~np.isin(np.arange(15), [CHEST, HEAD, HAND_R])].max() < 1e-4
+    assert ang[:, ~np.isin(np.arange(15), [CHEST, HEAD, HAND_R, FOREARM_L])].max() < 1e-4
+    assert ang[:n - 20, FOREARM_L].max() < 1e-4
+    assert np.degrees(Q.angle_between(seg[n - 20:, FOREARM_L], seg[n - 20:, UPPERARM_L])).max() < 1e-4
     np.testing.assert_allclose(ang[:SHORT, CHEST], np.degrees(Q.angle_between(truth_q[:SHORT, CHEST], truth_q[SHORT, CHEST])), atol=1e-4)
     assert ang[SHORT:, CHEST].max() < 1e-4 and ang[40:, HEAD].max() < 1e-4
     # before it is heard the head holds its rest pose relative to the chest: the chest's world orientation
