@@ -216,28 +216,44 @@ def evidence_weights(p3, a3, u3, R3, ok3, seg, rho, dt, sigma_e, w_min, up_scale
 
     ``p3`` (3, …, P, 3) posture, ``a3`` / ``u3`` (3, …, 15, 3) unit world
     accelerations and positions, ``R3`` (3, …, 15, 3, 3) segment rotation matrices,
-    ``ok3`` (3, …, 15) unit validity, for frames k−2, k−1, k; ``seg`` (P,)
-    point segments, ``rho`` (P,) rolling radii (m), ``dt`` s.  A point whose
-    unit is not valid in all three frames gets weight 1 (no evidence)."""
-    r0 = u3[0][..., seg, :] - p3[0]
-    r1 = u3[1][..., seg, :] - p3[1]
-    r2 = u3[2][..., seg, :] - p3[2]
-    rdd = (r2 - 2.0 * r1 + r0) / (dt * dt)
+    ``ok3`` (3, …, 15) unit validity, for frames k−2, k−1, k (each a stacked
+    array or a sequence of three arrays, e.g. views ``x[:-2], x[1:-1], x[2:]``
+    of a take); ``seg`` (P,) point segments, ``rho`` (P,) rolling radii (m),
+    ``dt`` s.  A point whose unit is not valid in all three frames gets
+    weight 1 (no evidence)."""
+    # r̈ = (r_k − 2 r_{k−1} + r_{k−2}) / dt², r = u_s − p_c, in two buffers
+    # (fresh (…, P, 3) arrays per term cost more than the arithmetic)
+    def r(j, out=None):
+        out = np.take(u3[j], seg, axis=-2, out=out, mode="clip")
+        return np.subtract(out, p3[j], out=out)
+
+    e = r(2)
+    t = r(1, np.empty_like(e))
+    t *= 2.0
+    e -= t
+    e += r(0, t)
+    e /= dt * dt
     am = 0.25 * a3[0] + 0.5 * a3[1] + 0.25 * a3[2]
-    e = am[..., seg, :] - rdd
+    np.subtract(np.take(am, seg, axis=-2, out=t, mode="clip"), e, out=e)    # e = a_s − r̈
+    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
     if up_scale != 1.0:   # the floor pushes a point up (touchdown, loading): upward residual counts less
-        e[..., 2] = np.where(e[..., 2] > 0.0, up_scale * e[..., 2], e[..., 2])
-    e2 = np.sum(e * e, axis=-1)
+        np.multiply(ez, up_scale, out=ez, where=ez > 0.0)
+    exy = ex * ex + ey * ey
+    e2 = exy + ez * ez                                     # |e|²
     roll = np.flatnonzero(rho > 0)
-    if len(roll):
+    if len(roll):         # rolling points: the residual less the centripetal |ω_h|² ρ (upwards)
         segs, inv = np.unique(seg[roll], return_inverse=True)
         wh2 = _omega_h2(R3[0][..., segs, :, :], R3[2][..., segs, :, :], dt)[..., inv]   # (…, R)
-        er = e[..., roll, :].copy()
-        er[..., 2] -= wh2 * rho[roll]
-        e2[..., roll] = np.minimum(e2[..., roll], np.sum(er * er, axis=-1))
-    w = w_min + (1.0 - w_min) * np.exp(-0.5 * e2 / (sigma_e * sigma_e))
+        ezr = ez[..., roll] - wh2 * rho[roll]
+        e2[..., roll] = np.minimum(e2[..., roll], exy[..., roll] + ezr * ezr)
+    w = np.multiply(e2, -0.5, out=e2)
+    w /= sigma_e * sigma_e
+    np.exp(w, out=w)
+    w *= 1.0 - w_min
+    w += w_min                                             # w_min + (1 − w_min) exp(−½ |e|² / σ_e²)
     ok = ok3[0] & ok3[1] & ok3[2]
-    return np.where(ok[..., seg], w, 1.0)
+    np.copyto(w, 1.0, where=~ok[..., seg])
+    return w
 
 
 class BodyTracker(Tracker):
