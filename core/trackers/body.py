@@ -444,15 +444,14 @@ class BodyTracker(Tracker):
         return StepResult(r.pos - ub, pr, int(an))
 
     def _weights(self, st, dt, have):
-        """Per-point weights (…, P + R) from three stacked frames ``st``
+        """Per-point weights (…, P + R) from three frames ``st``
         (posture, unit_acc, unit_pos, seg_rot, unit_ok, joints, c_local; each
-        (3, …)): the body's points, then the rolling columns — the material
+        frames k−2, k−1, k: a stacked (3, …) array or three arrays): the body's points, then the rolling columns — the material
         point at the middle frame's lowest point (rolling term on)."""
         roll = self._roll
         if roll.n and have:
             cl = st[6][1]                                      # (…, R, 3) middle frame's c_local
-            m3 = roll.material(st[3], st[5], cl[None])
-            p3 = np.concatenate([st[0], m3], axis=-2)
+            p3 = [np.concatenate([st[0][j], roll.material(st[3][j], st[5][j], cl)], axis=-2) for j in range(3)]
             seg, rho = self._seg_all, self._rho_all
         else:
             p3, seg, rho = st[0], self._seg, self._rho
@@ -508,8 +507,7 @@ class BodyTracker(Tracker):
             lw = np.ones((n, P + R))
         if self.evidence and n >= 3:
             cl3 = cl if cl is not None else np.zeros((n, 0, 3))
-            lw[2:] = self._weights([np.stack([a[:-2], a[1:-1], a[2:]]) for a in (p, ua, up, Rm, okv, J, cl3)], dt,
-                                   have)
+            lw[2:] = self._weights([(a[:-2], a[1:-1], a[2:]) for a in (p, ua, up, Rm, okv, J, cl3)], dt, have)
         if R and not have:
             lw[:, P:] = 0.0
         if n == 1:
