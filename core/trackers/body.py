@@ -415,7 +415,7 @@ class BodyTracker(Tracker):
         w = np.ones(P + R) if self.evidence else None
         if self.evidence and len(self._hist) == 3:
             h = self._hist
-            w = self._weights([np.stack([f[i] for f in h]) for i in range(7)], dt, have)
+            w = self._weights([tuple(f[i] for f in h) for i in range(7)], dt, have)
         if R and not have:
             if w is None:
                 w = np.ones(P + R)
