@@ -1,10 +1,11 @@
 """Tracker speed: batch over a 10-minute 15-device take, streaming per step.
 
-Targets: the default tracker's batch run over 38,400
-frames (10 min at 64 Hz) < 2 s on the 2-core machine; its streaming step
-median < 0.5 ms (the live budget is 15.6 ms per frame).  The whole-body
-tracker (``body``, fed every unit's signals from the take's ``unit_acc``):
-batch ≤ 6 s (100× real time), step median ≤ 1 ms.
+Targets, on the 2-core machine: the default tracker, ``body`` (fed every
+unit's signals from the take's ``unit_acc``): batch ≤ 6 s CPU for 38,400
+frames (10 min at 64 Hz: 100× real time), streaming step median ≤ 1 ms (the
+live budget is 15.6 ms per frame).  Its inner filter run alone on the
+pelvis, ``contact``: batch < 2 s, step median < 0.5 ms (docs/trackers.md,
+"Speed").
 
 The take: a 10 s DeepMimic walk simulated under ``orient3`` noise, its
 posture and pelvis acceleration tiled to 38,400 frames (the trackers' cost
@@ -113,8 +114,8 @@ def main(argv=None):
     except OSError:
         load = "?"
     print(f"load average {load} on {__import__('os').cpu_count()} cores (wall time includes other processes' load)")
-    print("targets: contact batch < 2 s for 38,400 frames; step median < 0.5 ms; "
-          "body batch <= 6 s, step median <= 1 ms")
+    print("targets for 38,400 frames: body (default) batch <= 6 s, step median <= 1 ms; "
+          "contact batch < 2 s, step median < 0.5 ms")
 
 
 if __name__ == "__main__":
