@@ -7,8 +7,11 @@ core.orientation_filter.DEFAULTS and the OrientationFilter docstring
 from __future__ import annotations
 
 import importlib.util
+import sys
 from dataclasses import fields
 from pathlib import Path
+
+import pytest
 
 from core.trackers import tracker_parameters
 from core.trackers.contact import ContactParams
@@ -42,13 +45,64 @@ def test_every_parameter_is_documented_once_with_unit_and_default():
     assert "| `sigma_acc` | m/s² | `0.5` |" in table
 
 
+def reference_pages():
+    """Every reference page: each Markdown file directly in docs/ but the
+    generated accuracy table (docs/accuracy.md, ``make accuracy``)."""
+    return sorted(p for p in (ROOT / "docs").glob("*.md") if p.name != "accuracy.md")
+
+
 def test_reference_docs_are_short_and_have_no_issue_numbers():
     import re
 
-    for name in ("trackers.md", "contact-tracker.md", "orientation-filter.md"):
-        text = (ROOT / "docs" / name).read_text(encoding="utf-8")
-        assert len(text.splitlines()) <= 300, name
-        assert not re.search(r"\bissue [0-9]+", text, re.I), name
+    pages = reference_pages()
+    assert {"trackers.md", "contact-tracker.md", "orientation-filter.md", "blender.md",
+            "protocol.md", "error-budget.md"} <= {p.name for p in pages}
+    for page in pages:
+        text = page.read_text(encoding="utf-8")
+        assert len(text.splitlines()) <= 300, f"{page.name}: {len(text.splitlines())} lines"
+        assert not re.search(r"\bissues? #?[0-9]+", text, re.I), page.name
+
+
+def test_reference_docs_links_resolve():
+    """Relative Markdown links and backticked `docs/….md` names on the
+    reference pages (and the README) point at files that exist."""
+    import re
+
+    for page in [ROOT / "README.md", *reference_pages()]:
+        text = page.read_text(encoding="utf-8")
+        for target in re.findall(r"\]\(([^)#:]+\.md)(?:#[^)]*)?\)", text):
+            assert (page.parent / target).is_file(), f"{page.name}: {target}"
+        for target in re.findall(r"`(docs/[\w/.-]+\.md)`", text):
+            assert (ROOT / target).is_file(), f"{page.name}: {target}"
+
+
+@pytest.mark.parametrize("name, doc", [("render_tracker_params", "contact-tracker.md"),
+                                       ("render_filter_params", "orientation-filter.md")])
+def test_a_stale_parameter_table_fails_the_check_and_is_rewritten(name, doc, tmp_path, monkeypatch, capsys):
+    tool = _tool(name)
+    good = (ROOT / "docs" / doc).read_text(encoding="utf-8")
+    row = next(ln for ln in tool.render().splitlines() if ln.startswith("| `"))
+    assert row in good
+    stale = tmp_path / doc
+    stale.write_text(good.replace(row, row.replace("` | ", "` | 9", 1)), encoding="utf-8")
+    monkeypatch.setattr(tool, "DOC", stale)
+    assert tool.main(["--check"]) == 1
+    assert "out of date" in capsys.readouterr().err
+    assert stale.read_text(encoding="utf-8") != good         # --check leaves the doc alone
+    assert tool.main([]) == 0
+    assert stale.read_text(encoding="utf-8") == good         # the rewrite restores the table
+    assert tool.main(["--check"]) == 0
+
+
+def test_splice_replaces_only_the_marked_block():
+    sys.path.insert(0, str(ROOT / "tools"))
+    from param_tables import splice
+
+    text = "head\n<!-- B -->\nold\n<!-- E -->\ntail <!-- B -->\n"
+    assert splice(text, "<!-- B -->", "<!-- E -->", "<!-- B -->new<!-- E -->") == \
+        "head\n<!-- B -->new<!-- E -->\ntail <!-- B -->\n"
+    with pytest.raises(ValueError, match="x.md: marker not found: <!-- E -->"):
+        splice("<!-- E --> <!-- B -->", "<!-- B -->", "<!-- E -->", "", "x.md")
 
 
 def test_filter_parameter_table_is_up_to_date():
