@@ -1,4 +1,4 @@
-"""Host fusion of raw 9-axis devices vs on-board fusion (docs/protocol.md §3 RAW9).
+"""Host fusion of raw 9-axis devices vs on-board fusion (docs/frame-assembly.md).
 
 A simulated take (the walk after 1.5 s standing still, orient3 noise,
 ``--raw``) is encoded with three devices in raw mode exactly as ``orient

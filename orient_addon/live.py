@@ -167,7 +167,7 @@ class NetSource:
         self.port = port
         self.rate = float(rate)
         # raw 9-axis devices (no on-board fusion) are fused on the host, one
-        # streaming orientation filter each (docs/protocol.md, "RAW9");
+        # streaming orientation filter each (docs/frame-assembly.md, host fusion);
         # declination 0: the take's world is magnetic-north referenced
         raw_filter = assembler.host_raw_filter(self.rate)
         self.reader = reader.SerialReader(port, baudrate=baudrate, queue_frames=None, raw_filter=raw_filter)

@@ -270,7 +270,7 @@ def test_raw_device_lost_frames_are_bridged_by_the_gyro():
     """A raw device turning at 1 rad/s about the vertical (after 1 s at
     rest) loses 12 frames: the host filter bridges the gap by integrating
     the gyroscope interpolated linearly between the samples before and
-    after it, at the fixed frame period (docs/protocol.md §3, RAW9 "lost
+    after it, at the fixed frame period (docs/frame-assembly.md, host fusion, "lost
     frames"), so after it the fused heading is still right (skipping the
     gap would leave it 12/64 rad ≈ 11° behind, corrected only slowly by
     the magnetometer)."""

@@ -163,7 +163,7 @@ def test_lossy_raw_devices_flags_match_and_fusion_survives(raw_source, tmp_path)
     A 0.5 s silence while the arm swings cannot be bridged: the device
     comes back about 20-25 deg off and converges with the filter's
     correction time constants (tilt 3 s, heading 15 s) — the robustness
-    that fusing on board buys (docs/protocol.md)."""
+    that fusing on board buys (docs/frame-assembly.md)."""
     path, src, declination = raw_source
     out, log = tmp_path / "raw_lossy.otake", tmp_path / "raw_drops.npz"
     with served(path, "--speed", 8, "--raw-devices", ",".join(RAW), "--loss", 0.1, "--scenario", "forearm_l:2.0:0.5",

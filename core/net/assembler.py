@@ -1,4 +1,4 @@
-"""Packets → complete 64 Hz body frames.
+"""Packets → complete 64 Hz body frames (``docs/frame-assembly.md``).
 
 The :class:`FrameAssembler` turns decoded packets (:class:`core.net.codec.
 Packets`, in arrival order) into body frames, one per TDMA frame:

@@ -273,7 +273,7 @@ def acc_budget(radio: Radio, n_devices=15, acc_devices=15, rate=FRAME_RATE) -> d
 
 
 def bandwidth_budget(n_devices=15, rate=FRAME_RATE) -> dict:
-    """The bandwidth budget of ``docs/protocol.md`` (cf. Young 2010 Table 1).
+    """The bandwidth budget of ``docs/radio-budget.md`` (cf. Young 2010 Table 1).
 
     Returns per-device payload and on-air bit rates, the frame's air time
     and utilisation of the 250 kbit/s radio at ``rate`` Hz, the most devices

@@ -141,8 +141,9 @@ class SerialReader:
     Parameters
     ----------
     port: device path or pyserial URL, or an already open pyserial object.
-    baudrate: line speed (≥ 230400 for 15 devices at 64 Hz; see
-        ``docs/protocol.md``); ignored by ptys and sockets.
+    baudrate: line speed (≥ 460800 for 15 devices at 64 Hz that all send
+        their acceleration, ≥ 230400 otherwise; see ``docs/radio-budget.md``);
+        ignored by ptys and sockets.
     start: send START after opening (and STOP on :meth:`close`).
     on_block: optional ``f(FrameBlock)`` called in the reader thread for
         every non-empty block, before it is queued.
