@@ -58,7 +58,8 @@ cross-track error ≈ ψ · chord.
     .venv/bin/python bench/bench_error_budget.py            # 4 clips x seed 0, ~3 min
     .venv/bin/python bench/bench_error_budget.py --full     # 4 clips x 3 seeds, ~9 min
     options: --presets consumer orient3  --seeds 0 1  --clips cmu16_15_walk ...
-             --write  (rewrite the generated part of docs/error-budget.md)
+             --write  (rewrite the generated parts of docs/error-budget.md and
+                       docs/error-budget-breakdown.md)
 """
 
 from __future__ import annotations
@@ -518,6 +519,19 @@ def _git(*args):
 
 BEGIN = "<!-- BEGIN GENERATED (bench/bench_error_budget.py --write) -->"
 END = "<!-- END GENERATED -->"
+DOC = ROOT / "docs" / "error-budget.md"                    # the variant tables, per preset
+DOC_BREAKDOWN = ROOT / "docs" / "error-budget-breakdown.md"  # per clip, per device, per take
+
+
+def write_generated(doc: Path, block: str, title: str) -> None:
+    """Put ``block`` between ``doc``'s generated-section markers, keeping
+    the hand-written text around them (a new doc gets ``title``)."""
+    old = doc.read_text(encoding="utf-8") if doc.exists() else f"# {title}\n\n{BEGIN}\n{END}\n"
+    if BEGIN not in old:
+        old += f"\n{BEGIN}\n{END}\n"
+    pre, rest = old.split(BEGIN, 1)
+    post = rest.split(END, 1)[1] if END in rest else ""
+    doc.write_text(pre + BEGIN + "\n" + block + END + post, encoding="utf-8")
 
 
 def main(argv=None):
@@ -526,7 +540,7 @@ def main(argv=None):
     ap.add_argument("--presets", nargs="+", default=["consumer", "orient3"], choices=sorted(PRESETS))
     ap.add_argument("--clips", nargs="+", default=None, choices=[c.name for c in E.CLIPS])
     ap.add_argument("--seeds", nargs="+", type=int, default=None)
-    ap.add_argument("--write", action="store_true", help="rewrite the generated part of docs/error-budget.md")
+    ap.add_argument("--write", action="store_true", help="rewrite the generated parts of docs/error-budget.md and docs/error-budget-breakdown.md")
     ap.add_argument("--json", default=None, help="also write every row (per take and variant) to this file")
     a = ap.parse_args(argv)
     clips = a.clips or DEFAULT_CLIPS
@@ -543,24 +557,20 @@ def main(argv=None):
     text = (head + "\n\nCells: final horizontal error, % of the path length (in brackets: the error added to "
             "the ideal take's, |e − e_ideal| % of path length). Δ cross / Δ along: that added error's components "
             "across / along the true start→end chord, % of the path length (a loop's chord is short: a heading "
-            "bias costs it little).\n\n" + tables(summ, clips) + "\n#### Per clip\n\n" + per_clip_table(rows)
-            + "\n#### Per device: constant heading bias vs its variation (full preset)\n\n" + device_table(rows)
-            + "\n#### Per take: leg heading bias vs the added cross-track error (contact tracker)\n\n"
-            + corr_table(correlation(rows)) + "\n")
-    print(text)
+            "bias costs it little).\n\n" + tables(summ, clips))
+    detail = (head + "\n\n## Per clip\n\n" + per_clip_table(rows)
+              + "\n## Per device: constant heading bias vs its variation (full preset)\n\n" + device_table(rows)
+              + "\n## Per take: leg heading bias vs the added cross-track error (contact tracker)\n\n"
+              + corr_table(correlation(rows)) + "\n")
+    print(text + "\n" + detail)
     if a.json:
         import json
 
         Path(a.json).write_text(json.dumps(_jsonable(rows), indent=1))
     if a.write:
-        doc = ROOT / "docs" / "error-budget.md"
-        old = doc.read_text() if doc.exists() else f"# Error budget\n\n{BEGIN}\n{END}\n"
-        if BEGIN not in old:
-            old += f"\n{BEGIN}\n{END}\n"
-        pre, rest = old.split(BEGIN, 1)
-        post = rest.split(END, 1)[1] if END in rest else ""
-        doc.write_text(pre + BEGIN + "\n" + text + END + post)
-        print(f"wrote {doc}")
+        for doc, block, title in ((DOC, text, "Error budget"), (DOC_BREAKDOWN, detail, "Error budget by clip, device and take")):
+            write_generated(doc, block, title)
+            print(f"wrote {doc}")
 
 
 if __name__ == "__main__":

@@ -169,3 +169,18 @@ def test_shared_heading_variant_has_one_heading_per_frame(run_takes):
     assert np.allclose(h, h.mean(axis=1, keepdims=True), atol=1e-9)
     assert np.allclose(h[:, 0], h_full.mean(axis=1), atol=1e-9)
     assert np.allclose(tilt, tilt_full, atol=1e-6)
+
+
+def test_write_generated_keeps_the_hand_written_text(tmp_path):
+    """--write replaces only what is between the markers, on each page."""
+    doc = tmp_path / "page.md"
+    doc.write_text(f"# Title\n\nhand text\n\n{B.BEGIN}\nold run\n{B.END}\n\nafter\n", encoding="utf-8")
+    B.write_generated(doc, "new run\n", "unused")
+    assert doc.read_text(encoding="utf-8") == f"# Title\n\nhand text\n\n{B.BEGIN}\nnew run\n{B.END}\n\nafter\n"
+    fresh = tmp_path / "new.md"
+    B.write_generated(fresh, "rows\n", "Error budget by clip")
+    assert fresh.read_text(encoding="utf-8") == f"# Error budget by clip\n\n{B.BEGIN}\nrows\n{B.END}\n"
+    assert {B.DOC.name, B.DOC_BREAKDOWN.name} == {"error-budget.md", "error-budget-breakdown.md"}
+    for page in (B.DOC, B.DOC_BREAKDOWN):
+        text = page.read_text(encoding="utf-8")
+        assert text.count(B.BEGIN) == 1 and text.count(B.END) == 1, page.name
