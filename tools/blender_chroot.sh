@@ -25,7 +25,7 @@
 # scripts/orient_convert.py use from the system Python: numpy (Debian's
 # Blender uses the system numpy), scipy and pyserial (python3-scipy,
 # python3-serial; the extension bundles its own wheels, but see
-# docs/blender.md on Python 3.13).
+# docs/blender-build.md on Python 3.13).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
