@@ -2,7 +2,10 @@
 docs/orientation-filter.md are the code's: the tables are generated from
 core.trackers.contact.ContactParams (tools/render_tracker_params.py) and from
 core.orientation_filter.DEFAULTS and the OrientationFilter docstring
-(tools/render_filter_params.py), and must be up to date."""
+(tools/render_filter_params.py, both through tools/param_tables.py), and
+must be up to date. Every reference page in docs/ (all but the generated
+accuracy.md) stays short, names no issue numbers and links to pages that
+exist; docs/architecture.md names every module."""
 
 from __future__ import annotations
 
