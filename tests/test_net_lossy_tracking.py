@@ -22,7 +22,7 @@ worst cases (seed 0, ``body``): walk +0.07 m final (30 % loss), +0.08 m
 along the way (all silent 0.5 s); run +0.49 m final and +0.83 m along the
 way (all silent 0.5 s, 9 % of 9.5 m).  Before ``body`` took its centre from
 received samples and known unit positions it ended 11.8 m off on the walk
-at 30 % loss (the chest's first sample lost: docs/tracker-body.md, "Radio
+at 30 % loss (the chest's first sample lost: docs/tracker-body-accuracy.md, "Radio
 loss"); ``contact`` there: walk +0.45 m, run +1.21 m (30 % loss drops 30 %
 of the pelvis accelerometer's samples, whose 64 Hz values cannot be
 interpolated through a run's impacts).
