@@ -166,15 +166,20 @@ def centre_acc(unit_acc, unit_pos, ok, weights, dt, seen):
     s.  Vectorised over frames."""
     ua = np.asarray(unit_acc, float)
     up = np.asarray(unit_pos, float)
-    udd = np.zeros_like(up)
-    udd[2:] = (up[2:] - 2.0 * up[1:-1] + up[:-2]) / (dt * dt)
-    udd = np.where(seen[..., None], udd, 0.0)
+    udd = np.zeros_like(up)            # ü_k = (u_k − 2 u_{k−1} + u_{k−2}) / dt², in place
+    d = np.multiply(up[1:-1], 2.0, out=udd[2:])
+    np.subtract(up[2:], d, out=d)
+    d += up[:-2]
+    d /= dt * dt
+    np.copyto(udd, 0.0, where=~np.asarray(seen, bool)[..., None])
     wr = np.where(ok & (weights > 0), weights, 0.0)                  # (N, 15) received units of the centre
     sw = wr.sum(axis=-1)
     have = sw > 0
     xdd = np.einsum("...s,...si->...i", wr, ua - udd) / np.where(have, sw, 1.0)[..., None]
-    a = np.where((wr > 0)[..., None], ua, xdd[..., None, :] + udd)
-    return np.where(have[..., None], np.einsum("...si,s->...i", a, weights), np.einsum("...si,s->...i", ua, weights))
+    # a received unit of the centre, or a frame without any: its own sample; else through the chain
+    a = xdd[..., None, :] + udd
+    np.copyto(a, ua, where=((wr > 0) | ~have[..., None])[..., None])
+    return np.einsum("...si,s->...i", a, weights)
 
 
 def chain_known(heard):
