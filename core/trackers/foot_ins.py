@@ -226,7 +226,8 @@ def anchored_path(path, stance, foot_pos, unit_rel, half_window=None):
     ``foot_pos`` (N, F, 3) INS positions of the F foot units (each relative
     to an arbitrary start), ``unit_rel`` (N, F, 3) those units' positions
     relative to the pelvis from the posture.  Each foot's INS start is put
-    where the tracker has it over that foot's first stance; a foot that
+    where the tracker has it at the first sample of that foot's first
+    stance (a take starts standing: both feet, before the tracker moved); a foot that
     never stands contributes nothing; with no stance at all ``path`` is
     returned unchanged.  ``half_window`` None: the INS strides as they are
     (length and direction); an int: only their lengths, over that many
@@ -244,7 +245,7 @@ def anchored_path(path, stance, foot_pos, unit_rel, half_window=None):
     for f in range(nf):
         s, e = runs(st[:, f])
         if len(s):
-            d[:, f] -= d[s[0]:e[0] + 1, f].mean(axis=0)
+            d[:, f] -= d[s[0], f]
     w = st.astype(float)
     cnt = w.sum(axis=1)
     has = cnt > 0
