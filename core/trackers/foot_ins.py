@@ -56,6 +56,8 @@ WINDOW_S = 0.05
 GAMMA = 20.0
 #: Stances shorter than this (s) are ignored (a foot turning through zero rate in swing).
 MIN_STANCE_S = 0.04
+#: A foot with fewer stance-to-stance strides than this in a take is not used.
+MIN_STRIDES = 4
 #: The two foot segments, left first.
 FEET = ("foot_l", "foot_r")
 
@@ -220,7 +222,7 @@ def take_foot_signals(take):
     return foot_signals(take.unit_acc_world(), take.segment_quat(), take.unit_acc_ok(), take.rate)
 
 
-def anchored_path(path, stance, foot_pos, unit_rel, half_window=None):
+def anchored_path(path, stance, foot_pos, unit_rel, half_window=None, min_strides=MIN_STRIDES):
     """The tracker path ``path`` (N, 3) m with its horizontal progress taken
     from the feet (module docstring, 3).  ``stance`` (N, F) bool,
     ``foot_pos`` (N, F, 3) INS positions of the F foot units (each relative
@@ -229,13 +231,17 @@ def anchored_path(path, stance, foot_pos, unit_rel, half_window=None):
     where the tracker has it at the first sample of that foot's first
     stance (a take starts standing: both feet, before the tracker moved); a foot that
     never stands contributes nothing; with no stance at all ``path`` is
-    returned unchanged.  ``half_window`` None: the INS strides as they are
+    returned unchanged; so does a foot with fewer than ``min_strides``
+    stance-to-stance strides.  ``half_window`` None: the INS strides as they are
     (length and direction); an int: only their lengths, over that many
     strides either side, along the tracker's own foot path
     (:func:`redirect_strides`)."""
     path = np.asarray(path, float)
-    st = np.asarray(stance, bool)
+    st = np.asarray(stance, bool).copy()
     n, nf = st.shape
+    for f in range(nf):
+        if len(runs(st[:, f])[0]) - 1 < min_strides:
+            st[:, f] = False
     if half_window is not None:
         guide = path[:, None] + np.asarray(unit_rel, float)
         foot_pos = np.stack([redirect_strides(foot_pos[:, f], st[:, f], guide[:, f], half_window)
