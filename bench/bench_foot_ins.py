@@ -32,9 +32,10 @@ from core import evaluate_real as R  # noqa: E402
 from core.trackers import foot_ins as F  # noqa: E402
 
 TRACKERS = ("contact", "body")
-#: Variants: "off" (the tracker's path), None (INS strides as they are), an
-#: int (INS stride lengths over that many strides either side, the
-#: tracker's directions; 1000: one scale per foot for the whole take).
+#: Variants: "off" (the tracker's path), or the half window of
+#: :func:`core.trackers.foot_ins.anchored_path`: None (INS strides as they
+#: are) or an int (INS stride lengths over that many strides either side,
+#: the tracker's directions; 1000: one scale per foot for the whole take).
 VARIANTS = ("off", None, 0, 1, 2, 4, 1000)
 
 
@@ -75,12 +76,7 @@ def real_walk(gamma=F.GAMMA, log=print):
     ref = R.load_neura_reference(d)
     with tempfile.TemporaryDirectory() as tmp:
         take = read_take(B.import_take(Path(tmp) / "neura.otake", d))
-    old = F.GAMMA
-    F.GAMMA = gamma
-    try:
-        stance, pos = F.take_foot_signals(take)
-    finally:
-        F.GAMMA = old
+    stance, pos = F.take_foot_signals(take, gamma)
     pr = R.contact_precision_recall(stance[R.NEURA_WINDOW[0]:R.NEURA_WINDOW[1] + 1], ref.steps)
     log(f"stance detector (gamma {gamma:g}) vs reviewed labels: precision {pr['precision']:.2f}, "
         f"recall {pr['recall']:.2f}")

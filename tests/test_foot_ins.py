@@ -113,12 +113,12 @@ def test_redirect_strides_keeps_guide_direction_and_ins_length():
 
 
 def test_anchored_path_follows_the_feet():
-    """A performer standing 1 s on both feet, then walking at 1.2 m/s with
+    """A performer standing 1 s on both feet, then walking 12 s at 1.2 m/s with
     one foot planted in turn; the tracker's path 10 % short (its steps too
     short), the posture's pelvis → foot vectors exact: with the feet's true
     positions the corrected path is the true one; without stances it is
     the tracker's path unchanged; the vertical is always the tracker's."""
-    n = 500
+    n = 1300
     k = np.arange(n)
     true = np.c_[1.2 * np.maximum(k - 100, 0) / RATE, 0.05 * np.sin(k / 30.0), np.full(n, 0.9)]
     path = true * [0.9, 1, 1] + [0, 0, 0.01]
@@ -134,14 +134,17 @@ def test_anchored_path_follows_the_feet():
             feet[a:b + 1, fi] = true[(a + b) // 2] * [1, 1, 0] + [0, 0.1 * (2 * fi - 1), 0]
     rel = feet - true[:, None]
     out = F.anchored_path(path, st, feet, rel)
-    np.testing.assert_allclose(out[:, :2], true[:, :2], atol=1e-9)
+    mids = np.sort(np.concatenate([(s + e) // 2 for s, e in (F.runs(st[:, 0]), F.runs(st[:, 1]))]))
+    np.testing.assert_allclose(out[mids, :2], true[mids, :2], atol=1e-9)       # exact at the knots
+    inner = slice(mids[0], mids[-1] + 1)        # between them the tracker's shape, corrected linearly
+    np.testing.assert_allclose(out[inner, 0], true[inner, 0], atol=2e-3)
     np.testing.assert_allclose(out[:, 2], path[:, 2])
     assert np.abs(F.anchored_path(path, np.zeros_like(st), feet, rel) - path).max() == 0
-    # only the lengths from the feet, the directions from the tracker's foot path (its sideways sway
-    # is not shortened, so its stride directions differ from the feet's by < 0.3°): within mm
+    # only the lengths from the feet, the directions from the tracker's foot path: its sideways sway is
+    # not shortened, so the feet's ±0.1 m sideways steps come out ~10 % long: within 1.5 cm sideways
     lo = F.anchored_path(path, st, feet, rel, half_window=0)
-    np.testing.assert_allclose(lo[:, 0], true[:, 0], atol=1e-4)
-    np.testing.assert_allclose(lo[:, 1], true[:, 1], atol=5e-3)
+    np.testing.assert_allclose(lo[mids, 0], true[mids, 0], atol=1e-4)
+    np.testing.assert_allclose(lo[mids, 1], true[mids, 1], atol=0.015)
 
 
 def test_simulated_walk_strides_match_the_mocap():
@@ -221,8 +224,8 @@ def test_real_walk_stances_and_strides_against_vicon(neura_take):
 @pytest.mark.slow
 def test_real_walk_path_with_foot_ins_lengths(neura_take):
     """The default tracker's path with each stride's length from the foot
-    INS, scored as bench/bench_real.py scores: measured 3.66 % → 1.54 %,
-    RMS 0.179 → 0.139 m."""
+    INS, scored as bench/bench_real.py scores: measured 3.66 % → 0.91 %,
+    RMS 0.179 → 0.145 m (one scale per foot for the whole take: 2.11 %)."""
     from core import evaluate_real as R
     from core.trackers import track_take
 
@@ -231,4 +234,6 @@ def test_real_walk_path_with_foot_ins_lengths(neura_take):
     base = R.score_path("contact", take.times, res.pos, ref)
     out = R.score_path("foot INS", take.times, F.foot_ins_path(take, res.pos, half_window=0), ref)
     assert base.pct > 3.0
-    assert out.pct < 2.0 and out.rms_h < base.rms_h - 0.02
+    assert out.pct < 1.5 and out.rms_h < base.rms_h - 0.02
+    whole = R.score_path("foot INS", take.times, F.foot_ins_path(take, res.pos, half_window=1000), ref)
+    assert whole.pct < base.pct - 1.0

@@ -24,14 +24,17 @@ shoe-mounted inertial sensors", IEEE CG&A 25(6), 2005; Skog et al.,
    acceleration error), and the corrected velocity is integrated again.
    Stance velocity is zero.  The result is each foot unit's path in the
    world frame (metres, relative to its first frame).
-3. **Pelvis path** (:func:`anchored_path`): during a foot's stance the
-   pelvis is the INS position of that foot's unit minus the unit's
-   position relative to the pelvis from the posture
+3. **Pelvis path** (:func:`anchored_path`): at the middle of a foot's
+   stance the pelvis is the INS position of that foot's unit minus the
+   unit's position relative to the pelvis from the posture
    (:func:`core.trackers.body_inputs.unit_positions`); its horizontal
-   difference to a tracker's path, averaged over the feet in stance and
-   interpolated in time across the frames with neither foot in stance,
-   corrects that path's horizontal progress.  The vertical stays the
-   tracker's.
+   difference to a tracker's path at these knots (averaged where both
+   feet's coincide), interpolated linearly in time between them, corrects
+   that path's horizontal progress; between the knots the path keeps the
+   tracker's own shape.  The vertical stays the tracker's.  The foot
+   units' worlds differ in heading (on the real NeuRA walk by ~10°), so by
+   default only each stride's *length* is taken from the INS, its
+   direction from the tracker's own foot path (:func:`redirect_strides`).
 
 Frames: world Z up, right-handed, metres, seconds; quaternions (w, x, y, z).
 """
@@ -192,7 +195,7 @@ def redirect_strides(foot_pos, stance, guide, half_window=0):
     return out
 
 
-def foot_signals(unit_acc, seg_quat, unit_ok, rate):
+def foot_signals(unit_acc, seg_quat, unit_ok, rate, gamma=GAMMA):
     """``(stance (N, 2), foot_pos (N, 2, 3))`` of the two foot units (left,
     right) from every unit's world acceleration ``unit_acc`` (N, 15, 3) m/s²
     (gravity removed), the segment orientations ``seg_quat`` (N, 15, 4) and
@@ -201,25 +204,26 @@ def foot_signals(unit_acc, seg_quat, unit_ok, rate):
     on the unit's specific force in world axes (``a − g_vec``; the SHOE
     statistic only needs it in one frame per window, and the segment's
     angular rate has the unit's magnitude, the mounting being fixed),
-    :func:`zupt_positions` of its world acceleration."""
+    :func:`zupt_positions` of its world acceleration; ``gamma`` the SHOE
+    threshold."""
     a = np.asarray(unit_acc, float)
     q = np.asarray(seg_quat, float)
     ok = np.asarray(unit_ok, bool)
     st, pos = [], []
     for name in FEET:
         s = SEGMENT_INDEX[name]
-        m = stance_mask(a[:, s] - GRAVITY, q[:, s], rate, ok=ok[:, s])
+        m = stance_mask(a[:, s] - GRAVITY, q[:, s], rate, gamma=gamma, ok=ok[:, s])
         st.append(m)
         pos.append(zupt_positions(a[:, s], m, 1.0 / float(rate)))
     return np.stack(st, axis=1), np.stack(pos, axis=1)
 
 
-def take_foot_signals(take):
+def take_foot_signals(take, gamma=GAMMA):
     """:func:`foot_signals` of a :class:`core.take.Take` carrying every
     unit's specific force (``take.unit_acc``)."""
     if take.unit_acc is None:
         raise ValueError("foot INS needs the take's per-unit accelerations (Take.unit_acc)")
-    return foot_signals(take.unit_acc_world(), take.segment_quat(), take.unit_acc_ok(), take.rate)
+    return foot_signals(take.unit_acc_world(), take.segment_quat(), take.unit_acc_ok(), take.rate, gamma)
 
 
 def anchored_path(path, stance, foot_pos, unit_rel, half_window=None, min_strides=MIN_STRIDES):
@@ -227,7 +231,9 @@ def anchored_path(path, stance, foot_pos, unit_rel, half_window=None, min_stride
     from the feet (module docstring, 3).  ``stance`` (N, F) bool,
     ``foot_pos`` (N, F, 3) INS positions of the F foot units (each relative
     to an arbitrary start), ``unit_rel`` (N, F, 3) those units' positions
-    relative to the pelvis from the posture.  Each foot's INS start is put
+    relative to the pelvis from the posture.  The correction is taken at
+    each stance's middle sample and interpolated linearly between (held
+    before the first and after the last).  Each foot's INS start is put
     where the tracker has it at the first sample of that foot's first
     stance (a take starts standing: both feet, before the tracker moved); a foot that
     never stands contributes nothing; with no stance at all ``path`` is
@@ -252,7 +258,10 @@ def anchored_path(path, stance, foot_pos, unit_rel, half_window=None, min_stride
         s, e = runs(st[:, f])
         if len(s):
             d[:, f] -= d[s[0], f]
-    w = st.astype(float)
+    w = np.zeros((n, nf))
+    for f in range(nf):                        # the knots: each stance's middle sample
+        s, e = runs(st[:, f])
+        w[(s + e) // 2, f] = 1.0
     cnt = w.sum(axis=1)
     has = cnt > 0
     out = path.copy()
@@ -264,6 +273,16 @@ def anchored_path(path, stance, foot_pos, unit_rel, half_window=None, min_stride
     out[:, 0] += np.interp(k, kk, corr[:, 0])
     out[:, 1] += np.interp(k, kk, corr[:, 1])
     return out
+
+
+def units_path(path, unit_acc, unit_pos, seg_quat, unit_ok, rate, half_window=None):
+    """:func:`anchored_path` of a tracker's path ``path`` (N, 3) m from the
+    per-unit signals the body tracker runs on (:mod:`core.trackers.body_inputs`:
+    world accelerations (N, 15, 3) m/s², positions relative to the pelvis
+    (N, 15, 3) m, segment orientations (N, 15, 4), mask (N, 15)) at ``rate`` Hz."""
+    stance, pos = foot_signals(unit_acc, seg_quat, unit_ok, rate)
+    rel = np.asarray(unit_pos, float)[:, [SEGMENT_INDEX[f] for f in FEET]]
+    return anchored_path(path, stance, pos, rel, half_window)
 
 
 def foot_ins_path(take, path, seg_quat=None, half_window=None):
