@@ -54,7 +54,9 @@ G = 9.80665
 SIGMA_A = 0.1
 SIGMA_G = 0.2
 #: SHOE window (s) and threshold (dimensionless; chosen on the NeuRA walk
-#: against its reviewed stance labels: precision 0.79 / 0.88, recall 1.0 / 0.98).
+#: against its reviewed stance labels: precision 0.77, recall 1.00, both
+#: feet pooled; γ from 10 to 40 moves its path by ≤ 0.15 %,
+#: docs/experiments/real-walk.md).
 WINDOW_S = 0.05
 GAMMA = 20.0
 #: Stances shorter than this (s) are ignored (a foot turning through zero rate in swing).
@@ -111,9 +113,10 @@ def stance_mask(f, quat, rate, gamma=GAMMA, ok=None, min_stance_s=MIN_STANCE_S, 
         st &= np.asarray(ok, bool)
     s, e = runs(st)
     short = (e - s + 1) < max(1, int(round(min_stance_s * float(rate))))
-    for a, b in zip(s[short], e[short]):    # a few runs per second, not per sample
-        st[a:b + 1] = False
-    return st
+    edge = np.zeros(len(st) + 1, np.int64)
+    np.add.at(edge, s[short], 1)
+    np.add.at(edge, e[short] + 1, -1)
+    return st & ~(np.cumsum(edge)[:-1] > 0)
 
 
 def zupt_velocity(acc, stance, dt):
