@@ -9,9 +9,10 @@
    exactly as ``bench_real`` scores them (plain and at the ``PELV`` point).
 2. The simulated walk/run clips under a preset (default ``consumer-cal``;
    takes of ``bench/body_takes.py``): % of distance and RMS with and without.
+3. ``--loss``: the DeepMimic long walk under radio loss.
 
     ORIENT_SHARED_DATA=/path/to/shared/data .venv/bin/python bench/bench_foot_ins.py \
-        [--no-real] [--no-sim] [--noises consumer-cal] [--seeds 0,1,2] [--gamma 20]
+        [--no-real] [--no-sim] [--noises consumer-cal] [--seeds 0,1,2] [--gamma 20] [--loss 0,0.05,0.1,0.3]
 """
 
 from __future__ import annotations
@@ -135,6 +136,33 @@ def simulated(noises=("consumer-cal",), seeds=(0, 1, 2), log=print):
     return acc
 
 
+def under_loss(losses, clip="dm_long_walk1", noise="consumer-cal", seed=0, tracker="contact", log=print):
+    """% of distance / RMS of one simulated clip under radio loss (each
+    loss simulated afresh), off and with the foot INS."""
+    from core import evaluate as E
+    from core.sim import simulate
+    from core.trackers import track_take
+
+    spec = next(c for c in E.CLIPS if c.name == clip)
+    src = E.load_clip(spec)
+    hws = ("off", 0, 2, 1000)
+    log(f"\n{clip}, {noise}, seed {seed}, {tracker}: % of distance / RMS h (m) under radio loss")
+    log("\n| loss | stances l / r | " + " | ".join(label(h) for h in hws) + " |")
+    log("|---:|---|" + "---:|" * len(hws))
+    for loss in losses:
+        take = simulate(src, noise=noise, seed=seed, rate=64.0, loss=loss)
+        post = take.posture()
+        r = track_take(take, tracker)
+        p0, cells = r.pos, []
+        for hw in hws:
+            r.pos = p0 if hw == "off" else F.foot_ins_path(take, p0, half_window=hw)
+            m = E.track_metrics(r, take.truth, post)
+            cells.append(f"{m['pct']:.2f} / {m['rms_h']:.3f}")
+        st, _ = F.take_foot_signals(take)
+        n = [len(F.runs(st[:, f])[0]) for f in range(2)]
+        log(f"| {100 * loss:g} % | {n[0]} / {n[1]} | " + " | ".join(cells) + " |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--no-real", action="store_true")
@@ -142,12 +170,15 @@ def main(argv=None):
     ap.add_argument("--noises", default="consumer-cal")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--gamma", type=float, default=F.GAMMA, help="SHOE threshold on the real walk")
+    ap.add_argument("--loss", default="", help="comma list of radio losses (0.1 = 10 %%) for the long walk")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     if not a.no_real:
         real_walk(a.gamma)
     if not a.no_sim:
         simulated(tuple(a.noises.split(",")), tuple(int(s) for s in a.seeds.split(",")))
+    if a.loss:
+        under_loss([float(x) for x in a.loss.split(",")])
     print(f"\n{time.perf_counter() - t0:.1f} s")
     return 0
 
