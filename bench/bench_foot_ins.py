@@ -65,6 +65,29 @@ def stride_table(take, ref, stance, pos):
     return rows, detail
 
 
+def hips_over_ankle(take, ref, stance):
+    """{foot: (posture, Vicon)} the hip joints' midpoint − the stance ankle
+    along the facing (m) at each stance middle in the window: the posture's
+    (its ``joint:foot_?`` and hip joints) and Vicon's (``?FEP`` midpoint −
+    ``?TIO``, facing from its hip joints)."""
+    post, b = take.posture(), take.body
+    hl, hr = post[:, b.point_index("joint:thigh_l")], post[:, b.point_index("joint:thigh_r")]
+    fwd = R.forward_from_hips(hl, hr)
+    v = ref.vicon
+    vh, vf = 0.5 * (v["LFEP"] + v["RFEP"]), R.forward_from_hips(v["LFEP"], v["RFEP"])
+    w0, n = R.NEURA_WINDOW[0], len(ref.times)
+    out = {}
+    for f, (side, key) in enumerate((("l", "L"), ("r", "R"))):
+        s, e = F.runs(stance[:, f])
+        mid = (s + e) // 2
+        mid = mid[(mid >= w0) & (mid < w0 + n)]
+        ank = post[:, b.point_index("joint:foot_" + side)]
+        dp = np.sum((0.5 * (hl + hr) - ank)[mid, :2] * fwd[mid, :2], axis=1)
+        dv = np.sum((vh - v[key + "TIO"])[mid - w0, :2] * vf[mid - w0, :2], axis=1)
+        out[key] = (dp, dv)
+    return out
+
+
 def real_walk(gamma=F.GAMMA, log=print):
     import bench_real as B
     from core.takefile import read_take
@@ -94,8 +117,12 @@ def real_walk(gamma=F.GAMMA, log=print):
     rel = unit_positions(take.body, seg, lever_arms(take))[:, [F.SEGMENT_INDEX[f] for f in F.FEET]]
     fwd = B.hips_forward(take)
     off = R.pelv_forward_offset(ref)
-    log("\n| path | foot INS | % of path | RMS h (m) | % of path, PELV point | RMS h (m), PELV point |")
-    log("|---|---|---:|---:|---:|---:|")
+    log("\nhip midpoint − stance ankle along the facing at mid-stance (m), posture − Vicon:")
+    for key, (dp, dv) in hips_over_ankle(take, ref, stance).items():
+        log(f"  {key}: {np.round(dp - dv, 3).tolist()}")
+    log("\n| path | foot INS | % of path | RMS h (m) | % of path, PELV point | RMS h (m), PELV point | "
+        "% of path, 10 cm ahead | RMS h (m), 10 cm ahead |")
+    log("|---|---|---:|---:|---:|---:|---:|---:|")
     out = {}
     for name in TRACKERS:
         res = track_take(take, name)
@@ -103,8 +130,10 @@ def real_walk(gamma=F.GAMMA, log=print):
             p = res.pos if hw == "off" else F.anchored_path(res.pos, stance, pos, rel, hw)
             s = R.score_path(name, take.times, p, ref)
             sp = R.score_path(name, take.times, p, ref, forward=fwd, forward_offset=off)
+            s10 = R.score_path(name, take.times, p, ref, forward=fwd, forward_offset=0.10)
             out[(name, hw)] = (s, sp)
-            log(f"| {name} | {label(hw)} | {s.pct:.2f} | {s.rms_h:.3f} | {sp.pct:.2f} | {sp.rms_h:.3f} |")
+            log(f"| {name} | {label(hw)} | {s.pct:.2f} | {s.rms_h:.3f} | {sp.pct:.2f} | {sp.rms_h:.3f} | "
+                f"{s10.pct:.2f} | {s10.rms_h:.3f} |")
     return out
 
 
