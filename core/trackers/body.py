@@ -5,8 +5,8 @@ The paper's trackers (Young 2010) and ``contact`` use the posture and the
 tracker feeds them into the ``contact`` filter (:mod:`.contact`: bias
 states, position locks, PDA, floors, RTS smoother — unchanged; batch through
 :meth:`~.contact.ContactTracker.run_filter` with per-point ``weights``,
-streaming through :class:`_WeightedContact`, which passes the same weights
-to the shared per-frame recursion).  Reference: ``docs/tracker-body.md``.
+streaming through :meth:`~.contact.ContactTracker.step`, which passes the
+same weights ``w`` to the shared per-frame recursion).  Reference: ``docs/tracker-body.md``.
 
 1. **The pelvis through the kinematic chain — the virtual centre.**  A unit
    ``s`` at ``u_s`` (relative to the pelvis origin ``x``, world axes, from
@@ -22,6 +22,11 @@ to the shared per-frame recursion).  Reference: ``docs/tracker-body.md``.
    noise, residual offset, the gravity leaked through its own tilt error)
    average over the units.  Default units: the trunk (pelvis, chest, head;
    the limbs' units read far larger errors: docs/experiments/body-tracker.md).
+   Only received samples enter ``ā`` (:func:`centre_acc`: a lost unit's
+   acceleration through the chain from the received ones), and the centre
+   is made of the units whose position is known at the start
+   (:meth:`BodyTracker._start_weights`): a bridged 64 Hz sample is metres
+   per second squared off, and a unit not yet heard has no orientation.
 
 2. **Contact evidence per point from its own segment's unit** (the
    zero-velocity test of Skog et al. 2010, "Zero-velocity detection — an
@@ -72,9 +77,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import quat as Q
-from ..body import N_SEGMENTS, SEGMENT_INDEX, BodyModel
+from ..body import N_SEGMENTS, PARENTS, SEGMENT_INDEX, BodyModel
 from .base import StepResult, Tracker, TrackResult, _check_arrays
-from .contact import ContactParams, ContactTracker, _param, free_fall_factor
+from .contact import ContactParams, ContactTracker, _param
 from .rolling import RollingSurfaces
 
 #: Points a roll passes over, and how their rolling radius is measured in
@@ -142,6 +147,56 @@ def centre_signals(unit_acc, unit_pos, weights):
     return (np.einsum("...si,s->...i", unit_acc, weights), np.einsum("...si,s->...i", unit_pos, weights))
 
 
+def centre_acc(unit_acc, unit_pos, ok, weights, dt, seen):
+    """ā (N, 3) m/s²: the centre's acceleration ``Σ w_s a_s`` from received
+    samples only.  A unit ``s`` of the centre not received in frame ``k``
+    (``ok`` False: its sample is bridged or held) is replaced through the
+    chain: ``a_s = ẍ + ü_s`` (unit at ``x + u_s``), with the pelvis-origin
+    acceleration ``ẍ = Σ_r w_r (a_r − ü_r) / Σ_r w_r`` over the centre's
+    units ``r`` received in that frame and ``ü`` the backward second
+    difference of the posture-derived unit positions over frames
+    ``k−2, k−1, k`` (causal, so ``step`` = ``run``; 0 for a unit not yet
+    received by frame ``k−2``, whose position is not known yet).  The
+    weights stay constant, so ``ū`` is continuous.  A frame where none of
+    the centre's units was received keeps the bridged samples' mean (the
+    pelvis-alone tracker uses the bridged pelvis sample the same way).
+
+    ``unit_acc`` / ``unit_pos`` (N, 15, 3) world, ``ok`` / ``seen`` (N, 15)
+    bool (``seen``: received at some frame ≤ k−2), ``weights`` (15,), ``dt``
+    s.  Vectorised over frames."""
+    ua = np.asarray(unit_acc, float)
+    up = np.asarray(unit_pos, float)
+    udd = np.zeros_like(up)
+    udd[2:] = (up[2:] - 2.0 * up[1:-1] + up[:-2]) / (dt * dt)
+    udd = np.where(seen[..., None], udd, 0.0)
+    wr = np.where(ok & (weights > 0), weights, 0.0)                  # (N, 15) received units of the centre
+    sw = wr.sum(axis=-1)
+    have = sw > 0
+    xdd = np.einsum("...s,...si->...i", wr, ua - udd) / np.where(have, sw, 1.0)[..., None]
+    a = np.where((wr > 0)[..., None], ua, xdd[..., None, :] + udd)
+    return np.where(have[..., None], np.einsum("...si,s->...i", a, weights), np.einsum("...si,s->...i", ua, weights))
+
+
+def chain_known(heard):
+    """(…, 15) bool: a unit's position is known — its segment and every
+    segment between it and the pelvis have been heard (``heard`` (…, 15):
+    received at some frame so far; a unit's position comes through the
+    forward kinematics of its ancestors' orientations)."""
+    out = np.array(heard, bool, copy=True)
+    for s in range(1, N_SEGMENTS):                      # parents precede children
+        out[..., s] &= out[..., PARENTS[s]]
+    return out
+
+
+def seen_before(ok):
+    """(N, 15) bool: :func:`chain_known` as of frame k−2 (``ok`` (N, 15))."""
+    ok = np.asarray(ok, bool)
+    seen = np.zeros_like(ok)
+    if len(ok) > 2:
+        seen[2:] = chain_known(np.logical_or.accumulate(ok, axis=0)[:-2])
+    return seen
+
+
 def _omega_h2(R0, R2, dt):
     """|ω_h|² (rad²/s²): the horizontal part of the world-frame rate
     between rotation matrices ``R0`` (frame k−2) and ``R2`` (frame k),
@@ -183,33 +238,6 @@ def evidence_weights(p3, a3, u3, R3, ok3, seg, rho, dt, sigma_e, w_min, up_scale
     w = w_min + (1.0 - w_min) * np.exp(-0.5 * e2 / (sigma_e * sigma_e))
     ok = ok3[0] & ok3[1] & ok3[2]
     return np.where(ok[..., seg], w, 1.0)
-
-
-class _WeightedContact(ContactTracker):
-    """The contact filter whose streaming step takes per-point likelihood
-    weights ``w`` (P,), as its batch :meth:`~ContactTracker.run_filter`
-    takes ``weights`` (N, P): :meth:`ContactTracker._step` with the weights
-    passed on to the shared per-frame recursion."""
-
-    def _step(self, posture, acc_world, dt, valid, w=None):
-        p = self.params
-        vj = None
-        if self._prev is not None and valid:
-            vj = -(posture - self._prev) / (self._gap + dt)
-        z = posture[:, 2]
-        ilow = int(z.argmin())
-        zmin = float(z[ilow])
-        prior = np.exp(-(z - zmin) / p.height_scale)
-        abar = None if self._a_prev is None else 0.5 * (self._a_prev + acc_world)
-        self._a_prev = acc_world
-        ff = None if p.f_free is None else float(free_fall_factor(acc_world, p.f_free, p.f_width))
-        probs = np.zeros(posture.shape[0])
-        anchor = self._frame(posture, vj, prior, ilow, zmin, abar, ff, probs, dt, w)
-        if valid or self._prev is None:
-            self._prev, self._gap = posture.copy(), 0.0
-        else:
-            self._gap += dt
-        return StepResult(self._s[:, 0].copy(), probs, anchor)
 
 
 class BodyTracker(Tracker):
@@ -255,7 +283,7 @@ class BodyTracker(Tracker):
             body.offsets, body.rest_quat, list(body.point_names) + self._roll.names,
             np.r_[body.point_segment, self._roll.segment], np.r_[body.point_local, self._roll.centre],
             body.end_local, body.name)
-        self._engine = _WeightedContact(self._inner_body, rate, **kw)   # checks the contact parameters
+        self._engine = ContactTracker(self._inner_body, rate, **kw)   # checks the contact parameters
         self._seg = np.asarray(body.point_segment, np.int64)
         self._rho = roll_radius(body)
         self._seg_all = np.r_[self._seg, self._roll.segment]
@@ -263,19 +291,40 @@ class BodyTracker(Tracker):
         super().__init__(body, rate, **own)
 
     # ------------------------------------------------------------ start
-    def _start(self, ub0, ub1, a0, a1, ap0, ap1, dt):
-        """Start the inner filter on the virtual centre: ``y0 = x0 + ū0``,
-        ``ẏ0 = v0 + dū/dt(0)`` with ``dū/dt(0) = (ū1 − ū0)/dt − (2 r0 + r1) dt / 6``,
-        ``r = ā − a_pelvis`` the centre's acceleration relative to the
-        pelvis (Taylor to third order)."""
-        rel0, rel1 = a0 - ap0, a1 - ap1
-        dub = (ub1 - ub0) / dt - (2.0 * rel0 + rel1) * (dt / 6.0)
-        self._engine.reset(start_pos=self.start_pos + ub0, start_vel=self.start_vel + dub)
+    @staticmethod
+    def _start_weights(ok0, ok1, w_units):
+        """The centre's weights, fixed from the start on: ``w_units`` over
+        the units whose position is known by frame 1 (:func:`chain_known`
+        of the units received in frame 0 or 1), renormalised; none known:
+        the pelvis alone.  Before a unit's first sample its orientation —
+        and so every unit's position beyond it on the chain — is unknown
+        (a capture holds an identity quaternion there), and a centre
+        through an unknown position would start off and jump when it is
+        heard."""
+        w = np.where(chain_known(ok0 | ok1), w_units, 0.0)
+        return w / w.sum() if w.sum() > 0 else unit_weights("pelvis")
+
+    def _start(self, u, a, ok, ap, wc, dt):
+        """Start the inner filter on the virtual centre (weights ``wc``):
+        ``y0 = x0 + ū0``, ``ẏ0 = v0 + dū/dt(0)``, unit by unit from frames 0
+        and 1 (``u``, ``a`` (2, 15, 3), ``ok`` (2, 15), ``ap`` (2, 3) the
+        pelvis acceleration): ``du_s/dt(0) = (u_s1 − u_s0)/dt − (2 r_s0 + r_s1) dt / 6``,
+        ``r_s = a_s − a_pelvis`` (Taylor to third order), where the unit's
+        chain was received in both frames, else 0 (a trunk unit's velocity
+        relative to the pelvis is small); a unit whose position is not yet
+        known in frame 0 counts with its frame-1 position."""
+        both = chain_known(ok[0] & ok[1])[:, None]
+        rel0, rel1 = a[0] - ap[0], a[1] - ap[1]
+        du = np.where(both, (u[1] - u[0]) / dt - (2.0 * rel0 + rel1) * (dt / 6.0), 0.0)
+        u0 = np.where(chain_known(ok[0])[:, None], u[0], u[1])
+        self._engine.reset(start_pos=self.start_pos + wc @ u0, start_vel=self.start_vel + wc @ du)
 
     def _reset(self):
         self._buf = []        # the frames before the inner filter started (first two)
         self._hist = []       # the last three frames (posture, unit_acc, unit_pos, seg_rot, unit_ok, joints, c_local)
         self._q = None        # the rolling columns of the previous frame
+        self._seen = None     # units received by frame k−2, k−1 (centre_acc)
+        self._wc = None       # the centre's weights, fixed at the start (_start_weights)
         self._started = False
 
     def _map_back(self, probs, anchor):
@@ -309,7 +358,20 @@ class BodyTracker(Tracker):
             unit_pos = np.asarray(unit_pos, float)
             seg_quat = np.asarray(seg_quat, float)
             unit_ok = np.ones(N_SEGMENTS, bool) if unit_ok is None else np.asarray(unit_ok, bool)
-        ab, ub = centre_signals(unit_acc, unit_pos, w_units)
+        okv = unit_ok & valid
+        if self._seen is None:
+            self._seen = [np.zeros(N_SEGMENTS, bool)] * 2
+        st = [f[2] for f in self._hist[-2:]] + [unit_pos]
+        up3 = np.zeros((3, N_SEGMENTS, 3))
+        up3[3 - len(st):] = st
+        seen3 = np.zeros((3, N_SEGMENTS), bool)
+        seen3[2] = chain_known(self._seen[0]) if len(st) == 3 else False
+        ua3 = np.zeros((3, N_SEGMENTS, 3))
+        ua3[2] = unit_acc
+        ok3 = np.zeros((3, N_SEGMENTS), bool)
+        ok3[2] = okv
+        win = (ua3, up3, ok3, seen3)
+        self._seen = [self._seen[1], self._seen[1] | okv]
         Rm = Q.to_matrix(seg_quat)
         joints = self.body._joints_from_matrices(Rm[None])[0]     # = body.joints(seg_quat), one to_matrix
         if R and have:
@@ -329,7 +391,7 @@ class BodyTracker(Tracker):
         else:
             cl = np.zeros((R, 3))
             q = posture[self._roll.back] if R else np.zeros((0, 3))
-        frame = (posture, unit_acc, unit_pos, Rm, unit_ok & valid, joints, cl)
+        frame = (posture, unit_acc, unit_pos, Rm, okv, joints, cl)
         self._hist.append(frame)
         if len(self._hist) > 3:
             del self._hist[0]
@@ -342,17 +404,26 @@ class BodyTracker(Tracker):
             if w is None:
                 w = np.ones(P + R)
             w[P:] = 0.0
-        pc = np.concatenate([posture, q]) - ub if R else posture - ub
+        pq = np.concatenate([posture, q]) if R else posture
+
+        def centre(win, wc, dt):
+            ub = wc @ win[1][2]
+            return centre_acc(*win[:3], wc, dt, win[3])[2], ub
+
         if not self._started:
-            self._buf.append((pc, ab, ub, acc_world, dt, valid, w))
+            self._buf.append((pq, win, acc_world, dt, valid, w))
             if len(self._buf) == 1:
                 return StepResult(self.start_pos.copy(), np.zeros(P), -1)
-            (pc0, ab0, ub0, ap0, dt0, v0, w0), (_, ab1, ub1, ap1, _, _, _) = self._buf
-            self._start(ub0, ub1, ab0, ab1, ap0, ap1, dt)
-            self._engine.step(pc0, ab0, dt0, v0, w=w0)
+            (pq0, win0, ap0, dt0, v0, w0), (_, win1, ap1, _, _, _) = self._buf
+            self._wc = self._start_weights(win0[2][2], win1[2][2], w_units)
+            self._start(np.stack([win0[1][2], win1[1][2]]), np.stack([win0[0][2], win1[0][2]]),
+                        np.stack([win0[2][2], win1[2][2]]), np.stack([ap0, ap1]), self._wc, dt)
+            ab0, ub0 = centre(win0, self._wc, dt0)
+            self._engine.step(pq0 - ub0, ab0, dt0, v0, w=w0)
             self._started = True
             self._buf = []
-        r = self._engine.step(pc, ab, dt, valid, w=w)
+        ab, ub = centre(win, self._wc, dt)
+        r = self._engine.step(pq - ub, ab, dt, valid, w=w)
         pr, an = self._map_back(r.contact_prob, r.anchor)
         return StepResult(r.pos - ub, pr, int(an))
 
@@ -405,7 +476,10 @@ class BodyTracker(Tracker):
             w_units = self._w
         if n == 0:
             return TrackResult(np.zeros((0, 3)), np.zeros((0, P)), np.zeros(0, np.int64), {})
-        ab, ub = centre_signals(ua, up, w_units)
+        okv = ok & valid[:, None]
+        wc = self._start_weights(okv[0], okv[1], w_units) if n >= 2 else w_units
+        ub = np.einsum("nsi,s->ni", up, wc)
+        ab = centre_acc(ua, up, okv, wc, dt, seen_before(okv))
         Rm = Q.to_matrix(sq)
         J = self.body._joints_from_matrices(Rm)                   # = body.joints(sq)
         if R and have:
@@ -413,7 +487,6 @@ class BodyTracker(Tracker):
         else:
             q, cl = (p[:, self._roll.back], np.zeros((n, R, 3))) if R else (np.zeros((n, 0, 3)), None)
         pc = (np.concatenate([p, q], axis=1) if R else p) - ub[:, None, :]
-        okv = ok & valid[:, None]
         lw = None
         if self.evidence or (R and not have):
             lw = np.ones((n, P + R))
@@ -425,7 +498,7 @@ class BodyTracker(Tracker):
             lw[:, P:] = 0.0
         if n == 1:
             return TrackResult(self.start_pos[None].copy(), np.zeros((1, P)), np.full(1, -1), {})
-        self._start(ub[0], ub[1], ab[0], ab[1], acc_f[0], acc_f[1], dt)
+        self._start(up[:2], ua[:2], okv[:2], acc_f[:2], wc, dt)
         r = self._engine.run_filter(pc, ab, dt, valid=valid, smooth=smooth, weights=lw)
         pos = r.pos - ub
         pos[0] = self.start_pos
@@ -442,6 +515,10 @@ class BodyTracker(Tracker):
         self._hist = [(p[k], ua[k], up[k], Rm[k], okv[k], J[k], cl[k] if (R and have) else np.zeros((R, 3)))
                       for k in range(max(0, n - 3), n)]
         self._q = q[-1].copy() if (R and have) else None
+        cum = np.logical_or.accumulate(okv, axis=0)
+        self._seen = [cum[-2] if n >= 2 else np.zeros(N_SEGMENTS, bool), cum[-1]]
+        self._wc = wc
+        info["centre_weights"] = wc
         self._started = True
         self.k = n
         return TrackResult(pos, probs, np.asarray(anchor, np.int64), info)
