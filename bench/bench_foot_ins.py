@@ -134,6 +134,9 @@ def real_walk(gamma=F.GAMMA, log=print):
             out[(name, hw)] = (s, sp)
             log(f"| {name} | {label(hw)} | {s.pct:.2f} | {s.rms_h:.3f} | {sp.pct:.2f} | {sp.rms_h:.3f} | "
                 f"{s10.pct:.2f} | {s10.rms_h:.3f} |")
+    for hw in (0, 2, 1000):
+        s = R.score_path("body", take.times, track_take(take, "body", foot_ins=hw).pos, ref)
+        log(f"| body, `foot_ins={hw}` (the tracker's option) | {label(hw)} | {s.pct:.2f} | {s.rms_h:.3f} | | | | |")
     return out
 
 

@@ -237,3 +237,38 @@ def test_real_walk_path_with_foot_ins_lengths(neura_take):
     assert out.pct < 1.5 and out.rms_h < base.rms_h - 0.02
     whole = R.score_path("foot INS", take.times, F.foot_ins_path(take, res.pos, half_window=1000), ref)
     assert whole.pct < base.pct - 1.0
+
+
+# ----------------------------------------------------- the body tracker's opt-in
+def test_body_option_is_off_by_default_and_checked():
+    from core.errors import OrientInputError
+    from core.trackers import check_tracker_params, tracker_parameters
+    from core.trackers.param_specs import parameter_specs
+
+    assert tracker_parameters("body")["foot_ins"] is None
+    spec = {p.name: p for p in parameter_specs("body")}["foot_ins"]
+    assert spec.kind == "OPTIONAL" and spec.unit == "strides" and spec.doc
+    assert check_tracker_params("body", {"foot_ins": 2}) == {"foot_ins": 2}
+    with pytest.raises(OrientInputError, match="foot_ins"):
+        check_tracker_params("body", {"foot_ins": -1})
+
+
+@pytest.mark.slow
+def test_body_option_on_the_real_walk(neura_take):
+    """``track_take(take, "body", foot_ins=2)`` is the body path with the
+    foot INS's stride lengths over ±2 strides (:func:`foot_ins.units_path`),
+    scored as bench/bench_real.py scores: measured 3.87 % → 1.15 %, RMS
+    0.179 → 0.128 m; off (None) the path is the plain body tracker's."""
+    from core import evaluate_real as R
+    from core.trackers import track_take
+
+    take, ref = neura_take
+    plain = track_take(take, "body")
+    off = track_take(take, "body", foot_ins=None)
+    np.testing.assert_array_equal(off.pos, plain.pos)
+    on = track_take(take, "body", foot_ins=2)
+    np.testing.assert_allclose(on.pos, F.foot_ins_path(take, plain.pos, half_window=2), atol=1e-9)
+    np.testing.assert_array_equal(on.pos[:, 2], plain.pos[:, 2])
+    s0 = R.score_path("body", take.times, plain.pos, ref)
+    s1 = R.score_path("body+foot_ins", take.times, on.pos, ref)
+    assert s0.pct > 3.0 and s1.pct < 1.6 and s1.rms_h < s0.rms_h - 0.03

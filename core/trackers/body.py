@@ -78,6 +78,7 @@ import numpy as np
 
 from .. import quat as Q
 from ..body import N_SEGMENTS, PARENTS, SEGMENT_INDEX, BodyModel
+from . import foot_ins
 from .base import StepResult, Tracker, TrackResult, _check_arrays
 from .contact import ContactParams, ContactTracker, _param
 from .rolling import RollingSurfaces
@@ -254,8 +255,11 @@ class BodyTracker(Tracker):
     not_offered = ("two_pass", "fixed_label", "tp_tau", "tp_w_min")
 
     def __init__(self, body, rate, weights="trunk", sigma_e=2.0, w_min=0.05, up_scale=0.5, evidence=True, rolling=True,
-                 reset_h=0.08, tp_vertical=True, t_lockout=1.0, measured=None, **kw):
+                 reset_h=0.08, tp_vertical=True, t_lockout=1.0, measured=None, foot_ins=None, **kw):
         self.weights = str(weights)
+        self.foot_ins = None if foot_ins is None else int(foot_ins)     # opt-in, batch only (run)
+        if self.foot_ins is not None and self.foot_ins < 0:
+            raise ValueError("foot_ins must be none (off) or a number of strides >= 0")
         self._w = unit_weights(self.weights)
         if measured is not None:    # segments without a unit (Take.measured) leave the centre
             m = np.asarray(measured, bool).reshape(N_SEGMENTS)
@@ -502,6 +506,8 @@ class BodyTracker(Tracker):
         r = self._engine.run_filter(pc, ab, dt, valid=valid, smooth=smooth, weights=lw)
         pos = r.pos - ub
         pos[0] = self.start_pos
+        if self.foot_ins is not None and have:     # step lengths from the foot units' own INS (opt-in)
+            pos = foot_ins.units_path(pos, ua, up, sq, okv, 1.0 / dt, self.foot_ins)
         probs, anchor = self._map_back(r.contact_prob, r.anchor)
         info = dict(r.info)
         info["centre"] = ub
@@ -543,6 +549,8 @@ class BodyParams(ContactParams):
     reset_h: float = _param(0.08, "m", "a rolling column restarts when its point is this far above the lowest", "body")
     tp_vertical: bool = _param(True, "–", "the floor measurement ignores the per-point weights", "filter")
     t_lockout: float = _param(1.0, "s", "lock-out recovery starts after this long without a contact measurement")
+    foot_ins: int | None = _param(None, "strides", "batch only: stride lengths from the foot units' own INS, their "
+                                  "ratio to the posture's over this many strides either side (none: off)", "body")
 
 
 BodyTracker.Params = BodyParams
