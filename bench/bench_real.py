@@ -49,7 +49,9 @@ ANKLE_SHANKS = {"00B40BA5": "shank_l", "00B40C35": "shank_r"}
 #: top of the head 0.78 m).
 HEIGHT = 1.73
 #: (row name, tracker, smooth); the default tracker first.
-RUNS = (("contact", "contact", False), ("contact+rts", "contact", True), ("body", "body", False), ("ctkf", "ctkf", False),
+#: (row name, tracker, offline smoother[, tracker parameters]); ``body`` is the default.
+RUNS = (("body", "body", False), ("body, foot_ins=2 (opt-in)", "body", False, {"foot_ins": 2}),
+        ("contact", "contact", False), ("contact+rts", "contact", True), ("ctkf", "ctkf", False),
         ("lp", "lp", False), ("int", "int", False))
 
 
@@ -143,9 +145,12 @@ def score_take(take, ref, runs=RUNS, params=None):
 
     params = params or {}
     out = []
-    for name, tracker, smooth in runs:
+    for name, tracker, smooth, *own in runs:
+        kw = dict(own[0]) if own else {}
+        if tracker in ("contact", "body"):
+            kw.update(params)
         t0 = time.process_time()
-        res = track_take(take, tracker, smooth=smooth, **(params if tracker == "contact" else {}))
+        res = track_take(take, tracker, smooth=smooth, **kw)
         el = time.process_time() - t0
         s = R.score_path(name, take.times, res.pos, ref, tracker_contacts(res, take.body))
         s.extra.update(result=res, seconds=el, same=R.score_path(
@@ -228,7 +233,7 @@ def main(argv=None):
                     help="give the importer the lower body measured on Vicon (measured_body_toml)")
     ap.add_argument("--ankle-shanks", action="store_true", help="the shank units near the ankles instead")
     ap.add_argument("--import-arg", action="append", default=[], help="extra argument to orient import")
-    ap.add_argument("--tracker-param", action="append", default=[], help="contact tracker NAME=VALUE")
+    ap.add_argument("--tracker-param", action="append", default=[], help="contact / body tracker NAME=VALUE")
     args = ap.parse_args(argv)
     d = data_dir(args.data)
     if not R.data_available(d):

@@ -379,7 +379,7 @@ def main(argv=None):
                                 f"{np.degrees(pop['thigh_l'][0]):.1f}°, shank {np.degrees(pop['shank_l'][0]):.1f}°)",
                                 (0,), pop)):
         s = bench_real.score_take(leg_tilt_corrected(take, fits, axes, tilts) if axes else take, ref,
-                                  bench_real.RUNS[:1])[0]
+                                  [r for r in bench_real.RUNS if r[0] == "contact"])[0]
         s.name = label
         srows.append(s)
     print(bench_real.markdown_table(srows))
