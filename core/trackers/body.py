@@ -167,15 +167,20 @@ def centre_acc(unit_acc, unit_pos, ok, weights, dt, seen):
     s.  Vectorised over frames."""
     ua = np.asarray(unit_acc, float)
     up = np.asarray(unit_pos, float)
-    udd = np.zeros_like(up)
-    udd[2:] = (up[2:] - 2.0 * up[1:-1] + up[:-2]) / (dt * dt)
-    udd = np.where(seen[..., None], udd, 0.0)
+    udd = np.zeros_like(up)            # ü_k = (u_k − 2 u_{k−1} + u_{k−2}) / dt², in place
+    d = np.multiply(up[1:-1], 2.0, out=udd[2:])
+    np.subtract(up[2:], d, out=d)
+    d += up[:-2]
+    d /= dt * dt
+    np.copyto(udd, 0.0, where=~np.asarray(seen, bool)[..., None])
     wr = np.where(ok & (weights > 0), weights, 0.0)                  # (N, 15) received units of the centre
     sw = wr.sum(axis=-1)
     have = sw > 0
     xdd = np.einsum("...s,...si->...i", wr, ua - udd) / np.where(have, sw, 1.0)[..., None]
-    a = np.where((wr > 0)[..., None], ua, xdd[..., None, :] + udd)
-    return np.where(have[..., None], np.einsum("...si,s->...i", a, weights), np.einsum("...si,s->...i", ua, weights))
+    # a received unit of the centre, or a frame without any: its own sample; else through the chain
+    a = xdd[..., None, :] + udd
+    np.copyto(a, ua, where=((wr > 0) | ~have[..., None])[..., None])
+    return np.einsum("...si,s->...i", a, weights)
 
 
 def chain_known(heard):
@@ -217,28 +222,44 @@ def evidence_weights(p3, a3, u3, R3, ok3, seg, rho, dt, sigma_e, w_min, up_scale
 
     ``p3`` (3, …, P, 3) posture, ``a3`` / ``u3`` (3, …, 15, 3) unit world
     accelerations and positions, ``R3`` (3, …, 15, 3, 3) segment rotation matrices,
-    ``ok3`` (3, …, 15) unit validity, for frames k−2, k−1, k; ``seg`` (P,)
-    point segments, ``rho`` (P,) rolling radii (m), ``dt`` s.  A point whose
-    unit is not valid in all three frames gets weight 1 (no evidence)."""
-    r0 = u3[0][..., seg, :] - p3[0]
-    r1 = u3[1][..., seg, :] - p3[1]
-    r2 = u3[2][..., seg, :] - p3[2]
-    rdd = (r2 - 2.0 * r1 + r0) / (dt * dt)
+    ``ok3`` (3, …, 15) unit validity, for frames k−2, k−1, k (each a stacked
+    array or a sequence of three arrays, e.g. views ``x[:-2], x[1:-1], x[2:]``
+    of a take); ``seg`` (P,) point segments, ``rho`` (P,) rolling radii (m),
+    ``dt`` s.  A point whose unit is not valid in all three frames gets
+    weight 1 (no evidence)."""
+    # r̈ = (r_k − 2 r_{k−1} + r_{k−2}) / dt², r = u_s − p_c, in two buffers
+    # (fresh (…, P, 3) arrays per term cost more than the arithmetic)
+    def r(j, out=None):
+        out = np.take(u3[j], seg, axis=-2, out=out, mode="clip")
+        return np.subtract(out, p3[j], out=out)
+
+    e = r(2)
+    t = r(1, np.empty_like(e))
+    t *= 2.0
+    e -= t
+    e += r(0, t)
+    e /= dt * dt
     am = 0.25 * a3[0] + 0.5 * a3[1] + 0.25 * a3[2]
-    e = am[..., seg, :] - rdd
+    np.subtract(np.take(am, seg, axis=-2, out=t, mode="clip"), e, out=e)    # e = a_s − r̈
+    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
     if up_scale != 1.0:   # the floor pushes a point up (touchdown, loading): upward residual counts less
-        e[..., 2] = np.where(e[..., 2] > 0.0, up_scale * e[..., 2], e[..., 2])
-    e2 = np.sum(e * e, axis=-1)
+        np.multiply(ez, up_scale, out=ez, where=ez > 0.0)
+    exy = ex * ex + ey * ey
+    e2 = exy + ez * ez                                     # |e|²
     roll = np.flatnonzero(rho > 0)
-    if len(roll):
+    if len(roll):         # rolling points: the residual less the centripetal |ω_h|² ρ (upwards)
         segs, inv = np.unique(seg[roll], return_inverse=True)
         wh2 = _omega_h2(R3[0][..., segs, :, :], R3[2][..., segs, :, :], dt)[..., inv]   # (…, R)
-        er = e[..., roll, :].copy()
-        er[..., 2] -= wh2 * rho[roll]
-        e2[..., roll] = np.minimum(e2[..., roll], np.sum(er * er, axis=-1))
-    w = w_min + (1.0 - w_min) * np.exp(-0.5 * e2 / (sigma_e * sigma_e))
+        ezr = ez[..., roll] - wh2 * rho[roll]
+        e2[..., roll] = np.minimum(e2[..., roll], exy[..., roll] + ezr * ezr)
+    w = np.multiply(e2, -0.5, out=e2)
+    w /= sigma_e * sigma_e
+    np.exp(w, out=w)
+    w *= 1.0 - w_min
+    w += w_min                                             # w_min + (1 − w_min) exp(−½ |e|² / σ_e²)
     ok = ok3[0] & ok3[1] & ok3[2]
-    return np.where(ok[..., seg], w, 1.0)
+    np.copyto(w, 1.0, where=~ok[..., seg])
+    return w
 
 
 class BodyTracker(Tracker):
@@ -403,7 +424,7 @@ class BodyTracker(Tracker):
         w = np.ones(P + R) if self.evidence else None
         if self.evidence and len(self._hist) == 3:
             h = self._hist
-            w = self._weights([np.stack([f[i] for f in h]) for i in range(7)], dt, have)
+            w = self._weights([tuple(f[i] for f in h) for i in range(7)], dt, have)
         if R and not have:
             if w is None:
                 w = np.ones(P + R)
@@ -432,15 +453,14 @@ class BodyTracker(Tracker):
         return StepResult(r.pos - ub, pr, int(an))
 
     def _weights(self, st, dt, have):
-        """Per-point weights (…, P + R) from three stacked frames ``st``
+        """Per-point weights (…, P + R) from three frames ``st``
         (posture, unit_acc, unit_pos, seg_rot, unit_ok, joints, c_local; each
-        (3, …)): the body's points, then the rolling columns — the material
+        frames k−2, k−1, k: a stacked (3, …) array or three arrays): the body's points, then the rolling columns — the material
         point at the middle frame's lowest point (rolling term on)."""
         roll = self._roll
         if roll.n and have:
             cl = st[6][1]                                      # (…, R, 3) middle frame's c_local
-            m3 = roll.material(st[3], st[5], cl[None])
-            p3 = np.concatenate([st[0], m3], axis=-2)
+            p3 = [np.concatenate([st[0][j], roll.material(st[3][j], st[5][j], cl)], axis=-2) for j in range(3)]
             seg, rho = self._seg_all, self._rho_all
         else:
             p3, seg, rho = st[0], self._seg, self._rho
@@ -496,8 +516,7 @@ class BodyTracker(Tracker):
             lw = np.ones((n, P + R))
         if self.evidence and n >= 3:
             cl3 = cl if cl is not None else np.zeros((n, 0, 3))
-            lw[2:] = self._weights([np.stack([a[:-2], a[1:-1], a[2:]]) for a in (p, ua, up, Rm, okv, J, cl3)], dt,
-                                   have)
+            lw[2:] = self._weights([(a[:-2], a[1:-1], a[2:]) for a in (p, ua, up, Rm, okv, J, cl3)], dt, have)
         if R and not have:
             lw[:, P:] = 0.0
         if n == 1:
