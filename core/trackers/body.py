@@ -368,22 +368,54 @@ class BodyTracker(Tracker):
     # ------------------------------------------------------- streaming
     def _step(self, posture, acc_world, dt, valid, unit_acc=None, unit_pos=None, seg_quat=None,
               unit_ok=None):
-        R = self._roll.n
-        have = unit_acc is not None
-        if not have:   # no per-unit data: the pelvis alone, no rolling columns
-            unit_acc = np.zeros((N_SEGMENTS, 3))
-            unit_acc[PELVIS] = acc_world
-            unit_pos = np.zeros((N_SEGMENTS, 3))
-            seg_quat = np.tile(Q.IDENTITY, (N_SEGMENTS, 1))
-            unit_ok = np.zeros(N_SEGMENTS, bool)
-            w_units = unit_weights("pelvis")
-        else:
-            w_units = self._w
-            unit_acc = np.asarray(unit_acc, float)
-            unit_pos = np.asarray(unit_pos, float)
-            seg_quat = np.asarray(seg_quat, float)
-            unit_ok = np.ones(N_SEGMENTS, bool) if unit_ok is None else np.asarray(unit_ok, bool)
+        R, P = self._roll.n, self.n_points
+        have, unit_acc, unit_pos, seg_quat, unit_ok, w_units = self._unit_inputs(acc_world, unit_acc, unit_pos,
+                                                                                 seg_quat, unit_ok)
         okv = unit_ok & valid
+        win = self._loss_window(unit_acc, unit_pos, okv)
+        Rm = Q.to_matrix(seg_quat)
+        joints = self.body._joints_from_matrices(Rm[None])[0]     # = body.joints(seg_quat), one to_matrix
+        q, cl = self._rolling_step(posture, Rm, joints, have)
+        self._hist.append((posture, unit_acc, unit_pos, Rm, okv, joints, cl))
+        if len(self._hist) > 3:
+            del self._hist[0]
+        w = np.ones(P + R) if self.evidence else None
+        if self.evidence and len(self._hist) == 3:
+            w = self._weights([tuple(f[i] for f in self._hist) for i in range(7)], dt, have)
+        if R and not have:
+            if w is None:
+                w = np.ones(P + R)
+            w[P:] = 0.0
+        pq = np.concatenate([posture, q]) if R else posture
+        if not self._started:
+            self._buf.append((pq, win, acc_world, dt, valid, w))
+            if len(self._buf) == 1:
+                return StepResult(self.start_pos.copy(), np.zeros(P), -1)
+            self._start_stream(w_units, dt)
+        ab, ub = self._centre(win, dt)
+        r = self._engine.step(pq - ub, ab, dt, valid, w=w)
+        pr, an = self._map_back(r.contact_prob, r.anchor)
+        return StepResult(r.pos - ub, pr, int(an))
+
+    def _unit_inputs(self, acc_world, unit_acc, unit_pos, seg_quat, unit_ok):
+        """One frame's per-unit inputs as arrays: ``(have, unit_acc, unit_pos,
+        seg_quat, unit_ok, w_units)``; without them (``have`` False) the
+        pelvis accelerometer alone, weighted alone."""
+        if unit_acc is None:
+            ua = np.zeros((N_SEGMENTS, 3))
+            ua[PELVIS] = acc_world
+            return (False, ua, np.zeros((N_SEGMENTS, 3)), np.tile(Q.IDENTITY, (N_SEGMENTS, 1)),
+                    np.zeros(N_SEGMENTS, bool), unit_weights("pelvis"))
+        ok = np.ones(N_SEGMENTS, bool) if unit_ok is None else np.asarray(unit_ok, bool)
+        return (True, np.asarray(unit_acc, float), np.asarray(unit_pos, float), np.asarray(seg_quat, float), ok,
+                self._w)
+
+    def _loss_window(self, unit_acc, unit_pos, okv):
+        """The window :func:`centre_acc` reads at this frame: ``(unit_acc,
+        unit_pos, ok, seen)``, each (3, 15, …) for frames k−2, k−1, k — the
+        positions of the last three frames, this frame's acceleration and
+        received mask, and whether each unit's chain had been heard by frame
+        k−2 (the causal twin of the batch path's windows)."""
         if self._seen is None:
             self._seen = [np.zeros(N_SEGMENTS, bool)] * 2
         st = [f[2] for f in self._hist[-2:]] + [unit_pos]
@@ -395,62 +427,46 @@ class BodyTracker(Tracker):
         ua3[2] = unit_acc
         ok3 = np.zeros((3, N_SEGMENTS), bool)
         ok3[2] = okv
-        win = (ua3, up3, ok3, seen3)
         self._seen = [self._seen[1], self._seen[1] | okv]
-        Rm = Q.to_matrix(seg_quat)
-        joints = self.body._joints_from_matrices(Rm[None])[0]     # = body.joints(seg_quat), one to_matrix
-        if R and have:
-            c, cl = self._roll.lowest(Rm, joints)
-            if self._q is None or self._roll.resets(c, posture).any():
-                reset = np.ones(R, bool) if self._q is None else self._roll.resets(c, posture)
-            else:
-                reset = np.zeros(R, bool)
-            if self._q is None:
-                q = c
-            else:
-                h = self._hist[-1]
-                mid = self._roll.midway(h[6], cl)
-                delta = self._roll.material(Rm, joints, mid) - self._roll.material(h[3], h[5], mid)
-                q = np.where(reset[:, None], c, self._q + delta)
-            self._q = q
+        return ua3, up3, ok3, seen3
+
+    def _rolling_step(self, posture, Rm, joints, have):
+        """``(q, c_local)``: the rolling columns' contact points this frame
+        (R, 3), world, relative to the pelvis — carried with the material
+        point from the last frame, restarted at the lowest point where
+        :meth:`RollingSurfaces.resets` says so — and their local points;
+        without per-unit data the back points themselves."""
+        R = self._roll.n
+        if not (R and have):
+            return (posture[self._roll.back] if R else np.zeros((0, 3))), np.zeros((R, 3))
+        c, cl = self._roll.lowest(Rm, joints)
+        if self._q is None:
+            q = c
         else:
-            cl = np.zeros((R, 3))
-            q = posture[self._roll.back] if R else np.zeros((0, 3))
-        frame = (posture, unit_acc, unit_pos, Rm, okv, joints, cl)
-        self._hist.append(frame)
-        if len(self._hist) > 3:
-            del self._hist[0]
-        P = self.n_points
-        w = np.ones(P + R) if self.evidence else None
-        if self.evidence and len(self._hist) == 3:
-            h = self._hist
-            w = self._weights([tuple(f[i] for f in h) for i in range(7)], dt, have)
-        if R and not have:
-            if w is None:
-                w = np.ones(P + R)
-            w[P:] = 0.0
-        pq = np.concatenate([posture, q]) if R else posture
+            reset = self._roll.resets(c, posture)
+            h = self._hist[-1]
+            mid = self._roll.midway(h[6], cl)
+            delta = self._roll.material(Rm, joints, mid) - self._roll.material(h[3], h[5], mid)
+            q = np.where(reset[:, None], c, self._q + delta)
+        self._q = q
+        return q, cl
 
-        def centre(win, wc, dt):
-            ub = wc @ win[1][2]
-            return centre_acc(*win[:3], wc, dt, win[3])[2], ub
+    def _centre(self, win, dt):
+        """``(ā, ū)``: the virtual centre's acceleration and position at the
+        window's last frame, with the start's unit weights."""
+        return centre_acc(*win[:3], self._wc, dt, win[3])[2], self._wc @ win[1][2]
 
-        if not self._started:
-            self._buf.append((pq, win, acc_world, dt, valid, w))
-            if len(self._buf) == 1:
-                return StepResult(self.start_pos.copy(), np.zeros(P), -1)
-            (pq0, win0, ap0, dt0, v0, w0), (_, win1, ap1, _, _, _) = self._buf
-            self._wc = self._start_weights(win0[2][2], win1[2][2], w_units)
-            self._start(np.stack([win0[1][2], win1[1][2]]), np.stack([win0[0][2], win1[0][2]]),
-                        np.stack([win0[2][2], win1[2][2]]), np.stack([ap0, ap1]), self._wc, dt)
-            ab0, ub0 = centre(win0, self._wc, dt0)
-            self._engine.step(pq0 - ub0, ab0, dt0, v0, w=w0)
-            self._started = True
-            self._buf = []
-        ab, ub = centre(win, self._wc, dt)
-        r = self._engine.step(pq - ub, ab, dt, valid, w=w)
-        pr, an = self._map_back(r.contact_prob, r.anchor)
-        return StepResult(r.pos - ub, pr, int(an))
+    def _start_stream(self, w_units, dt):
+        """Start the inner filter from the two buffered frames (streaming
+        twin of the batch path's start) and run its first step."""
+        (pq0, win0, ap0, dt0, v0, w0), (_, win1, ap1, _, _, _) = self._buf
+        self._wc = self._start_weights(win0[2][2], win1[2][2], w_units)
+        self._start(np.stack([win0[1][2], win1[1][2]]), np.stack([win0[0][2], win1[0][2]]),
+                    np.stack([win0[2][2], win1[2][2]]), np.stack([ap0, ap1]), self._wc, dt)
+        ab0, ub0 = self._centre(win0, dt0)
+        self._engine.step(pq0 - ub0, ab0, dt0, v0, w=w0)
+        self._started = True
+        self._buf = []
 
     def _weights(self, st, dt, have):
         """Per-point weights (…, P + R) from three frames ``st``
