@@ -500,20 +500,7 @@ class BodyTracker(Tracker):
         valid = np.ones(n, bool) if valid is None else np.asarray(valid, bool).reshape(n)
         acc_f = _check_arrays(p, acc, valid=valid, dt=self.dt)[1]   # as step sees it (dropouts fade)
         self.reset()
-        have = unit_acc is not None
-        if not have:
-            ua = np.zeros((n, N_SEGMENTS, 3))
-            ua[:, PELVIS] = acc_f
-            up = np.zeros((n, N_SEGMENTS, 3))
-            sq = np.tile(Q.IDENTITY, (n, N_SEGMENTS, 1))
-            ok = np.zeros((n, N_SEGMENTS), bool)
-            w_units = unit_weights("pelvis")
-        else:
-            ua = np.asarray(unit_acc, float).reshape(n, N_SEGMENTS, 3)
-            up = np.asarray(unit_pos, float).reshape(n, N_SEGMENTS, 3)
-            sq = np.asarray(seg_quat, float).reshape(n, N_SEGMENTS, 4)
-            ok = np.ones((n, N_SEGMENTS), bool) if unit_ok is None else np.asarray(unit_ok, bool).reshape(n, -1)
-            w_units = self._w
+        have, ua, up, sq, ok, w_units = self._batch_units(n, acc_f, unit_acc, unit_pos, seg_quat, unit_ok)
         if n == 0:
             return TrackResult(np.zeros((0, 3)), np.zeros((0, P)), np.zeros(0, np.int64), {})
         okv = ok & valid[:, None]
@@ -553,16 +540,39 @@ class BodyTracker(Tracker):
         if "pos_filtered" in info:
             info["pos_filtered"] = info["pos_filtered"] - ub
             info["pos_filtered"][0] = self.start_pos
-        self._hist = [(p[k], ua[k], up[k], Rm[k], okv[k], J[k], cl[k] if (R and have) else np.zeros((R, 3)))
+        info["centre_weights"] = wc
+        self._continue_as_stream((p, ua, up, Rm, okv, J, cl), q if (R and have) else None, wc)
+        return TrackResult(pos, probs, np.asarray(anchor, np.int64), info)
+
+    def _batch_units(self, n, acc_f, unit_acc, unit_pos, seg_quat, unit_ok):
+        """The per-unit inputs of :meth:`run` as (N, 15, …) arrays:
+        ``(have, unit_acc, unit_pos, seg_quat, unit_ok, w_units)``, as
+        :meth:`_unit_inputs` gives one frame's."""
+        if unit_acc is None:
+            ua = np.zeros((n, N_SEGMENTS, 3))
+            ua[:, PELVIS] = acc_f
+            return (False, ua, np.zeros((n, N_SEGMENTS, 3)), np.tile(Q.IDENTITY, (n, N_SEGMENTS, 1)),
+                    np.zeros((n, N_SEGMENTS), bool), unit_weights("pelvis"))
+        ok = np.ones((n, N_SEGMENTS), bool) if unit_ok is None else np.asarray(unit_ok, bool).reshape(n, -1)
+        return (True, np.asarray(unit_acc, float).reshape(n, N_SEGMENTS, 3),
+                np.asarray(unit_pos, float).reshape(n, N_SEGMENTS, 3),
+                np.asarray(seg_quat, float).reshape(n, N_SEGMENTS, 4), ok, self._w)
+
+    def _continue_as_stream(self, frames, q, wc):
+        """Leave the streaming state as :meth:`step` would after the batch's
+        last frame: the last three frames of ``frames`` (posture, unit_acc,
+        unit_pos, seg_rot, unit_ok, joints, c_local; each (N, …)), the
+        rolling columns ``q`` (N, R, 3) or None, the centre weights."""
+        n, R = len(frames[0]), self._roll.n
+        c_local = frames[6] if q is not None else None      # no rolling columns: no local points
+        self._hist = [tuple(a[k] for a in frames[:6]) + (c_local[k] if c_local is not None else np.zeros((R, 3)),)
                       for k in range(max(0, n - 3), n)]
-        self._q = q[-1].copy() if (R and have) else None
-        cum = np.logical_or.accumulate(okv, axis=0)
+        self._q = q[-1].copy() if q is not None else None
+        cum = np.logical_or.accumulate(frames[4], axis=0)
         self._seen = [cum[-2] if n >= 2 else np.zeros(N_SEGMENTS, bool), cum[-1]]
         self._wc = wc
-        info["centre_weights"] = wc
         self._started = True
         self.k = n
-        return TrackResult(pos, probs, np.asarray(anchor, np.int64), info)
 
 
 @dataclass
