@@ -42,6 +42,8 @@ from pathlib import Path
 
 import pytest
 
+from core.trackers import DEFAULT_TRACKER
+
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "blender_chroot.sh"
 CHROOT = Path(os.environ.get("ORIENT_BLENDER_CHROOT", ROOT / ".blender-trixie"))
@@ -170,7 +172,8 @@ def check_progress(r, ok, failed=()):
     for name in ok:
         assert re.search(rf"^\[\d+/{n}\] \S*/{re.escape(name)}: ok \(\d+ frames, [\d.]+ s\)$", r.stdout, re.M), \
             f"no progress line for {name}:\n{r.stdout}"
-        assert re.search(rf"^{re.escape(name)}\s+\d+\s+[\d.]+ s\s+contact\s+\S", r.stdout, re.M), r.stdout
+        assert re.search(rf"^{re.escape(name)}\s+\d+\s+[\d.]+ s\s+{re.escape(DEFAULT_TRACKER)}\s+\S", r.stdout, re.M), \
+            r.stdout
     for name in failed:
         assert re.search(rf"^\[\d+/{n}\] \S*/{re.escape(name)}: FAILED \(.+\)$", r.stdout, re.M), r.stdout
     summary = f"{len(ok)} of {n} converted" + (f", {len(failed)} failed" if failed else "")
@@ -280,7 +283,6 @@ def verify(cases, tmp_path):
 
 
 def check_blend(res, host=True):
-    from core.trackers import DEFAULT_TRACKER
 
     assert res["n_arm"] == 1 and res["action"] and res["tracker"] == DEFAULT_TRACKER, res
     assert res["n_frames"] == res["take_frames"] and res["fps"] == pytest.approx(res["rate"]), res
