@@ -283,7 +283,6 @@ def verify(cases, tmp_path):
 
 
 def check_blend(res, host=True):
-
     assert res["n_arm"] == 1 and res["action"] and res["tracker"] == DEFAULT_TRACKER, res
     assert res["n_frames"] == res["take_frames"] and res["fps"] == pytest.approx(res["rate"]), res
     assert res["n_bones"] == 15, res
