@@ -42,7 +42,6 @@ Frames: world Z up, right-handed, metres, seconds; quaternions (w, x, y, z).
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 from .. import quat as Q
 from ..body import SEGMENT_INDEX
@@ -86,6 +85,8 @@ def shoe_statistic(f, omega, rate, sigma_a=SIGMA_A, sigma_g=SIGMA_G, window_s=WI
     """(N,) Skog's SHOE statistic (module docstring, 1) of specific force
     ``f`` (N, 3) m/s² and angular rate ``omega`` (N, 3) rad/s, both in the
     sensor frame, at ``rate`` Hz."""
+    from scipy.ndimage import uniform_filter1d   # on first use: the add-on starts without scipy
+
     f = np.asarray(f, float)
     w = _window(rate, window_s)
     fm = uniform_filter1d(f, w, axis=0, mode="nearest")
