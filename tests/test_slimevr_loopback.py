@@ -62,13 +62,23 @@ def _truth_error_deg(block, rx, sim, seg):
     """Angle (deg) between each valid captured frame of ``seg`` and the take
     at the take time the tracker was showing at that frame's host time (its
     samples' take times against the host times they were sent at: a sample
-    sent late under CPU load stands for its own take time, not the frame's)."""
+    sent late under CPU load stands for its own take time, not the frame's).
+    Frames inside a stall of the simulated tracker (its thread not run for
+    more than 2.5 sample periods: the machine's scheduling) are left out:
+    the receiver rightly holds the last sample there, and the take time
+    the tracker "was showing" is not defined."""
     from core.body import SEGMENTS
 
     ts, sent, _, at = sim.log_arrays()[SEGMENTS[seg]]
     H = rx.assembler.t0 + block.frame_index / RATE
-    v = block.valid[:, seg] & (H >= at[sent][0]) & (H <= at[sent][-1])
-    t_take = np.interp(H[v], at[sent], ts[sent])
+    at_s, ts_s = at[sent], ts[sent]
+    v = block.valid[:, seg] & (H >= at_s[0]) & (H <= at_s[-1])
+    k = np.clip(np.searchsorted(at_s, H, side="right") - 1, 0, len(at_s) - 2)
+    gap = np.diff(at_s)
+    n_in = int(v.sum())
+    v &= gap[k] <= 2.5 * np.median(gap)
+    assert v.sum() >= 0.8 * n_in, f"the simulated tracker stalled in {n_in - v.sum()} of {n_in} frames"
+    t_take = np.interp(H[v], at_s, ts_s)
     q, _, ok = sim.states(seg, t_take)
     return np.degrees(Q.angle_between(q[ok], block.quat[v][ok, seg]))
 
